@@ -1,0 +1,165 @@
+"""Command line: ``pdhp-lab serve | presets | check | train | eval | bench | reproduce``.
+
+A thin layer: it parses arguments, calls the package, and turns every
+expected failure (bad scenario, bad weights file, busy port, ...) into one
+clear line on stderr and a non-zero exit code, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __version__
+
+EXIT_BAD_INPUT = 2
+
+
+class CliError(Exception):
+    """A user-facing failure: printed as one line, exit code 2."""
+
+
+def _scenario(arg: str):
+    from .scenario_io import resolve_scenario
+
+    return resolve_scenario(arg)
+
+
+def cmd_presets(args) -> int:
+    from .scenario_io import preset_names, resolve_scenario
+
+    for name in preset_names():
+        sc = resolve_scenario(name)
+        print(f"{name:18s} {sc.description}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from .scenario_io import scenario_warnings
+
+    sc = _scenario(args.scenario)
+    print(f"scenario   {sc.name}: {sc.description}")
+    print(f"path       {sc.path.type}, length {sc.path.length:.2f} m")
+    print(f"steps      K = {sc.steps} per pass (v_r = {sc.v_r:g} m/s, dh = {sc.dh:g} s)")
+    print(f"robot      r = {sc.robot.radius:g} m, start ({sc.robot.x:g}, {sc.robot.y:g}) m, "
+          f"heading {sc.robot.theta:g} rad")
+    print(f"obstacles  {len(sc.obstacles)}" + "".join(
+        f"\n  [{i}] at ({o.x:g}, {o.y:g}) m, r_o = {o.radius:g} m" for i, o in enumerate(sc.obstacles)))
+    warns = scenario_warnings(sc)
+    for w in warns:
+        print(f"warning: {w}")
+    print("ok" if not warns else f"ok, {len(warns)} warning(s)")
+    return 0
+
+
+def cmd_serve(args) -> int:
+    from .app import serve
+
+    return serve(host=args.host, port=args.port, preset=args.preset, open_browser=False)
+
+
+def cmd_train(args) -> int:
+    from .runs import train_command
+
+    return train_command(args)
+
+
+def cmd_eval(args) -> int:
+    from .runs import eval_command
+
+    return eval_command(args)
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_command
+
+    return bench_command(args)
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce_command
+
+    return reproduce_command(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="pdhp-lab",
+        description="Interactive lab for potential-field dual heuristic programming (P-DHP): "
+                    "path following with obstacle avoidance of a wheeled mobile robot.",
+        epilog="SCENARIO is a preset name (see 'pdhp-lab presets') or a path to a YAML file.",
+    )
+    ap.add_argument("--version", action="version", version=f"pdhp-lab {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("serve", help="start the browser lab (viser)",
+                       description="Start the lab and print its URL; open it in a browser. "
+                                   "Ctrl-C stops it.")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; 0.0.0.0 exposes the lab, which has no authentication)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--preset", default="single-obstacle", metavar="NAME|PATH",
+                   help="scenario to open (default single-obstacle)")
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("presets", help="list the preset scenarios",
+                       description="List the preset scenarios with a one-line description each.")
+    p.set_defaults(func=cmd_presets)
+
+    p = sub.add_parser("check", help="validate a scenario and summarise it",
+                       description="Validate SCENARIO and print its path, steps, obstacles and warnings. "
+                                   "Exits 2 with a message naming the field on bad input.")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("train", help="train P-DHP or the CS-based RL baseline",
+                       description="Train on SCENARIO; writes DIR/metrics.json and DIR/weights/seed-<k>.json.")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("--method", choices=["pdhp", "cs-rl"], default="pdhp")
+    p.add_argument("--seeds", type=int, default=1, metavar="N", help="random initialisations trained at once (default 1)")
+    p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's params.seed)")
+    p.add_argument("--out", default="runs/latest", metavar="DIR", help="output folder (default runs/latest)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("eval", help="roll a saved policy or an MPC baseline out",
+                       description="Roll a saved policy (--weights) or an MPC baseline (--method mpc-lc|mpc-dc) "
+                                   "out on SCENARIO and write DIR/metrics.json.")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("--weights", metavar="FILE", help="weights JSON written by 'pdhp-lab train' or the lab")
+    p.add_argument("--method", choices=["mpc-lc", "mpc-dc"], default=None)
+    p.add_argument("--out", default="runs/eval", metavar="DIR", help="output folder (default runs/eval)")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("bench", help="speed benchmarks (prints one JSON object)",
+                       description="Measure the deployed policy step, training time and MPC solve times; print JSON.")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures",
+                       description="Run the paper's experiments and write DIR/report.md with PNG figures.")
+    p.add_argument("--quick", action="store_true", help="fewer tests (a few minutes)")
+    p.add_argument("--out", default="runs/reproduce", metavar="DIR")
+    p.set_defaults(func=cmd_reproduce)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .scenario_io import ScenarioError
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if not getattr(args, "func", None):
+        ap.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except (ScenarioError, CliError) as exc:
+        print(f"pdhp-lab {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"pdhp-lab {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""One closed-loop simulator and one set of metrics for every method.
+
+All methods (P-DHP, CS-based RL, MPC-lc, MPC-dc) are rolled out here, in the
+global frame of eq. (1) with forward Euler at Delta h, against the sampled
+virtual leader; the tracking error is e = T(p_r - p) (eq. 3) of the
+simulated state. Metrics follow Section 4.1.2 and issue #3:
+
+  collided            some step has ||q - q_o|| < r + r_o
+  min_clearance_m     min over steps and obstacles of ||q - q_o|| - r - r_o [m]
+  passed_all_obstacles final progress along the path beyond every obstacle
+  final_tracking_error_m  ||(e_x, e_y)|| at the last step [m]
+  path_length_m       length of the driven trajectory [m]
+  J_e                 mean ||e(k)||_2 over the steps with an obstacle within r_d
+  success             not diverged, no collision, all passed, final error < 0.1 m
+
+This module imports numpy only.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .config import Scenario
+from .model import global_step, tracking_error
+from .paths import Leader, leader
+
+__all__ = ["Controller", "Rollout", "simulate", "rollout_metrics", "leader_of",
+           "obstacle_arrays", "SUCCESS_TOL_M", "DIVERGED_STATE"]
+
+SUCCESS_TOL_M = 0.1      # back on the path: final position error below this [m]
+DIVERGED_STATE = 1e3     # an |e| component beyond this means the rollout diverged
+
+
+class Controller(Protocol):
+    """u(k) = controller(k, p(k), e(k)) for a batch of N robots: (N, 5), (N, 5) -> (N, 2)."""
+
+    name: str
+
+    def reset(self, n: int) -> None: ...
+
+    def __call__(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class Rollout:
+    """A closed-loop run of N robots over K steps (arrays indexed [k, n, ...])."""
+
+    p: np.ndarray = field(repr=False)       # (K+1, N, 5) robot states
+    e: np.ndarray = field(repr=False)       # (K+1, N, 5) tracking errors
+    u: np.ndarray = field(repr=False)       # (K, N, 2) controls
+    step_time_s: np.ndarray = field(repr=False)   # (K,) wall time of the controller per step [s]
+    diverged: np.ndarray = field(repr=False)      # (N,) bool
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.p[..., :2]
+
+
+def leader_of(sc: Scenario) -> Leader:
+    return leader(sc.path, sc.v_r, sc.dh)
+
+
+def obstacle_arrays(sc: Scenario):
+    """Obstacle centres (n, 2) and radii (n,)."""
+    if not sc.obstacles:
+        return np.zeros((0, 2)), np.zeros(0)
+    return (np.array([[o.x, o.y] for o in sc.obstacles], dtype=float),
+            np.array([o.radius for o in sc.obstacles], dtype=float))
+
+
+def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | None = None) -> Rollout:
+    """Roll ``controller`` out on ``sc`` for n robots starting at the robot's p(0)."""
+    lead = lead or leader_of(sc)
+    K = lead.K
+    p = np.empty((K + 1, n, 5))
+    e = np.empty((K + 1, n, 5))
+    u = np.zeros((K, n, 2))
+    dt = np.zeros(K)
+    p[0] = np.asarray(sc.robot.p0, dtype=float)
+    e[0] = tracking_error(lead.p_r[0], p[0])
+    controller.reset(n)
+    diverged = np.zeros(n, dtype=bool)
+    for k in range(K):
+        t0 = time.perf_counter()
+        uk = np.asarray(controller(k, p[k], e[k]), dtype=float).reshape(n, 2)
+        dt[k] = time.perf_counter() - t0
+        bad = ~np.all(np.isfinite(uk), axis=1)
+        uk = np.where(bad[:, None], 0.0, uk)
+        diverged |= bad
+        u[k] = uk
+        p[k + 1] = global_step(p[k], uk, sc.dh)
+        e[k + 1] = tracking_error(lead.p_r[k + 1], p[k + 1])
+        blown = ~np.all(np.abs(e[k + 1]) < DIVERGED_STATE, axis=1)
+        if blown.any():
+            diverged |= blown
+            # freeze diverged robots so the arrays stay finite
+            p[k + 1][blown] = p[k][blown]
+            e[k + 1][blown] = e[k][blown]
+    return Rollout(p=p, e=e, u=u, step_time_s=dt, diverged=diverged)
+
+
+def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> list[dict]:
+    """Per-robot metrics of a rollout (list of N dicts, JSON-ready)."""
+    lead = lead or leader_of(sc)
+    q = ro.q                                   # (K+1, N, 2)
+    K1, N = q.shape[:2]
+    q_o, r_o = obstacle_arrays(sc)
+    r = sc.robot.radius
+    out = []
+    seg = np.linalg.norm(np.diff(q, axis=0), axis=-1).sum(axis=0)   # (N,)
+    final_err = np.linalg.norm(ro.e[-1, :, :2], axis=-1)
+    e_norm = np.linalg.norm(ro.e, axis=-1)    # (K+1, N)
+    if len(q_o):
+        dist = np.linalg.norm(q[:, :, None, :] - q_o, axis=-1)     # (K+1, N, n)
+        clear = dist - (r + r_o)
+        min_clear = clear.min(axis=(0, 2))
+        near = (dist <= sc.params.r_d).any(axis=2)                  # (K+1, N)
+        s_obs = np.atleast_1d(sc.path.closest(q_o)[0])               # (n,)
+        s_end = np.atleast_1d(sc.path.closest(q[-1])[0])             # (N,)
+        passed = np.all(s_end[:, None] > s_obs[None, :] + 1e-6, axis=1)
+    else:
+        min_clear = np.full(N, np.inf)
+        near = np.zeros((K1, N), dtype=bool)
+        passed = np.ones(N, dtype=bool)
+    for j in range(N):
+        collided = bool(min_clear[j] < 0.0)
+        J_e = float(e_norm[near[:, j], j].mean()) if near[:, j].any() else 0.0
+        div = bool(ro.diverged[j])
+        out.append({
+            "diverged": div,
+            "collided": collided,
+            "min_clearance_m": float(min_clear[j]) if np.isfinite(min_clear[j]) else None,
+            "passed_all_obstacles": bool(passed[j]),
+            "final_tracking_error_m": float(final_err[j]),
+            "path_length_m": float(seg[j]),
+            "J_e": J_e,
+            "step_time_us_median": float(np.median(ro.step_time_s) * 1e6) if len(ro.step_time_s) else 0.0,
+            "success": bool((not div) and (not collided) and passed[j] and final_err[j] < SUCCESS_TOL_M),
+        })
+    return out

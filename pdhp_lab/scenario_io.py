@@ -1,0 +1,347 @@
+"""Scenario files: YAML <-> frozen dataclasses, with clear errors.
+
+Only ``yaml.safe_load`` is used. Every problem is reported as one
+``ScenarioError`` whose message names the file, the field and the problem,
+for example ``my.yaml: obstacles[1].radius: must be > 0, got -1``.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import MISSING, fields
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .config import Obstacle, Params, Robot, Scenario
+from .fields import overlapping_pairs
+from .paths import PATH_TYPES
+
+__all__ = [
+    "ScenarioError", "load_scenario", "loads_scenario", "parse_scenario",
+    "scenario_to_dict", "dumps_scenario", "save_scenario", "preset_names",
+    "preset_path", "resolve_scenario", "scenario_warnings", "default_scenario",
+    "MAX_FILE_BYTES",
+]
+
+MAX_FILE_BYTES = 1_000_000   # a scenario is a few hundred bytes; refuse anything huge
+MAX_ABS = 1e6                # no coordinate, gain or rate beyond this is meaningful
+MAX_WAYPOINTS = 2000
+
+
+class ScenarioError(ValueError):
+    """A scenario file or dictionary that cannot be used, with a readable message."""
+
+
+# (lower, upper, lower_inclusive) per field; None = unbounded
+_BOUNDS: dict[str, tuple[float | None, float | None, bool]] = {
+    "dh": (0.0, 1.0, False), "v_r": (0.0, 20.0, False),
+    "radius": (0.0, 1e3, False), "length_m": (0.0, 1e5, False),
+    "wavelength": (0.0, 1e5, False),
+    "gamma": (0.0, 1.0, False), "mu": (0.0, None, True), "mu_c": (0.0, None, True),
+    "alpha_a": (0.0, 10.0, True), "alpha_c": (0.0, 10.0, True),
+    "beta_a": (0.0, 10.0, True), "beta_c": (0.0, 10.0, True),
+    "kappa_o": (0.0, None, False), "kappa_bar_o": (0.0, None, False),
+    "delta_o": (0.0, None, False), "delta_bar_o": (0.0, None, False),
+    "r_d": (0.0, 1e3, False), "detect_half_angle_deg": (0.0, 180.0, False),
+    "max_iter_phase1": (0.0, 100000, True), "max_iter_phase2": (0.0, 100000, True),
+    "eps1": (0.0, None, True), "eps2": (0.0, None, True), "init_scale": (0.0, 100.0, True),
+    "seed": (0, 2**32 - 1, True),
+}
+_DIAG_LEN = {"Q1": 5, "Q2": 5, "R1": 2, "R2": 2}
+_POSITIVE_DIAG = {"Q1", "R1", "R2"}   # Q2 may have zero entries, R must stay invertible
+
+
+def _where(src: str | None, path: str) -> str:
+    return f"{src}: {path}" if src else path
+
+
+def _number(v: Any, where: str, integer: bool = False) -> float | int:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise ScenarioError(f"{where}: must be {kind}, got {type(v).__name__} {v!r}"[:300])
+    if integer and isinstance(v, float):
+        if not v.is_integer():
+            raise ScenarioError(f"{where}: must be an integer, got {v!r}")
+        v = int(v)
+    if not math.isfinite(float(v)):
+        raise ScenarioError(f"{where}: must be finite, got {v!r}")
+    if abs(float(v)) > MAX_ABS * (1e3 if integer else 1):
+        raise ScenarioError(f"{where}: magnitude {v!r} is beyond any meaningful value")
+    return int(v) if integer else float(v)
+
+
+def _bounded(name: str, v: float, where: str) -> float:
+    lo, hi, lo_inc = _BOUNDS.get(name, (None, None, True))
+    if lo is not None and (v < lo or (v == lo and not lo_inc)):
+        raise ScenarioError(f"{where}: must be {'>=' if lo_inc else '>'} {lo:g}, got {v:g}")
+    if hi is not None and v > hi:
+        raise ScenarioError(f"{where}: must be <= {hi:g}, got {v:g}")
+    return v
+
+
+def _mapping(d: Any, where: str) -> dict:
+    if not isinstance(d, dict):
+        raise ScenarioError(f"{where}: must be a mapping (key: value), got {type(d).__name__}")
+    for k in d:
+        if not isinstance(k, str):
+            raise ScenarioError(f"{where}: keys must be text, got {k!r}")
+    return d
+
+
+def _fill(cls, d: Any, where: str, extra: dict | None = None):
+    """Build dataclass ``cls`` from mapping ``d``: unknown keys rejected, types checked."""
+    d = _mapping(d, where)
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ScenarioError(
+            f"{where}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(known))})")
+    kw = dict(extra or {})
+    for name, f in known.items():
+        if name not in d:
+            if f.default is MISSING and f.default_factory is MISSING and name not in kw:
+                raise ScenarioError(f"{where}.{name}: missing")
+            continue
+        w = f"{where}.{name}"
+        v = d[name]
+        if name in _DIAG_LEN:
+            n = _DIAG_LEN[name]
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                v = [v] * n     # a scalar means scalar * I
+            if not isinstance(v, list) or len(v) != n:
+                raise ScenarioError(f"{w}: must be a number or a list of {n} numbers (the diagonal)")
+            vals = tuple(_number(x, f"{w}[{i}]") for i, x in enumerate(v))
+            for i, x in enumerate(vals):
+                if x < 0 or (name in _POSITIVE_DIAG and x == 0):
+                    raise ScenarioError(f"{w}[{i}]: must be {'> 0' if name in _POSITIVE_DIAG else '>= 0'}, got {x:g}")
+            kw[name] = vals
+        elif name == "start":
+            if not isinstance(v, list) or len(v) != 2:
+                raise ScenarioError(f"{w}: must be a list [x, y] of two numbers")
+            kw[name] = tuple(_number(x, f"{w}[{i}]") for i, x in enumerate(v))
+        elif name == "waypoints":
+            if not isinstance(v, list) or not 2 <= len(v) <= MAX_WAYPOINTS:
+                raise ScenarioError(f"{w}: must be a list of 2 to {MAX_WAYPOINTS} points [x, y]")
+            pts = []
+            for i, pt in enumerate(v):
+                if not isinstance(pt, list) or len(pt) != 2:
+                    raise ScenarioError(f"{w}[{i}]: must be a point [x, y]")
+                pts.append(tuple(_number(x, f"{w}[{i}][{j}]") for j, x in enumerate(pt)))
+            kw[name] = tuple(pts)
+        elif name in ("name", "description"):
+            if not isinstance(v, str):
+                raise ScenarioError(f"{w}: must be text, got {type(v).__name__}")
+            kw[name] = v[:2000]
+        else:
+            integer = f.type in ("int", int)
+            kw[name] = _bounded(name, _number(v, w, integer), w)
+    return cls(**kw)
+
+
+def _path(d: Any, where: str):
+    d = _mapping(d, where)
+    t = d.get("type")
+    if t not in PATH_TYPES:
+        raise ScenarioError(f"{where}.type: must be one of {', '.join(PATH_TYPES)}, got {t!r}")
+    rest = {k: v for k, v in d.items() if k != "type"}
+    path = _fill(PATH_TYPES[t], rest, where)
+    if t == "spline":
+        P = np.asarray(path.waypoints)
+        seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        if np.any(seg < 1e-6):
+            i = int(np.argmax(seg < 1e-6))
+            raise ScenarioError(f"{where}.waypoints[{i + 1}]: repeats the previous waypoint")
+    if t == "arc" and path.angle_deg == 0:
+        raise ScenarioError(f"{where}.angle_deg: must not be 0")
+    if not math.isfinite(path.length) or path.length <= 0:
+        raise ScenarioError(f"{where}: has zero length")
+    return path
+
+
+def parse_scenario(d: Any, source: str | None = None) -> Scenario:
+    """Validate a mapping (from YAML or the GUI) into a ``Scenario``."""
+    top = _where(source, "scenario") if source is None else source
+    d = _mapping(d, top)
+    allowed = {f.name for f in fields(Scenario)}
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise ScenarioError(f"{_where(source, unknown[0])}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    base = {k: v for k, v in d.items() if k in ("name", "description", "dh", "v_r")}
+    kw = {}
+    if base:
+        tmp = _fill(Scenario, base, source or "scenario")
+        kw = {k: getattr(tmp, k) for k in base}
+    if "robot" in d:
+        kw["robot"] = _fill(Robot, d["robot"], _where(source, "robot"))
+    if "path" in d:
+        kw["path"] = _path(d["path"], _where(source, "path"))
+    if "obstacles" in d:
+        obs = d["obstacles"]
+        if obs is None:
+            obs = []
+        if not isinstance(obs, list):
+            raise ScenarioError(f"{_where(source, 'obstacles')}: must be a list")
+        if len(obs) > 50:
+            raise ScenarioError(f"{_where(source, 'obstacles')}: at most 50 obstacles, got {len(obs)}")
+        kw["obstacles"] = tuple(_fill(Obstacle, o, _where(source, f"obstacles[{i}]"))
+                                for i, o in enumerate(obs))
+    if "params" in d:
+        kw["params"] = _fill(Params, d["params"], _where(source, "params"))
+    sc = Scenario(**kw)
+    _check_semantics(sc, source)
+    return sc
+
+
+def _check_semantics(sc: Scenario, source: str | None) -> None:
+    if sc.steps < 1:
+        raise ScenarioError(
+            f"{_where(source, 'path')}: too short for one step: length {sc.path.length:.3g} m "
+            f"< v_r * dh = {sc.v_r * sc.dh:.3g} m")
+    if sc.steps > 200_000:
+        raise ScenarioError(f"{_where(source, 'path')}: {sc.steps} steps per pass is too many (max 200000)")
+    r = sc.robot.radius
+    for i, o in enumerate(sc.obstacles):
+        d = math.hypot(o.x - sc.robot.x, o.y - sc.robot.y)
+        if d <= r + o.radius:
+            raise ScenarioError(
+                f"{_where(source, f'obstacles[{i}]')}: overlaps the robot's start "
+                f"(centre distance {d:.3g} m <= r + r_o = {r + o.radius:.3g} m)")
+        if sc.params.delta_o >= r + o.radius:
+            raise ScenarioError(
+                f"{_where(source, 'params.delta_o')}: must be below r + r_o = {r + o.radius:.3g} m "
+                f"of obstacles[{i}], got {sc.params.delta_o:g}")
+        if sc.params.r_d <= r + o.radius:
+            raise ScenarioError(
+                f"{_where(source, 'params.r_d')}: must exceed r + r_o = {r + o.radius:.3g} m "
+                f"of obstacles[{i}], got {sc.params.r_d:g}")
+    if sc.params.delta_bar_o >= sc.params.r_d:
+        raise ScenarioError(f"{_where(source, 'params.delta_bar_o')}: must be below r_d = {sc.params.r_d:g}")
+
+
+def scenario_warnings(sc: Scenario) -> list[str]:
+    """Problems that do not stop a run but that a user should know about."""
+    out = []
+    q = [(o.x, o.y) for o in sc.obstacles]
+    for i, j in overlapping_pairs(q, sc.params.r_d):
+        out.append(f"obstacles[{i}] and obstacles[{j}]: influence regions (r_d = {sc.params.r_d:g} m) "
+                   "overlap; the paper assumes they do not")
+    if sc.obstacles:
+        s, _, dist = sc.path.closest(np.asarray(q))
+        for i, (si, di) in enumerate(zip(np.atleast_1d(s), np.atleast_1d(dist))):
+            if si >= sc.path.length - 1e-6 or si <= 1e-6:
+                out.append(f"obstacles[{i}]: lies beyond an end of the path")
+            if sc.path.length - si < sc.params.r_d and di < sc.params.r_d:
+                out.append(f"obstacles[{i}]: less than r_d before the end of the path; the robot may not get back on the path")
+    return out
+
+
+def scenario_to_dict(sc: Scenario) -> dict:
+    p = sc.params
+    pd = {}
+    for f in fields(Params):
+        v = getattr(p, f.name)
+        pd[f.name] = list(v) if isinstance(v, tuple) else v
+    return {
+        "name": sc.name,
+        "description": sc.description,
+        "dh": sc.dh,
+        "v_r": sc.v_r,
+        "robot": {f.name: getattr(sc.robot, f.name) for f in fields(Robot)},
+        "path": sc.path.to_dict(),
+        "obstacles": [{"x": o.x, "y": o.y, "radius": o.radius} for o in sc.obstacles],
+        "params": pd,
+    }
+
+
+def dumps_scenario(sc: Scenario) -> str:
+    head = ("# pdhp-lab scenario (schema: docs/scenario.md)\n")
+    return head + yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
+
+
+def save_scenario(sc: Scenario, path: str | os.PathLike) -> None:
+    """Write atomically (temporary file, then rename)."""
+    path = FsPath(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(dumps_scenario(sc), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
+    if isinstance(text, bytes):
+        if len(text) > MAX_FILE_BYTES:
+            raise ScenarioError(f"{source}: file is {len(text)} bytes; a scenario is at most {MAX_FILE_BYTES}")
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    if len(text) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{source}: file is {len(text)} characters; a scenario is at most {MAX_FILE_BYTES}")
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ScenarioError(f"{source}: invalid YAML{where}: {problem}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: invalid YAML: nesting too deep") from None
+    if data is None:
+        raise ScenarioError(f"{source}: empty file")
+    try:
+        return parse_scenario(data, source)
+    except RecursionError:
+        raise ScenarioError(f"{source}: nesting too deep") from None
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    p = FsPath(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{p}: file is {size} bytes; a scenario is at most {MAX_FILE_BYTES}")
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such file (and not a preset name: {', '.join(preset_names())})") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{p}: is a directory, not a scenario file") from None
+    except PermissionError:
+        raise ScenarioError(f"{p}: permission denied") from None
+    return loads_scenario(raw, str(p))
+
+
+def data_dir(name: str) -> FsPath:
+    """``presets`` or ``static``: inside the installed package (wheel), or at the
+    top of a source checkout (editable install, tests)."""
+    here = FsPath(__file__).resolve().parent
+    for cand in (here / name, here.parent / name):
+        if cand.is_dir():
+            return cand
+    raise ScenarioError(f"cannot find the {name}/ folder of pdhp-lab (looked in {here} and {here.parent})")
+
+
+def _presets_dir() -> FsPath:
+    return data_dir("presets")
+
+
+def preset_names() -> list[str]:
+    return sorted(f.name[:-5] for f in _presets_dir().iterdir() if f.name.endswith(".yaml"))
+
+
+def preset_path(name: str):
+    return _presets_dir().joinpath(f"{name}.yaml")
+
+
+def resolve_scenario(name_or_path: str) -> Scenario:
+    """A preset name (``single-obstacle``) or a path to a YAML file."""
+    if name_or_path in preset_names():
+        ref = preset_path(name_or_path)
+        return loads_scenario(ref.read_bytes(), f"preset {name_or_path}")
+    return load_scenario(name_or_path)
+
+
+def default_scenario() -> Scenario:
+    """The default preset (``single-obstacle``, Fig. 5)."""
+    return resolve_scenario("single-obstacle")
