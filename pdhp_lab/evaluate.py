@@ -71,8 +71,10 @@ def obstacle_arrays(sc: Scenario):
             np.array([o.radius for o in sc.obstacles], dtype=float))
 
 
-def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | None = None) -> Rollout:
-    """Roll ``controller`` out on ``sc`` for n robots starting at the robot's p(0)."""
+def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | None = None,
+             on_step=None) -> Rollout:
+    """Roll ``controller`` out on ``sc`` for n robots starting at the robot's p(0).
+    ``on_step(k)``, if given, is called every 50 steps (progress display)."""
     lead = lead or leader_of(sc)
     K = lead.K
     p = np.empty((K + 1, n, 5))
@@ -84,6 +86,8 @@ def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | No
     controller.reset(n)
     diverged = np.zeros(n, dtype=bool)
     for k in range(K):
+        if on_step is not None and k % 50 == 0:
+            on_step(k)
         t0 = time.perf_counter()
         uk = np.asarray(controller(k, p[k], e[k]), dtype=float).reshape(n, 2)
         dt[k] = time.perf_counter() - t0

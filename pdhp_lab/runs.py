@@ -1,0 +1,190 @@
+"""``pdhp-lab train`` and ``pdhp-lab eval``: run, show progress, write results.
+
+    DIR/metrics.json            {"summary": {...}, "seeds": [...]}
+    DIR/weights/seed-<k>.json   one weights file per seed (weights.py format)
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario
+from .evaluate import rollout_metrics, simulate
+from .scenario_io import resolve_scenario
+
+__all__ = ["train", "summarise", "write_metrics", "train_command", "eval_command", "Progress"]
+
+
+class Progress:
+    """A one-line text progress bar on stderr (quiet when not a terminal and quiet=True)."""
+
+    def __init__(self, stream=None, quiet: bool = False, width: int = 28):
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.width = width
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last = 0.0
+
+    def update(self, frac: float, text: str, force: bool = False) -> None:
+        if self.quiet:
+            return
+        now = time.monotonic()
+        if not force and now - self._last < (0.1 if self.tty else 2.0):
+            return
+        self._last = now
+        n = int(round(self.width * min(max(frac, 0.0), 1.0)))
+        line = f"[{'#' * n}{'.' * (self.width - n)}] {100 * frac:5.1f}%  {text}"
+        if self.tty:
+            self.stream.write("\r" + line[:150].ljust(100))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
+    n = len(seeds)
+    ok = sum(1 for s in seeds if s["success"])
+    clear = [s["min_clearance_m"] for s in seeds if s.get("min_clearance_m") is not None]
+    return {
+        "scenario": sc.name,
+        "method": method,
+        "seeds": n,
+        "success_count": ok,
+        "success_rate": ok / n if n else 0.0,
+        "collisions": sum(1 for s in seeds if s["collided"]),
+        "diverged": sum(1 for s in seeds if s["diverged"]),
+        "min_clearance_m_min": min(clear) if clear else None,
+        "path_length_m_mean": float(np.mean([s["path_length_m"] for s in seeds])) if n else None,
+        "J_e_mean": float(np.mean([s["J_e"] for s in seeds])) if n else None,
+    }
+
+
+def write_metrics(out: Path, sc: Scenario, method: str, seeds: list[dict], extra: dict | None = None) -> dict:
+    from .weights import _clean
+
+    doc = {"summary": summarise(sc, method, seeds), "seeds": seeds}
+    if extra:
+        doc["summary"].update(extra)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "metrics.json.tmp"
+    tmp.write_text(json.dumps(_clean(doc), indent=1, allow_nan=False), encoding="utf-8")
+    os.replace(tmp, out / "metrics.json")
+    return doc
+
+
+def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None = None,
+          progress: Progress | None = None):
+    """Train in this thread with a progress display; returns the TrainResult."""
+    from .trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
+    from .learner import Learner
+
+    box = {}
+    phases = [1] if (method == "cs-rl" or not sc.obstacles) else [1, 2]
+    maxes = {1: sc.params.max_iter_phase1, 2: sc.params.max_iter_phase2}
+    total = sum(maxes[p] for p in phases) or 1
+
+    def on_event(ev):
+        if isinstance(ev, IterationEvent) and progress:
+            done = sum(maxes[p] for p in phases if p < ev.phase) + ev.iteration
+            J = np.nanmean(np.where(np.isfinite(ev.J), ev.J, np.nan)) if len(ev.J) else float("nan")
+            progress.update(done / total, f"phase {ev.phase} · iteration {ev.iteration}/{ev.max_iterations}"
+                            f" · mean J_r{ev.phase} {J:.4g} · {ev.elapsed_s:.1f} s")
+        elif isinstance(ev, ErrorEvent):
+            box["error"] = ev.message
+        elif isinstance(ev, DoneEvent):
+            box["result"] = ev.result
+
+    Trainer(sc, method=method, n_seeds=n_seeds, seed=seed, on_event=on_event).run()
+    if progress:
+        progress.update(1.0, "evaluating the deployed policy", force=True)
+        progress.close()
+    if "error" in box:
+        raise RuntimeError(box["error"])
+    return box["result"]
+
+
+def _out_dir(arg: str) -> Path:
+    from .cli import CliError
+
+    out = Path(arg)
+    try:
+        (out / "weights").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"cannot create output folder {out}: {exc.strerror}") from None
+    return out
+
+
+def train_command(args) -> int:
+    from .cli import CliError
+    from .weights import make_weights, save_weights
+
+    sc = resolve_scenario(args.scenario)
+    if not 1 <= args.seeds <= 1000:
+        raise CliError(f"--seeds must be between 1 and 1000, got {args.seeds}")
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+    try:
+        res = train(sc, args.method, args.seeds, args.seed, Progress(quiet=args.quiet))
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    seeds = res.metrics
+    for m, W in zip(seeds, res.weights):
+        save_weights(make_weights(sc, args.method, m["seed"], W, m), out / "weights" / f"seed-{m['seed']}.json")
+    doc = write_metrics(out, sc, args.method, seeds, {"train_time_s": time.perf_counter() - t0})
+    s = doc["summary"]
+    print(f"{sc.name} · {args.method}: success {s['success_count']}/{s['seeds']} "
+          f"({100 * s['success_rate']:.0f}%), collisions {s['collisions']}, diverged {s['diverged']}")
+    print(f"wrote {out / 'metrics.json'} and {len(seeds)} weights file(s) in {out / 'weights'}")
+    return 0
+
+
+def eval_command(args) -> int:
+    from .cli import CliError
+    from .weights import WeightsError, load_weights_file, policy_from_weights
+
+    sc = resolve_scenario(args.scenario)
+    if bool(args.weights) == bool(args.method):
+        raise CliError("give exactly one of --weights FILE or --method mpc-lc|mpc-dc")
+    out = _out_dir(args.out)
+    prog = Progress()
+    if args.weights:
+        try:
+            w = load_weights_file(args.weights)
+            ctrl = policy_from_weights(w, sc)
+        except WeightsError as exc:
+            raise CliError(str(exc)) from None
+        method, seed, train_m = w["method"], w["seed"], w.get("metrics") or {}
+    else:
+        from .mpc import MPCController
+
+        ctrl = MPCController(sc, kind=args.method.split("-")[1])
+        method, seed, train_m = args.method, None, {}
+    K = sc.steps
+    ro = simulate(sc, ctrl, n=1, on_step=lambda k: prog.update(k / K, f"{method} step {k}/{K}"))
+    prog.update(1.0, "done", force=True)
+    prog.close()
+    m = rollout_metrics(sc, ro)[0]
+    entry = {"seed": seed, "method": method,
+             "phase1_iterations": train_m.get("phase1_iterations", 0),
+             "phase2_iterations": train_m.get("phase2_iterations", 0),
+             "J_r1": train_m.get("J_r1", []), "J_r2": train_m.get("J_r2", [])}
+    entry.update(m)
+    if hasattr(ctrl, "failures"):
+        entry["solver_failures"] = int(ctrl.failures)
+    doc = write_metrics(out, sc, method, [entry])
+    s = doc["seeds"][0]
+    clr = "n/a" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"
+    print(f"{sc.name} · {method}: {'success' if s['success'] else 'failure'} · min clearance {clr} · path "
+          f"{s['path_length_m']:.2f} m · J_e {s['J_e']:.3f} · final error {s['final_tracking_error_m']:.3f} m")
+    print(f"wrote {out / 'metrics.json'}")
+    return 0

@@ -1,0 +1,178 @@
+"""A trainer for a background thread: both P-DHP phases, pass by pass.
+
+    trainer = Trainer(scenario, method="pdhp", n_seeds=1, on_event=callback)
+    threading.Thread(target=trainer.run, daemon=True).start()
+    trainer.pause(); trainer.resume(); trainer.stop()   # from any thread
+
+``run()`` blocks, never raises (errors become an ``ErrorEvent`` and status
+"error"), and calls ``on_event`` from the trainer thread with:
+
+  IterationEvent  after every pass (iteration) of phase 1 or phase 2
+  DoneEvent       once at the end (status "done" or "stopped"), with the result
+
+pause/resume/stop are honoured between time steps: the learner polls every
+``POLL_STEPS`` steps (a few ms of work), so a command takes effect within
+~50 ms. Only the trainer thread touches learning state; ``on_event``
+receives immutable snapshots (copies). This module imports numpy only.
+"""
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Optional, Sequence, Union
+
+import numpy as np
+
+from .config import Scenario
+
+__all__ = ["Trainer", "IterationEvent", "DoneEvent", "ErrorEvent", "TrainResult", "Status"]
+
+Status = Literal["idle", "training", "paused", "done", "stopped", "error"]
+
+
+@dataclass(frozen=True)
+class IterationEvent:
+    """One finished pass. Arrays are per seed (N) and copies."""
+
+    phase: int                        # 1 (path following) or 2 (obstacle avoidance)
+    iteration: int                    # 1-based within the phase
+    max_iterations: int               # the phase's maximum
+    J: np.ndarray                     # (N,) J_r1 or J_r2 of this pass
+    q: np.ndarray                     # (K+1, N, 2) positions driven in this pass [m]
+    q_nominal: Optional[np.ndarray]   # (K+1, N, 2) nominal trajectory e-bar (phase 2), else None
+    eta: Optional[np.ndarray]         # (N, n_obs, 2, 2) after this pass (phase 2), else None
+    clearance: np.ndarray             # (N,) min ||q - q_o|| - r - r_o in this pass [m] (inf: no obstacles)
+    diverged: np.ndarray              # (N,) bool
+    elapsed_s: float                  # since run() started
+    seeds: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    status: Status                    # "done" or "stopped"
+    method: str
+    seeds: tuple[int, ...]
+    metrics: list = field(default_factory=list)   # per seed dict (metrics.json "seeds" entries)
+    weights: list = field(default_factory=list)   # per seed weights dict (weights.py format)
+    rollout: object = None            # evaluate.Rollout of the deployed policy, all seeds
+
+
+@dataclass(frozen=True)
+class DoneEvent:
+    result: TrainResult
+
+
+@dataclass(frozen=True)
+class ErrorEvent:
+    message: str
+    detail: str = ""
+
+
+Event = Union[IterationEvent, DoneEvent, ErrorEvent]
+
+
+class _Stopped(Exception):
+    pass
+
+
+class Trainer:
+    """Runs phase 1 then phase 2 (P-DHP) or the CS-based RL baseline (one phase)."""
+
+    def __init__(self, scenario: Scenario, method: str = "pdhp", n_seeds: int = 1,
+                 seed: Optional[int] = None, on_event: Optional[Callable[[Event], None]] = None,
+                 seeds: Optional[Sequence[int]] = None):
+        if method not in ("pdhp", "cs-rl"):
+            raise ValueError(f"method must be 'pdhp' or 'cs-rl', got {method!r}")
+        if seeds is None:
+            if not 1 <= int(n_seeds) <= 1000:
+                raise ValueError(f"n_seeds must be in 1..1000, got {n_seeds}")
+            s0 = scenario.params.seed if seed is None else int(seed)
+            seeds = tuple(range(s0, s0 + int(n_seeds)))
+        self.scenario = scenario
+        self.method = method
+        self.seeds = tuple(int(s) for s in seeds)
+        self.on_event = on_event or (lambda ev: None)
+        self._lock = threading.Lock()
+        self._run_flag = threading.Event()   # set = running, clear = paused
+        self._run_flag.set()
+        self._stop = threading.Event()
+        self._status: Status = "idle"
+        self.result: Optional[TrainResult] = None
+
+    # -- commands (any thread) ----------------------------------------------
+    @property
+    def status(self) -> Status:
+        return self._status
+
+    def pause(self) -> None:
+        with self._lock:
+            if self._status == "training":
+                self._run_flag.clear()
+                self._status = "paused"
+
+    def resume(self) -> None:
+        with self._lock:
+            if self._status == "paused":
+                self._status = "training"
+                self._run_flag.set()
+
+    def stop(self) -> None:
+        with self._lock:
+            self._stop.set()
+            self._run_flag.set()
+
+    # -- trainer thread -------------------------------------------------------
+    def _poll(self) -> None:
+        """Called by the learner every few steps: blocks while paused, raises on stop."""
+        if self._stop.is_set():
+            raise _Stopped
+        if not self._run_flag.is_set():
+            while not self._run_flag.wait(0.05):
+                if self._stop.is_set():
+                    raise _Stopped
+            if self._stop.is_set():
+                raise _Stopped
+
+    def _emit(self, ev: Event) -> None:
+        try:
+            self.on_event(ev)
+        except Exception:  # a broken listener must not kill training
+            traceback.print_exc()
+
+    def run(self) -> Optional[TrainResult]:
+        from .learner import Learner
+
+        t0 = time.perf_counter()
+        with self._lock:
+            if self._status != "idle":
+                raise RuntimeError("a Trainer runs once; make a new one")
+            self._status = "paused" if not self._run_flag.is_set() else "training"
+        learner = None
+        status: Status = "done"
+        try:
+            learner = Learner(self.scenario, method=self.method, seeds=self.seeds)
+            try:
+                for phase in learner.phases():
+                    for it, pr in learner.iterate(phase, self._poll):
+                        self._emit(IterationEvent(
+                            phase=phase, iteration=it, max_iterations=learner.max_iterations(phase),
+                            J=pr.J.copy(), q=pr.q.copy(),
+                            q_nominal=None if pr.q_nominal is None else pr.q_nominal.copy(),
+                            eta=None if pr.eta is None else pr.eta.copy(),
+                            clearance=pr.clearance.copy(), diverged=pr.diverged.copy(),
+                            elapsed_s=time.perf_counter() - t0, seeds=self.seeds))
+            except _Stopped:
+                status = "stopped"
+            result = learner.result(status)
+            self.result = result
+            with self._lock:
+                self._status = status
+            self._emit(DoneEvent(result))
+            return result
+        except Exception as exc:  # nothing raises out of the trainer
+            with self._lock:
+                self._status = "error"
+            self._emit(ErrorEvent(f"training failed: {type(exc).__name__}: {exc}", traceback.format_exc()))
+            return None

@@ -1,0 +1,192 @@
+"""Weights files: a documented, versioned JSON format (no pickle).
+
+    {
+      "format": "pdhp-lab-weights",
+      "version": 1,
+      "method": "pdhp" | "cs-rl",
+      "seed": 0,
+      "variant": {...learner.Variant fields...},
+      "scenario": {...the scenario YAML schema as JSON...},
+      "weights": {
+        "W_a": 5x2, "W_c": 5x5,                 # actor-1 / critic-1 (eqs. 22, 25)
+        "eta": n x 2 x 2, "rho": n x 5 x 2      # sub-actors / sub-critics per obstacle (eqs. 28, 31)
+      },
+      "metrics": {...the seed's metrics.json entry...},
+      "pdhp_lab_version": "0.1.0"
+    }
+
+Floats are written with Python's shortest round-trip repr, so loading a file
+reproduces the deployed rollout bit for bit. ``load_weights`` turns every
+problem (not JSON, truncated, wrong format or version, wrong shapes,
+non-finite numbers, too large) into one ``WeightsError`` with a clear message.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .config import Scenario
+from .learner import PDHPPolicy, Variant
+from .scenario_io import ScenarioError, parse_scenario, scenario_to_dict
+
+__all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "weights_to_json",
+           "save_weights", "load_weights", "load_weights_file", "policy_from_weights"]
+
+FORMAT = "pdhp-lab-weights"
+VERSION = 1
+MAX_BYTES = 10_000_000
+
+
+class WeightsError(ValueError):
+    """A weights file that cannot be used, with a readable message."""
+
+
+def make_weights(sc: Scenario, method: str, seed: int, W: dict, metrics: dict | None = None,
+                 variant: Variant = Variant()) -> dict:
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "method": method,
+        "seed": int(seed),
+        "variant": asdict(variant),
+        "scenario": scenario_to_dict(sc),
+        "weights": {k: np.asarray(W[k], dtype=float).tolist() for k in ("W_a", "W_c", "eta", "rho")},
+        "metrics": metrics or {},
+        "pdhp_lab_version": __version__,
+    }
+
+
+def _clean(o: Any):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.generic):
+        return _clean(o.item())
+    return o
+
+
+def weights_to_json(w: dict) -> str:
+    return json.dumps(_clean(w), indent=1, allow_nan=False)
+
+
+def save_weights(w: dict, path: str | os.PathLike) -> None:
+    """Write atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(weights_to_json(w), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _array(v: Any, shape: tuple, where: str) -> np.ndarray:
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise WeightsError(f"{where}: must be a nested list of numbers of shape {shape}") from None
+    if a.shape != shape:
+        raise WeightsError(f"{where}: shape {a.shape}, expected {shape}")
+    if not np.all(np.isfinite(a)):
+        raise WeightsError(f"{where}: contains non-finite numbers")
+    return a
+
+
+def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
+    """Parse and validate a weights file; returns a dict with numpy arrays under
+    "weights", a ``Scenario`` under "scenario_obj" and a ``Variant`` under "variant_obj"."""
+    if len(data) > MAX_BYTES:
+        raise WeightsError(f"{source}: {len(data)} bytes is too large for a weights file (max {MAX_BYTES})")
+    if isinstance(data, bytes):
+        try:
+            data = data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise WeightsError(f"{source}: not a text (UTF-8) file") from None
+    try:
+        w = json.loads(data, parse_constant=lambda c: (_ for _ in ()).throw(
+            WeightsError(f"{source}: non-finite number {c} in file")))
+    except WeightsError:
+        raise
+    except json.JSONDecodeError as exc:
+        hint = " (truncated?)" if exc.pos >= len(data.rstrip()) - 1 else ""
+        raise WeightsError(f"{source}: not valid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}{hint}") from None
+    except RecursionError:
+        raise WeightsError(f"{source}: JSON nested too deeply") from None
+    if not isinstance(w, dict) or w.get("format") != FORMAT:
+        raise WeightsError(f"{source}: not a pdhp-lab weights file (missing \"format\": \"{FORMAT}\")")
+    if w.get("version") != VERSION:
+        raise WeightsError(f"{source}: weights format version {w.get('version')!r} is not supported "
+                           f"(this pdhp-lab reads version {VERSION})")
+    method = w.get("method")
+    if method not in ("pdhp", "cs-rl"):
+        raise WeightsError(f"{source}: method: must be 'pdhp' or 'cs-rl', got {method!r}")
+    seed = w.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise WeightsError(f"{source}: seed: must be an integer")
+    try:
+        sc = parse_scenario(w.get("scenario"), f"{source}: scenario")
+    except ScenarioError as exc:
+        raise WeightsError(str(exc)) from None
+    vd = w.get("variant", {})
+    names = {f.name for f in fields(Variant)}
+    if not isinstance(vd, dict) or set(vd) - names:
+        raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")
+    try:
+        variant = Variant(**vd)
+    except TypeError as exc:
+        raise WeightsError(f"{source}: variant: {exc}") from None
+    W = w.get("weights")
+    if not isinstance(W, dict):
+        raise WeightsError(f"{source}: weights: missing")
+    n = len(sc.obstacles)
+    shapes = {"W_a": (5, 2), "W_c": (5, 5), "eta": (n, 2, 2), "rho": (n, 5, 2)}
+    arrays = {}
+    for k, shp in shapes.items():
+        if k not in W:
+            raise WeightsError(f"{source}: weights.{k}: missing")
+        v = W[k]
+        if n == 0 and k in ("eta", "rho") and v == []:
+            arrays[k] = np.zeros(shp)
+            continue
+        arrays[k] = _array(v, shp, f"{source}: weights.{k}")
+    out = dict(w)
+    out["weights"] = arrays
+    out["scenario_obj"] = sc
+    out["variant_obj"] = variant
+    return out
+
+
+def load_weights_file(path: str | os.PathLike) -> dict:
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_BYTES:
+            raise WeightsError(f"{p}: {size} bytes is too large for a weights file (max {MAX_BYTES})")
+        return load_weights(p.read_bytes(), str(p))
+    except FileNotFoundError:
+        raise WeightsError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise WeightsError(f"{p}: is a directory") from None
+    except PermissionError:
+        raise WeightsError(f"{p}: permission denied") from None
+
+
+def policy_from_weights(w: dict, sc: Scenario | None = None) -> PDHPPolicy:
+    """The deployed policy of a loaded weights file, on its own scenario or on
+    ``sc`` (which must have the same number of obstacles)."""
+    target = sc or w["scenario_obj"]
+    n_file = len(w["scenario_obj"].obstacles)
+    if len(target.obstacles) != n_file:
+        raise WeightsError(f"weights were trained for {n_file} obstacle(s); the scenario "
+                           f"'{target.name}' has {len(target.obstacles)}")
+    W = w["weights"]
+    return PDHPPolicy(target, W["W_a"], W["W_c"] if w["method"] == "cs-rl" else None,
+                      W["eta"] if w["method"] == "pdhp" else None, w["method"], w["variant_obj"],
+                      learn_online=w["method"] == "cs-rl")
