@@ -1,0 +1,218 @@
+"""Trainer thread API, determinism, seed independence, weights files, train/eval CLI."""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pdhp_lab import cli
+from pdhp_lab.config import Obstacle, Robot, Scenario
+from pdhp_lab.evaluate import simulate
+from pdhp_lab.learner import Learner
+from pdhp_lab.paths import LinePath
+from pdhp_lab.scenario_io import save_scenario
+from pdhp_lab.trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
+from pdhp_lab.weights import (WeightsError, load_weights, make_weights, policy_from_weights,
+                              weights_to_json)
+
+REQUIRED_SEED_KEYS = {
+    "seed", "method", "diverged", "phase1_iterations", "phase2_iterations", "J_r1", "J_r2",
+    "collided", "min_clearance_m", "passed_all_obstacles", "final_tracking_error_m",
+    "path_length_m", "J_e", "success",
+}
+
+
+def small(obstacle: bool = True, iters: int = 3) -> Scenario:
+    """A 12 m straight path (240 steps) with one obstacle on it: quick to train."""
+    obs = (Obstacle(x=6.0, y=0.0, radius=0.5),) if obstacle else ()
+    sc = Scenario(name="small", path=LinePath(length_m=12.0), robot=Robot(radius=0.5, y=-0.5),
+                  obstacles=obs)
+    return sc.with_params(max_iter_phase1=iters, max_iter_phase2=iters, r_d=3.0, delta_bar_o=2.5,
+                          delta_o=0.8)
+
+
+def run_collect(sc, **kw):
+    events = []
+    tr = Trainer(sc, on_event=events.append, **kw)
+    res = tr.run()
+    return tr, res, events
+
+
+def test_trainer_emits_iterations_then_done():
+    tr, res, events = run_collect(small())
+    its = [e for e in events if isinstance(e, IterationEvent)]
+    assert isinstance(events[-1], DoneEvent) and tr.status == "done"
+    assert [e.phase for e in its][:1] == [1] and its[-1].phase == 2
+    first = its[0]
+    K = small().steps
+    assert first.q.shape == (K + 1, 1, 2) and first.J.shape == (1,)
+    p2 = [e for e in its if e.phase == 2]
+    assert p2[0].q_nominal.shape == (K + 1, 1, 2) and p2[0].eta.shape == (1, 1, 2, 2)
+    assert all(e.iteration <= e.max_iterations for e in its)
+    assert res.metrics[0].keys() >= REQUIRED_SEED_KEYS
+    assert res.rollout.p.shape == (K + 1, 1, 5)
+
+
+def test_pause_resume_stop_from_another_thread():
+    sc = small(iters=200).with_params(eps1=0.0, eps2=0.0)
+    events = []
+    tr = Trainer(sc, on_event=events.append)
+    th = threading.Thread(target=tr.run, daemon=True)
+    th.start()
+    while not events:
+        time.sleep(0.01)
+    tr.pause()
+    assert tr.status == "paused"
+    time.sleep(0.3)
+    n = len(events)
+    time.sleep(0.3)
+    assert len(events) == n, "no iteration may finish while paused"
+    tr.resume()
+    assert tr.status == "training"
+    while len(events) < n + 2:
+        time.sleep(0.01)
+    t0 = time.perf_counter()
+    tr.stop()
+    th.join(5.0)
+    assert not th.is_alive()
+    assert time.perf_counter() - t0 < 2.0   # the 50 ms target is measured in benchmarks
+    assert tr.status == "stopped" and isinstance(events[-1], DoneEvent)
+    assert events[-1].result.status == "stopped"
+
+
+def test_stop_while_paused():
+    tr = Trainer(small(iters=100).with_params(eps1=0.0))
+    tr.pause()   # before start: starts paused
+    th = threading.Thread(target=tr.run, daemon=True)
+    th.start()
+    time.sleep(0.2)
+    tr.stop()
+    th.join(5.0)
+    assert not th.is_alive() and tr.status == "stopped"
+
+
+def test_errors_never_raise_out_of_the_trainer(monkeypatch):
+    import pdhp_lab.learner as lrn
+
+    def boom(*a, **k):
+        raise FloatingPointError("synthetic failure")
+
+    monkeypatch.setattr(lrn.Learner, "iterate", boom)
+    tr, res, events = run_collect(small())
+    assert res is None and tr.status == "error"
+    assert isinstance(events[-1], ErrorEvent) and "synthetic failure" in events[-1].message
+
+
+def test_determinism_same_seed_same_weights():
+    a = Learner(small(), seeds=[3])
+    b = Learner(small(), seeds=[3])
+    for L in (a, b):
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+    assert a.weights(0) == b.weights(0)
+    assert a.J_r1 == b.J_r1 and a.J_r2 == b.J_r2
+
+
+def test_seed_k_of_a_batch_equals_seed_k_alone():
+    batch = Learner(small(), seeds=[0, 1, 2])
+    alone = Learner(small(), seeds=[1])
+    for L in (batch, alone):
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+    assert batch.weights(1) == alone.weights(0)
+    assert batch.J_r1[1] == alone.J_r1[0] and batch.J_r2[1] == alone.J_r2[0]
+
+
+def test_divergence_is_detected_per_seed_and_others_go_on():
+    sc = small(obstacle=False, iters=5).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
+    tr, res, events = run_collect(sc, n_seeds=6)
+    assert tr.status == "done"
+    div = [m["diverged"] for m in res.metrics]
+    assert any(div), "these learning rates must blow up at least one seed"
+    for m in res.metrics:
+        if m["diverged"]:
+            assert m["diverged_at"]["phase"] == 1 and m["success"] is False
+    for w in res.weights:
+        assert np.all(np.isfinite(np.asarray(w["W_a"])))
+
+
+def test_weights_round_trip_reproduces_the_deployed_rollout():
+    sc = small()
+    tr, res, _ = run_collect(sc)
+    w = make_weights(sc, "pdhp", res.seeds[0], res.weights[0], res.metrics[0])
+    loaded = load_weights(weights_to_json(w), "test")
+    ro = simulate(sc, policy_from_weights(loaded), n=1)
+    assert np.array_equal(ro.p, res.rollout.p)
+    assert loaded["scenario_obj"] == sc
+
+
+def _good_weights_text():
+    sc = small()
+    L = Learner(sc, seeds=[0])
+    return weights_to_json(make_weights(sc, "pdhp", 0, L.weights(0)))
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda t: t[: len(t) // 2], "not valid JSON"),
+    (lambda t: "hello", "not valid JSON"),
+    (lambda t: t.replace('"version": 1', '"version": 99'), "version 99"),
+    (lambda t: t.replace('"format": "pdhp-lab-weights"', '"format": "other"'), "not a pdhp-lab weights file"),
+    (lambda t: json.dumps({**json.loads(t), "weights": {**json.loads(t)["weights"], "W_a": [[1, 2, 3]]}}), "weights.W_a: shape"),
+    (lambda t: json.dumps({**json.loads(t), "weights": {**json.loads(t)["weights"], "W_c": "x"}}), "weights.W_c"),
+    (lambda t: t.replace(t[t.index('"W_a"') + 10: t.index('"W_a"') + 11], "NaN", 1) if False else
+     json.dumps(json.loads(t)).replace("[[", "[[NaN, ", 1), "non-finite"),
+    (lambda t: " " * 10_000_001, "too large"),
+    (lambda t: json.dumps({**json.loads(t), "method": "magic"}), "method"),
+    (lambda t: json.dumps({**json.loads(t), "scenario": {"robot": {"radius": -1}}}), "robot.radius"),
+])
+def test_bad_weights_files_give_clear_errors(mutate, needle):
+    with pytest.raises(WeightsError) as ei:
+        load_weights(mutate(_good_weights_text()), "w.json")
+    assert needle in str(ei.value)
+    assert "w.json" in str(ei.value) or "too large" in str(ei.value)
+
+
+def test_weights_on_a_scenario_with_another_obstacle_count():
+    w = load_weights(_good_weights_text(), "w.json")
+    with pytest.raises(WeightsError, match="1 obstacle"):
+        policy_from_weights(w, small(obstacle=False))
+    moved = replace(small(), obstacles=(Obstacle(x=7.0, y=0.3, radius=0.6),))
+    ro = simulate(moved, policy_from_weights(w, moved), n=1)
+    assert np.all(np.isfinite(ro.p))
+
+
+def test_train_and_eval_cli_write_metrics(tmp_path, capsys):
+    f = tmp_path / "small.yaml"
+    save_scenario(small(iters=2), f)
+    out = tmp_path / "run"
+    assert cli.main(["train", str(f), "--seeds", "2", "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["summary"]["seeds"] == 2 and "success_rate" in doc["summary"]
+    assert len(doc["seeds"]) == 2 and doc["seeds"][0].keys() >= REQUIRED_SEED_KEYS
+    wfile = out / "weights" / "seed-0.json"
+    assert wfile.exists() and (out / "weights" / "seed-1.json").exists()
+    ev = tmp_path / "ev"
+    assert cli.main(["eval", str(f), "--weights", str(wfile), "--out", str(ev)]) == 0
+    doc2 = json.loads((ev / "metrics.json").read_text())
+    assert doc2["seeds"][0].keys() >= REQUIRED_SEED_KEYS
+    # the deployed rollout of eval equals the one train evaluated (train rolled 2 seeds out
+    # as one batch, eval one robot: equal up to the summation order of the batched products)
+    for k in ("path_length_m", "min_clearance_m", "final_tracking_error_m", "J_e"):
+        assert doc2["seeds"][0][k] == pytest.approx(doc["seeds"][0][k], rel=1e-9, abs=1e-12)
+
+
+def test_eval_cli_bad_weights_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{truncated")
+    assert cli.main(["eval", "single-obstacle", "--weights", str(bad), "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json" in err and "Traceback" not in err
+    assert cli.main(["eval", "single-obstacle", "--weights", str(tmp_path / "missing.json"),
+                     "--out", str(tmp_path / "e")]) == 2
+    assert "no such file" in capsys.readouterr().err
