@@ -1,0 +1,347 @@
+"""``pdhp-lab reproduce``: the paper's tables and figures, measured here.
+
+Writes DIR/report.md (every measured number beside the paper's, and a plain
+statement of agreement or disagreement), DIR/report.json (the same numbers,
+machine-readable) and PNG figures. ``--quick`` runs fewer tests.
+
+  Table I    single-obstacle, P-DHP (beta_a) vs CS-based RL (alpha_a) at 0.05/0.1/0.2/0.4
+  Fig. 4     J_r1 and J_r2 per iteration (single-obstacle, seed 0)
+  Fig. 5     phase-2 trajectory per iteration (single-obstacle, seed 0)
+  Fig. 6     eta_o entries per iteration (single-obstacle, seed 0)
+  Fig. 8     closest distance to the obstacle over the tests (box plot)
+  Table II   three-obstacles at v_r = 1, 1.3, 1.6: path length and J_e, P-DHP / MPC-dc / MPC-lc
+  Fig. 9     the three methods' trajectories at v_r = 1.6
+  Table III  one-step compute time (path following, collision avoidance, total, each MPC)
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario
+from .evaluate import obstacle_arrays, rollout_metrics, simulate
+from .learner import Learner, PDHPPolicy
+from .scenario_io import resolve_scenario
+
+__all__ = ["reproduce", "reproduce_command", "PAPER"]
+
+LRS = (0.05, 0.1, 0.2, 0.4)
+SPEEDS = (1.0, 1.3, 1.6)
+PAPER = {
+    "table1": {  # success counts of 100
+        "pdhp": {0.05: 100, 0.1: 100, 0.2: 100, 0.4: 100},
+        "cs-rl": {0.05: 100, 0.1: 98, 0.2: 95, 0.4: 90},
+    },
+    "table2": {  # path length [m], J_e
+        1.0: {"pdhp": (72.739, 1.091), "mpc-dc": (74.795, 1.277), "mpc-lc": (76.766, 1.543)},
+        1.3: {"pdhp": (72.793, 1.169), "mpc-dc": (74.494, 1.296), "mpc-lc": (75.892, 1.593)},
+        1.6: {"pdhp": (73.026, 1.311), "mpc-dc": (75.823, 1.506), "mpc-lc": (76.133, 1.793)},
+    },
+    "table3_ms": {"path_following": 1.22, "collision_avoidance": 1.59, "total": 2.81,
+                  "mpc-dc": 191.2, "mpc-lc": 272.9},
+    "fig4_converges_within": 30,
+}
+
+
+def _train(sc: Scenario, method: str, seeds, capture: bool = False):
+    L = Learner(sc, method, seeds=seeds)
+    traj = {1: [], 2: []}
+    for ph in L.phases():
+        for it, pr in L.iterate(ph):
+            if capture:
+                traj[ph].append((pr.q[:, 0].copy(), None if pr.q_nominal is None else pr.q_nominal[:, 0].copy()))
+    res = L.result()
+    return L, res, traj
+
+
+def _policy_timing(sc: Scenario, W_a, eta, repeats: int = 1) -> dict:
+    """Median per-step time [ms] of the deployed policy's two parts, on a full rollout."""
+    full = simulate(sc, PDHPPolicy(sc, W_a, None, eta, "pdhp"), n=1)
+    pf = simulate(sc, PDHPPolicy(sc, W_a, None, None, "pdhp"), n=1)
+    t_full = float(np.median(full.step_time_s) * 1e3)
+    t_pf = float(np.median(pf.step_time_s) * 1e3)
+    return {"path_following": t_pf, "collision_avoidance": max(t_full - t_pf, 0.0), "total": t_full}
+
+
+def reproduce(out: Path, quick: bool = False, progress=None) -> dict:
+    from .mpc import MPCController
+
+    t_start = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    n_tests = 10 if quick else 100
+    n_t2 = 3 if quick else 10
+    steps_total = len(LRS) * 2 + 1 + len(SPEEDS) * 3 + 1
+    done = [0]
+
+    def tick(text):
+        done[0] += 1
+        if progress:
+            progress.update(done[0] / steps_total, text, force=True)
+
+    R: dict = {"quick": quick, "n_tests": n_tests, "n_seeds_table2": n_t2}
+    base = resolve_scenario("single-obstacle")
+    # -- Table I (+ Fig. 8 from the default-parameter runs) --------------------------------
+    t1 = {"pdhp": {}, "cs-rl": {}}
+    clear = {}
+    for lr in LRS:
+        for method in ("pdhp", "cs-rl"):
+            sc = base.with_params(beta_a=lr) if method == "pdhp" else base.with_params(alpha_a=lr)
+            _, res, _ = _train(sc, method, range(n_tests))
+            ms = res.metrics
+            t1[method][lr] = {
+                "success": sum(m["success"] for m in ms), "tests": len(ms),
+                "collisions": sum(m["collided"] for m in ms), "diverged": sum(m["diverged"] for m in ms),
+                "phase1_within_30": sum(0 < m["phase1_iterations"] <= 30 and not m["diverged"] for m in ms),
+                "min_clearance_m": [m["min_clearance_m"] for m in ms],
+            }
+            tick(f"Table I: {method} at actor learning rate {lr}")
+    # paper defaults: beta_a = 0.4 (P-DHP), alpha_a = 0.2 (both)
+    clear["pdhp"] = t1["pdhp"][0.4]["min_clearance_m"]
+    clear["cs-rl"] = t1["cs-rl"][0.2]["min_clearance_m"]
+    R["table1"] = t1
+    # -- Figs. 4-6: seed 0 at the paper's parameters ----------------------------------------
+    L0, res0, traj = _train(base, "pdhp", [0], capture=True)
+    R["fig4"] = {"J_r1": L0.J_r1[0], "J_r2": L0.J_r2[0],
+                 "phase1_iterations": int(L0.iters[1][0]), "phase2_iterations": int(L0.iters[2][0])}
+    R["fig6"] = {"eta_per_iteration": L0.eta_hist[0]}
+    R["fig5"] = {"iterations": len(traj[2]), "deployed": res0.metrics[0]}
+    tick("Figs. 4-6: one seed at the paper's parameters")
+    # -- Table II, Fig. 9, Table III -----------------------------------------------------------
+    t2 = {}
+    fig9 = {}
+    timing = {}
+    three = resolve_scenario("three-obstacles")
+    for v in SPEEDS:
+        sc = replace(three, v_r=v)
+        row = {}
+        Lp, resp, _ = _train(sc, "pdhp", range(n_t2))
+        ok = [m for m in resp.metrics if m["success"]]
+        pick = ok if ok else resp.metrics
+        row["pdhp"] = {
+            "path_length_m": float(np.median([m["path_length_m"] for m in pick])),
+            "J_e": float(np.median([m["J_e"] for m in pick])),
+            "success": len(ok), "seeds": len(resp.metrics),
+            "min_clearance_m": float(min(m["min_clearance_m"] for m in resp.metrics)),
+        }
+        best = int(np.argmax([m["success"] for m in resp.metrics]))
+        if v == 1.0:
+            timing["pdhp"] = _policy_timing(sc, Lp.W_a[best], Lp.eta[best])
+        if v == SPEEDS[-1]:
+            fig9["pdhp"] = resp.rollout.q[:, best].copy()
+        tick(f"Table II: P-DHP at v_r = {v}")
+        for kind in ("dc", "lc"):
+            ctrl = MPCController(sc, kind)
+            ro = simulate(sc, ctrl, n=1)
+            m = rollout_metrics(sc, ro)[0]
+            row[f"mpc-{kind}"] = {"path_length_m": m["path_length_m"], "J_e": m["J_e"],
+                                  "success": int(m["success"]), "seeds": 1,
+                                  "min_clearance_m": m["min_clearance_m"],
+                                  "solver_failures": int(ctrl.failures)}
+            if v == 1.0:
+                timing[f"mpc-{kind}"] = float(np.median(ctrl.solve_times_s) * 1e3)
+            if v == SPEEDS[-1]:
+                fig9[f"mpc-{kind}"] = ro.q[:, 0].copy()
+            tick(f"Table II: MPC-{kind} at v_r = {v}")
+        t2[v] = row
+    R["table2"] = t2
+    R["table3_ms"] = {**timing["pdhp"], "mpc-dc": timing["mpc-dc"], "mpc-lc": timing["mpc-lc"]}
+    R["table3_ms"]["speedup_vs_faster_mpc"] = min(timing["mpc-dc"], timing["mpc-lc"]) / max(timing["pdhp"]["total"], 1e-9)
+    figs = _figures(out, base, traj, L0, clear, three, fig9)
+    R["figures"] = figs
+    R["elapsed_s"] = time.perf_counter() - t_start
+    tick("figures and report")
+    _write(out, R)
+    return R
+
+
+def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+
+    def obstacles(ax, sc):
+        q_o, r_o = obstacle_arrays(sc)
+        for (x, y), ro in zip(q_o, r_o):
+            ax.add_patch(plt.Circle((x, y), ro, color="tab:blue", alpha=0.6))
+            ax.add_patch(plt.Circle((x, y), ro + sc.robot.radius, fill=False, ls="--", color="tab:red"))
+            ax.add_patch(plt.Circle((x, y), sc.params.r_d, fill=False, ls=":", color="lightblue"))
+        P = sc.path.polyline(400)
+        ax.plot(P[:, 0], P[:, 1], "k-", lw=0.8, label="reference path")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    ax[0].plot(range(1, len(L0.J_r1[0]) + 1), L0.J_r1[0], "o-")
+    ax[0].set_title("$J_{r,1}^i$ (phase 1)")
+    ax[1].plot(range(1, len(L0.J_r2[0]) + 1), L0.J_r2[0], "o-", color="tab:orange")
+    ax[1].set_title("$J_{r,2}^i$ (phase 2)")
+    for a in ax:
+        a.set_xlabel("iteration i")
+    fig.tight_layout()
+    fig.savefig(out / "fig4_costs.png", dpi=90)
+    names.append("fig4_costs.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    obstacles(ax, base)
+    n = max(len(traj[2]), 1)
+    for i, (q, qn) in enumerate(traj[2]):
+        ax.plot(q[:, 0], q[:, 1], color=plt.cm.viridis(i / n), lw=0.9)
+    if traj[2] and traj[2][0][1] is not None:
+        ax.plot(traj[2][0][1][:, 0], traj[2][0][1][:, 1], "k--", lw=0.8, label="nominal $\\bar e$")
+    ax.set_ylim(-8, 8)
+    ax.set_title("Phase-2 trajectory per iteration (early = dark, late = yellow)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "fig5_trajectories.png", dpi=90)
+    names.append("fig5_trajectories.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    E = np.asarray(L0.eta_hist[0])
+    if E.size:
+        for i in range(2):
+            for j in range(2):
+                ax.plot(range(1, len(E) + 1), E[:, 0, i, j], "o-", ms=3, label=f"$\\eta_1({i + 1},{j + 1})$")
+    ax.set_xlabel("iteration i")
+    ax.legend(fontsize=8)
+    ax.set_title("Actor-2 weights per iteration")
+    fig.tight_layout()
+    fig.savefig(out / "fig6_eta.png", dpi=90)
+    names.append("fig6_eta.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    data = [[c for c in clear[m] if c is not None] for m in ("pdhp", "cs-rl")]
+    ax.boxplot(data, tick_labels=["P-DHP", "CS-based RL"])
+    ax.axhline(0.0, color="red", label="safe bound")
+    ax.set_ylabel("closest distance - (r + r_o) [m]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "fig8_clearance.png", dpi=90)
+    names.append("fig8_clearance.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(11, 4))
+    obstacles(ax, replace(three, v_r=SPEEDS[-1]))
+    for k, style in (("pdhp", "-"), ("mpc-dc", "--"), ("mpc-lc", ":")):
+        if k in fig9:
+            ax.plot(fig9[k][:, 0], fig9[k][:, 1], style, lw=1.4, label=k)
+    ax.legend(fontsize=8)
+    ax.set_title(f"three-obstacles at v_r = {SPEEDS[-1]} m/s")
+    fig.tight_layout()
+    fig.savefig(out / "fig9_three_obstacles.png", dpi=90)
+    names.append("fig9_three_obstacles.png")
+    plt.close(fig)
+    return names
+
+
+def _f(x, nd=3):
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def _write(out: Path, R: dict) -> None:
+    from .weights import _clean
+
+    (out / "report.json").write_text(json.dumps(_clean(_jsonable(R)), indent=1), encoding="utf-8")
+    n = R["n_tests"]
+    L = [f"# pdhp-lab reproduction report{' (quick)' if R['quick'] else ''}", "",
+         f"Measured by `pdhp-lab reproduce{' --quick' if R['quick'] else ''}` in {R['elapsed_s']:.0f} s. "
+         "Every number below was computed in this run (report.json holds them all); "
+         "the paper's value stands beside it.", ""]
+    L += ["## Table I — learning success on single-obstacle", "",
+          f"Success = no divergence, no collision, obstacle passed, final position error < 0.1 m, "
+          f"on the deployed policy's rollout; {n} tests per row (the paper: 100).", "",
+          "| method | actor learning rate | measured success | paper | agrees |", "|---|---|---|---|---|"]
+    for lr in LRS:
+        for m, lab, sym in (("pdhp", "P-DHP", "β_a"), ("cs-rl", "CS-based RL", "α_a")):
+            t = R["table1"][m][lr]
+            paper = PAPER["table1"][m][lr]
+            rate, prate = t["success"] / t["tests"], paper / 100
+            agree = "yes" if abs(rate - prate) <= 0.05 else "no"
+            L.append(f"| {lab} | {sym} = {lr} | {100 * rate:.0f}% ({t['success']}/{t['tests']}; "
+                     f"{t['collisions']} collisions, {t['diverged']} diverged) | {paper}% | {agree} |")
+    L += ["", "## Fig. 4 — costs per iteration (seed 0)", "",
+          f"Phase 1 stopped after {R['fig4']['phase1_iterations']} iterations, phase 2 after "
+          f"{R['fig4']['phase2_iterations']} (paper: both converge within {PAPER['fig4_converges_within']}).",
+          "", f"J_r1: {', '.join(_f(x, 1) for x in R['fig4']['J_r1'])}", "",
+          f"J_r2: {', '.join(_f(x, 1) for x in R['fig4']['J_r2'])}", "", "![Fig. 4](fig4_costs.png)", "",
+          "## Fig. 5 — trajectories per iteration", "",
+          f"Deployed policy of seed 0: success {R['fig5']['deployed']['success']}, min clearance "
+          f"{_f(R['fig5']['deployed']['min_clearance_m'])} m, final error "
+          f"{_f(R['fig5']['deployed']['final_tracking_error_m'])} m.", "", "![Fig. 5](fig5_trajectories.png)", "",
+          "## Fig. 6 — η_o entries per iteration", "", "![Fig. 6](fig6_eta.png)", "",
+          "## Fig. 8 — closest distance over the tests", "",
+          "P-DHP at the paper's parameters (β_a = 0.4) and CS-based RL at α_a = 0.2.", ""]
+    for m in ("pdhp", "cs-rl"):
+        c = [x for x in (R["table1"]["pdhp"][0.4] if m == "pdhp" else R["table1"]["cs-rl"][0.2])["min_clearance_m"] if x is not None]
+        L.append(f"- {m}: min {_f(min(c))} m, median {_f(float(np.median(c)))} m, "
+                 f"below the safe bound in {sum(x < 0 for x in c)}/{len(c)} tests")
+    L += ["", "![Fig. 8](fig8_clearance.png)", "",
+          "## Table II — three-obstacles: path length and J_e", "",
+          f"P-DHP: median over the successful seeds of {R['n_seeds_table2']} (all seeds if none succeeded). "
+          "MPCs: one closed-loop run each.", "",
+          "| v_r | method | path length [m] | paper | J_e | paper | success | min clearance [m] |",
+          "|---|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for v in SPEEDS:
+        row = R["table2"][v]
+        for m in ("pdhp", "mpc-dc", "mpc-lc"):
+            x = row[m]
+            pl, pj = PAPER["table2"][v][m]
+            L.append(f"| {v} | {m} | {_f(x['path_length_m'])} | {pl} | {_f(x['J_e'])} | {pj} | "
+                     f"{x['success']}/{x['seeds']} | {_f(x['min_clearance_m'])} |")
+        if row["pdhp"]["success"] == 0:
+            verdicts.append(f"- v_r = {v}: P-DHP succeeded on no seed, so its path length and J_e are "
+                            "not comparable (the paper reports P-DHP best on both).")
+            continue
+        for key, lab in (("path_length_m", "path length"), ("J_e", "J_e")):
+            beaten = [m for m in ("mpc-dc", "mpc-lc") if row[m][key] < row["pdhp"][key]]
+            if beaten:
+                verdicts.append(f"- v_r = {v}: {', '.join(beaten)} beat{'s' if len(beaten) == 1 else ''} "
+                                f"P-DHP on {lab} (the paper reports P-DHP best).")
+            else:
+                verdicts.append(f"- v_r = {v}: P-DHP has the smallest {lab}, as in the paper.")
+    L += [""] + verdicts + ["", "![Fig. 9](fig9_three_obstacles.png)", "",
+                            "## Table III — one-step compute time at v_r = 1 (ms)", "",
+                            "| part | measured | paper |", "|---|---|---|"]
+    t3 = R["table3_ms"]
+    for k, lab in (("path_following", "P-DHP path following"), ("collision_avoidance", "P-DHP collision avoidance"),
+                   ("total", "P-DHP total"), ("mpc-dc", "MPC-dc"), ("mpc-lc", "MPC-lc")):
+        L.append(f"| {lab} | {_f(t3[k], 4)} | {PAPER['table3_ms'][k]} |")
+    L += ["", f"The deployed P-DHP step is {t3['speedup_vs_faster_mpc']:.0f}× faster than the faster MPC "
+          f"here (paper: {PAPER['table3_ms']['mpc-dc'] / PAPER['table3_ms']['total']:.0f}×; issue target ≥ 1000×: "
+          f"{'met' if t3['speedup_vs_faster_mpc'] >= 1000 else 'not met'}). The paper timed MATLAB; "
+          "we time numpy (P-DHP) and CasADi/Ipopt (MPCs) in one Python process.", ""]
+    (out / "report.md").write_text("\n".join(L) + "\n", encoding="utf-8")
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return o
+
+
+def reproduce_command(args) -> int:
+    from .runs import Progress
+
+    out = Path(args.out)
+    R = reproduce(out, quick=args.quick, progress=Progress())
+    print(f"wrote {out / 'report.md'} ({R['elapsed_s']:.0f} s)")
+    return 0
