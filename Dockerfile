@@ -1,0 +1,27 @@
+# pdhp-lab in a container:
+#   docker build -t pdhp-lab .
+#   docker run --rm -p 8080:8080 pdhp-lab      then open http://127.0.0.1:8080
+# The lab has no authentication: publish the port on loopback only unless you mean it.
+FROM python:3.11-slim
+
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
+WORKDIR /app
+
+# dependencies first (one layer, rebuilt only when pyproject.toml changes)
+COPY pyproject.toml README.md ./
+RUN python -c "import subprocess, sys, tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; subprocess.check_call([sys.executable, '-m', 'pip', 'install', *deps])"
+
+# then the code
+COPY pdhp_lab ./pdhp_lab
+COPY presets ./presets
+COPY static ./static
+RUN python -m pip install --no-deps .
+
+RUN useradd --create-home --uid 10001 lab
+USER lab
+ENV PDHP_LAB_DATA=/home/lab/.local/share/pdhp-lab
+
+EXPOSE 8080
+HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
+  CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/', timeout=4)" || exit 1
+CMD ["pdhp-lab", "serve", "--host", "0.0.0.0", "--port", "8080"]
