@@ -162,4 +162,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run as ``python -m pdhp_lab.cli``: use the package module, so that CliError
+    # raised by other modules is the class main() catches
+    from pdhp_lab.cli import main as _main
+
+    sys.exit(_main())

@@ -88,7 +88,8 @@ def detected(p, q_o, r_d, half_angle):
     d = np.linalg.norm(diff, axis=-1)
     bearing = np.arctan2(diff[..., 1], diff[..., 0]) - p[..., None, 2]
     bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
-    return (d <= r_d) & (np.abs(bearing) <= half_angle)
+    # a centre at the robot's own position has no bearing: it is perceived
+    return (d <= r_d) & ((np.abs(bearing) <= half_angle) | (d == 0.0))
 
 
 def overlapping_pairs(q_o, reach):

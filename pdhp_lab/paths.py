@@ -24,7 +24,9 @@ __all__ = [
     "Leader", "leader",
 ]
 
-_N_TABLE = 4001  # samples of the arc-length table
+_N_TABLE = 4001          # samples of the arc-length table (at least)
+_N_TABLE_MAX = 1_000_001  # ... at most
+_TABLE_DS = 0.02          # longer or wigglier paths get a table no coarser than this [m]
 
 
 class _PathBase:
@@ -46,10 +48,19 @@ class _PathBase:
     def _table(self):
         cache = self.__dict__.get("_table_cache")
         if cache is None:
-            t = np.linspace(0.0, 1.0, _N_TABLE)
-            speed = np.linalg.norm(self._dc(t), axis=-1)
-            ds = 0.5 * (speed[1:] + speed[:-1]) * np.diff(t)
-            s = np.concatenate([[0.0], np.cumsum(ds)])
+            n = _N_TABLE
+            while True:
+                t = np.linspace(0.0, 1.0, n)
+                speed = np.linalg.norm(self._dc(t), axis=-1)
+                ds = 0.5 * (speed[1:] + speed[:-1]) * np.diff(t)
+                s = np.concatenate([[0.0], np.cumsum(ds)])
+                # s(t) is interpolated linearly between table entries: a fixed
+                # 4001-entry table made the leader's speed along long or wiggly
+                # paths vary by tens of percent; refine to _TABLE_DS spacing.
+                need = int(min(_N_TABLE_MAX, s[-1] / _TABLE_DS + 1)) if np.isfinite(s[-1]) else n
+                if need <= n:
+                    break
+                n = need
             cache = (t, s)
             object.__setattr__(self, "_table_cache", cache)
         return cache

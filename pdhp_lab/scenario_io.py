@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import MISSING, fields
 from pathlib import Path as FsPath
 from typing import Any
@@ -58,7 +59,14 @@ def _where(src: str | None, path: str) -> str:
     return f"{src}: {path}" if src else path
 
 
+# PyYAML (YAML 1.1) reads "1e-3" or "5E+2" as text: its float form needs a dot
+# and a signed exponent. Accept the YAML 1.2 / Python spelling for numbers.
+_SCI = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+")
+
+
 def _number(v: Any, where: str, integer: bool = False) -> float | int:
+    if isinstance(v, str) and len(v) < 40 and _SCI.fullmatch(v.strip()):
+        v = float(v)
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         kind = "an integer" if integer else "a number"
         raise ScenarioError(f"{where}: must be {kind}, got {type(v).__name__} {v!r}"[:300])
@@ -66,10 +74,14 @@ def _number(v: Any, where: str, integer: bool = False) -> float | int:
         if not v.is_integer():
             raise ScenarioError(f"{where}: must be an integer, got {v!r}")
         v = int(v)
-    if not math.isfinite(float(v)):
+    try:
+        fv = float(v)
+    except OverflowError:   # an integer with hundreds of digits
+        raise ScenarioError(f"{where}: magnitude {str(v)[:20]}... is beyond any meaningful value") from None
+    if not math.isfinite(fv):
         raise ScenarioError(f"{where}: must be finite, got {v!r}")
-    if abs(float(v)) > MAX_ABS * (1e3 if integer else 1):
-        raise ScenarioError(f"{where}: magnitude {v!r} is beyond any meaningful value")
+    if abs(fv) > (2**32 if integer else MAX_ABS):   # integers: seeds up to 2^32 - 1
+        raise ScenarioError(f"{where}: magnitude {fv:g} is beyond any meaningful value")
     return int(v) if integer else float(v)
 
 
@@ -91,21 +103,27 @@ def _mapping(d: Any, where: str) -> dict:
     return d
 
 
+def _key(where: str, name: str) -> str:
+    """``where`` + field: ``f.yaml: robot`` -> ``f.yaml: robot.radius``; a bare
+    source ending in ':' (top level) -> ``f.yaml: dh``."""
+    return f"{where} {name}" if where.endswith(":") else f"{where}.{name}"
+
+
 def _fill(cls, d: Any, where: str, extra: dict | None = None):
     """Build dataclass ``cls`` from mapping ``d``: unknown keys rejected, types checked."""
-    d = _mapping(d, where)
+    d = _mapping(d, where.rstrip(":"))
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(d) - set(known))
     if unknown:
         raise ScenarioError(
-            f"{where}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(known))})")
+            f"{_key(where, unknown[0])}: unknown key (allowed: {', '.join(sorted(known))})")
     kw = dict(extra or {})
     for name, f in known.items():
         if name not in d:
             if f.default is MISSING and f.default_factory is MISSING and name not in kw:
-                raise ScenarioError(f"{where}.{name}: missing")
+                raise ScenarioError(f"{_key(where, name)}: missing")
             continue
-        w = f"{where}.{name}"
+        w = _key(where, name)
         v = d[name]
         if name in _DIAG_LEN:
             n = _DIAG_LEN[name]
@@ -144,7 +162,7 @@ def _fill(cls, d: Any, where: str, extra: dict | None = None):
 def _path(d: Any, where: str):
     d = _mapping(d, where)
     t = d.get("type")
-    if t not in PATH_TYPES:
+    if not isinstance(t, str) or t not in PATH_TYPES:
         raise ScenarioError(f"{where}.type: must be one of {', '.join(PATH_TYPES)}, got {t!r}")
     rest = {k: v for k, v in d.items() if k != "type"}
     path = _fill(PATH_TYPES[t], rest, where)
@@ -172,7 +190,7 @@ def parse_scenario(d: Any, source: str | None = None) -> Scenario:
     base = {k: v for k, v in d.items() if k in ("name", "description", "dh", "v_r")}
     kw = {}
     if base:
-        tmp = _fill(Scenario, base, source or "scenario")
+        tmp = _fill(Scenario, base, f"{source}:" if source else "scenario")
         kw = {k: getattr(tmp, k) for k in base}
     if "robot" in d:
         kw["robot"] = _fill(Robot, d["robot"], _where(source, "robot"))
@@ -288,6 +306,9 @@ def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
         raise ScenarioError(f"{source}: invalid YAML{where}: {problem}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: invalid YAML: nesting too deep") from None
+    except (ValueError, OverflowError) as exc:
+        # e.g. an integer of more than 4300 digits (Python's int-string limit)
+        raise ScenarioError(f"{source}: invalid YAML: {str(exc)[:120]}") from None
     if data is None:
         raise ScenarioError(f"{source}: empty file")
     try:
@@ -309,6 +330,8 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         raise ScenarioError(f"{p}: is a directory, not a scenario file") from None
     except PermissionError:
         raise ScenarioError(f"{p}: permission denied") from None
+    except OSError as exc:   # name too long, I/O error, ...
+        raise ScenarioError(f"{str(p)[:200]}: cannot read ({exc.strerror or exc})") from None
     return loads_scenario(raw, str(p))
 
 

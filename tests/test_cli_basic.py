@@ -1,0 +1,182 @@
+"""CLI basics (``presets``, ``check``, every ``--help``) and the architecture rule
+that the numerical core imports neither the UI (viser) nor YAML."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from pdhp_lab import cli
+from pdhp_lab.scenario_io import preset_names, resolve_scenario, save_scenario
+
+
+def run(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "pdhp_lab.cli", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _subcommands():
+    ap = cli.build_parser()
+    for action in ap._actions:
+        if action.__class__.__name__ == "_SubParsersAction":
+            return sorted(action.choices)
+    return []
+
+
+def test_expected_subcommands():
+    assert {"serve", "presets", "check", "train", "eval", "bench", "reproduce"} <= set(_subcommands())
+
+
+def test_top_level_help():
+    r = run("--help")
+    assert r.returncode == 0 and r.stderr == ""
+    assert "P-DHP" in r.stdout
+    for sub in _subcommands():
+        assert sub in r.stdout
+
+
+@pytest.mark.parametrize("sub", _subcommands())
+def test_subcommand_help(sub):
+    r = run(sub, "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: pdhp-lab {sub}")
+    assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_no_command_prints_help():
+    r = run()
+    assert r.returncode == 0 and "usage: pdhp-lab" in r.stdout
+
+
+def test_unknown_command_is_a_usage_error():
+    r = run("frobnicate")
+    assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_version():
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.startswith("pdhp-lab ")
+
+
+def test_presets_lists_every_preset_with_description():
+    r = run("presets")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == preset_names()
+    for ln, name in zip(lines, preset_names()):
+        assert resolve_scenario(name).description in ln
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_check_preset(name):
+    r = run("check", name)
+    assert r.returncode == 0, r.stderr
+    sc = resolve_scenario(name)
+    assert f"{sc.path.type}, length {sc.path.length:.2f} m" in r.stdout
+    assert f"K = {sc.steps}" in r.stdout
+    assert f"obstacles  {len(sc.obstacles)}" in r.stdout
+    assert r.stdout.strip().splitlines()[-1].startswith("ok")
+
+
+def test_check_file_path_and_warning(tmp_path):
+    from dataclasses import replace
+
+    from pdhp_lab.config import Obstacle
+
+    sc = resolve_scenario("single-obstacle")
+    sc = replace(sc, obstacles=(Obstacle(20.0, 0.0, 1.0), Obstacle(27.0, 0.0, 1.0)))
+    f = tmp_path / "two.yaml"
+    save_scenario(sc, f)
+    r = run("check", str(f))
+    assert r.returncode == 0, r.stderr
+    assert "warning: obstacles[0] and obstacles[1]" in r.stdout
+    assert "ok, 1 warning(s)" in r.stdout
+
+
+BAD = {
+    "negative_radius.yaml": ("robot: {radius: -1}\n", "robot.radius"),
+    "syntax.yaml": ("robot: {radius: 1\n", "invalid YAML"),
+    "tag.yaml": ("robot: !!python/object/apply:os.system ['echo pwned']\n", "invalid YAML"),
+    "unknown.yaml": ("speed: 3\n", "speed: unknown key"),
+    "on_start.yaml": ("obstacles: [{x: 0, y: -1, radius: 1}]\n", "overlaps the robot's start"),
+}
+
+
+@pytest.mark.parametrize("fname", list(BAD))
+def test_check_bad_file_exits_2_without_traceback(fname, tmp_path):
+    text, what = BAD[fname]
+    f = tmp_path / fname
+    f.write_text(text)
+    r = run("check", str(f))
+    assert r.returncode == 2
+    assert r.stdout == ""
+    assert "Traceback" not in r.stderr
+    assert r.stderr.startswith("pdhp-lab check: error: ")
+    assert str(f) in r.stderr and what in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "pwned" not in r.stdout + r.stderr
+
+
+def test_check_missing_and_non_utf8(tmp_path):
+    r = run("check", str(tmp_path / "missing.yaml"))
+    assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
+    f = tmp_path / "bin.yaml"
+    f.write_bytes(b"\xff\xfe\x00garbage")
+    r = run("check", str(f))
+    assert r.returncode == 2 and "UTF-8" in r.stderr and "Traceback" not in r.stderr
+    r = run("check", "a" * 5000)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_main_in_process(capsys, tmp_path):
+    assert cli.main(["check", "single-obstacle"]) == 0
+    assert "line, length 50.00 m" in capsys.readouterr().out
+    f = tmp_path / "b.yaml"
+    f.write_text("dh: 0\n")
+    assert cli.main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "b.yaml: dh: must be > 0" in err
+
+
+def test_console_script_installed():
+    exe = shutil.which("pdhp-lab")
+    if exe is None:
+        pytest.skip("pdhp-lab console script not on PATH")
+    r = subprocess.run([exe, "presets"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "single-obstacle" in r.stdout
+
+
+# ---------------------------------------------------------------------------
+# architecture: the numerical core imports neither viser nor yaml
+
+CORE = ["model", "paths", "fields", "config", "evaluate", "learner", "trainer"]
+
+
+def test_core_modules_import_neither_viser_nor_yaml():
+    present = [m for m in CORE if importlib.util.find_spec(f"pdhp_lab.{m}") is not None]
+    assert {"model", "paths", "fields", "config"} <= set(present)
+    code = (
+        "import json, sys\n"
+        f"mods = {present!r}\n"
+        "out = {}\n"
+        "for m in mods:\n"
+        "    __import__('pdhp_lab.' + m)\n"
+        "    out[m] = sorted(k for k in ('viser', 'yaml', 'matplotlib', 'casadi') if k in sys.modules)\n"
+        "print(json.dumps(out))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    loaded = json.loads(r.stdout)
+    for m in present:
+        assert "viser" not in loaded[m] and "yaml" not in loaded[m], (m, loaded[m])
+    # and each on its own, in a fresh interpreter
+    for m in present:
+        r = subprocess.run([sys.executable, "-c",
+                            f"import sys, pdhp_lab.{m}; print(sorted(k for k in ('viser', 'yaml') if k in sys.modules))"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == "[]", (m, r.stdout)
