@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "radial_barrier", "field", "barrier_field", "expanded_field",
+    "radial_barrier", "field", "barrier_field", "effective_delta_o", "DELTA_FRACTION", "expanded_field",
     "detected", "overlapping_pairs",
 ]
 
@@ -68,9 +68,24 @@ def field(q, q_o, kappa, rho, delta=0.0):
     return b, db[..., None] * unit
 
 
+DELTA_FRACTION = 0.75   # delta_o is capped at this fraction of r + r_o (paper: 1.5 of 2.0)
+
+
+def effective_delta_o(delta_o, r_o, r):
+    """The relaxation distance used per obstacle: min(delta_o, 0.75 (r + r_o)).
+
+    Eq. (36) needs 0 < delta_o < r + r_o; the paper's delta_o = 1.5 m with
+    r + r_o = 2 m. A smaller obstacle (r + r_o <= delta_o) would have nothing
+    left to relax, so its delta_o is capped at the paper's ratio instead of
+    the scenario being refused (``scenario_warnings`` says so)."""
+    rho = np.asarray(r_o, dtype=float) + r
+    return np.minimum(float(delta_o), DELTA_FRACTION * rho)
+
+
 def barrier_field(q, q_o, r_o, r, kappa_o, delta_o):
-    """B_o^r of eqs. (11) and (36): support r + r_o [m]."""
-    return field(q, q_o, kappa_o, np.asarray(r_o, dtype=float) + r, delta_o)
+    """B_o^r of eqs. (11) and (36): support r + r_o [m], relaxed below
+    ``effective_delta_o(delta_o, r_o, r)``."""
+    return field(q, q_o, kappa_o, np.asarray(r_o, dtype=float) + r, effective_delta_o(delta_o, r_o, r))
 
 
 def expanded_field(q, q_o, r_d, kappa_bar_o, delta_bar_o):

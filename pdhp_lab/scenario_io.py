@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from .config import Obstacle, Params, Robot, Scenario
-from .fields import overlapping_pairs
+from .fields import DELTA_FRACTION, overlapping_pairs
 from .paths import PATH_TYPES
 
 __all__ = [
@@ -227,10 +227,6 @@ def _check_semantics(sc: Scenario, source: str | None) -> None:
             raise ScenarioError(
                 f"{_where(source, f'obstacles[{i}]')}: overlaps the robot's start "
                 f"(centre distance {d:.3g} m <= r + r_o = {r + o.radius:.3g} m)")
-        if sc.params.delta_o >= r + o.radius:
-            raise ScenarioError(
-                f"{_where(source, 'params.delta_o')}: must be below r + r_o = {r + o.radius:.3g} m "
-                f"of obstacles[{i}], got {sc.params.delta_o:g}")
         if sc.params.r_d <= r + o.radius:
             raise ScenarioError(
                 f"{_where(source, 'params.r_d')}: must exceed r + r_o = {r + o.radius:.3g} m "
@@ -243,6 +239,12 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     """Problems that do not stop a run but that a user should know about."""
     out = []
     q = [(o.x, o.y) for o in sc.obstacles]
+    for i, o in enumerate(sc.obstacles):
+        rho = sc.robot.radius + o.radius
+        if sc.params.delta_o > DELTA_FRACTION * rho:
+            out.append(f"obstacles[{i}]: delta_o = {sc.params.delta_o:g} m is not below r + r_o = {rho:.3g} m "
+                       f"by the paper's margin; B_o is relaxed below {DELTA_FRACTION * rho:.3g} m "
+                       f"(= {DELTA_FRACTION:g} (r + r_o)) for this obstacle")
     for i, j in overlapping_pairs(q, sc.params.r_d):
         out.append(f"obstacles[{i}] and obstacles[{j}]: influence regions (r_d = {sc.params.r_d:g} m) "
                    "overlap; the paper assumes they do not")

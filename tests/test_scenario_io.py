@@ -8,6 +8,8 @@ from __future__ import annotations
 import copy
 import math
 
+import numpy as np
+
 import pytest
 import yaml
 from hypothesis import HealthCheck, assume, given, settings
@@ -218,7 +220,6 @@ BAD_DICTS = {
     "gamma_above_one": (_with(**{"params.gamma": 1.5}), "params.gamma"),
     "dh_zero": (_with(dh=0), "dh"),
     "v_r_negative": (_with(v_r=-1.0), "v_r"),
-    "delta_o_beyond_support": (_with(**{"params.delta_o": 2.5}), "params.delta_o"),
     "r_d_inside_collision": (_with(**{"params.r_d": 1.9, "params.delta_bar_o": 1.0}), "params.r_d"),
     "delta_bar_beyond_r_d": (_with(**{"params.delta_bar_o": 6.0}), "params.delta_bar_o"),
     "half_angle_zero": (_with(**{"params.detect_half_angle_deg": 0}), "params.detect_half_angle_deg"),
@@ -403,3 +404,22 @@ def test_docs_example_loads_and_schema_lists_every_field():
         for name, value in vars(obj).items():
             if isinstance(value, (int, float)) and not isinstance(value, bool):
                 assert re.search(rf"\| `{name}` \|[^|]*\|[^|]*\| `{value!r}`", doc), (obj, name)
+
+
+def test_delta_o_beyond_a_small_obstacle_is_capped_with_a_warning():
+    """A small obstacle (r + r_o <= delta_o) is accepted: its delta_o is capped at
+    0.75 (r + r_o) (fields.effective_delta_o) and the user is told."""
+    from pdhp_lab.fields import barrier_field, effective_delta_o
+    from pdhp_lab.scenario_io import parse_scenario, scenario_warnings
+
+    sc = parse_scenario(_with(**{"params.delta_o": 2.5}), "f.yaml")
+    warns = scenario_warnings(sc)
+    assert any("delta_o" in w and "obstacles[0]" in w for w in warns)
+    o = sc.obstacles[0]
+    d_eff = effective_delta_o(2.5, o.radius, sc.robot.radius)
+    assert d_eff == pytest.approx(0.75 * (o.radius + sc.robot.radius))
+    # the field is still positive and growing inside the relaxed region
+    q_o = np.array([[o.x, o.y]])
+    vals = [barrier_field(np.array([o.x + d, o.y]), q_o, [o.radius], sc.robot.radius, 5.5, 2.5)[0][0]
+            for d in (0.1, 0.5, d_eff, 0.9 * (o.radius + sc.robot.radius))]
+    assert all(a > b > 0 for a, b in zip(vals, vals[1:]))
