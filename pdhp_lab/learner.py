@@ -52,15 +52,35 @@ E_MAX = 1e3            # |e| beyond this counts as divergence
 
 @dataclass(frozen=True)
 class Variant:
-    """Readings of the paper where it is ambiguous (docs/algorithm.md)."""
+    """Readings of the paper where it is ambiguous (docs/algorithm.md, docs/learner-findings.md).
+
+    Every field's default is the chosen reading; ``Variant.literal()`` is the
+    closest transcription of the printed equations.
+    """
 
     literal_error_model: bool = False   # keep the printed "+ v(k)" of eq. (6) (NOTES 1)
     feedforward_ur: bool = True         # u = W_a^T h + u_r (NOTES 4)
     activation: str = "tanh"            # h_a = h_c element-wise: "tanh" or "linear" (NOTES 5)
     critic_field: str = "expanded"      # feature of rho_o in (28): "expanded" B_bar_o or "tight" B_o
+    side: str = "offset"                # passing side: "offset" (away from the obstacle's offset to the
+    #                                     path, left when head-on) or "none" (symmetric field, literal)
     side_bias_deg: float = 0.0          # rotate phi_o by this angle towards the passing side (0 = literal)
     switch_off: str = "latch"           # Algorithm 1 l. 27-28: "step" (literal, per step) or "latch" (stays off)
-    normalized_phase2: bool = True      # normalised LMS steps for rho_o, eta_o (False: the literal gradients)
+    normalized_phase2: bool = True      # normalised LMS step for rho_o (False: the literal gradient of E_c,o)
+    actor_nlms: bool = True             # normalised LMS step for eta_o in control units (False: literal gradient of E_a,o)
+    critic_margin: float = 0.0          # extra support [m] of B_o in r_2 / (29) (and CS-RL's cost); 0 = literal
+    u_max: Optional[tuple] = None       # (|a_v|, |a_omega|) bounds [m/s^2, rad/s^2] of the applied input; None = literal
+    full_target: bool = False           # add the policy's (du/de)^T terms to the DHP critic target (NOTES 6)
+    eta_prior: float = 0.0              # eta_o(0) = -eta_prior I + U(-s, s) (0 = the paper's uniform init)
+
+    def __post_init__(self):
+        if self.u_max is not None:
+            object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
+
+    @classmethod
+    def literal(cls) -> "Variant":
+        return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
+                   normalized_phase2=False, actor_nlms=False, critic_margin=0.0, u_max=None, full_target=False, eta_prior=0.0)
 
 
 def _act(name: str):
@@ -104,6 +124,23 @@ def _discounted_sum(r: np.ndarray, gamma: float) -> np.ndarray:
     return total
 
 
+def _side_signs(sc: Scenario, q_o: np.ndarray, r_o: np.ndarray, r: float) -> np.ndarray:
+    """Passing side per obstacle: +1 left, -1 right of the path direction.
+
+    An obstacle whose centre lies left of the path (closest point) is passed on
+    the right and vice versa; a head-on obstacle (offset below 1 mm) on the left.
+    """
+    if not len(q_o):
+        return np.zeros(0)
+    s, pt, _ = sc.path.closest(q_o)
+    s = np.atleast_1d(s)
+    pt = np.atleast_2d(pt)
+    _, heading, _ = sc.path.sample(s)
+    t = np.stack([np.cos(heading), np.sin(heading)], -1)
+    off = t[:, 0] * (q_o[:, 1] - pt[:, 1]) - t[:, 1] * (q_o[:, 0] - pt[:, 0])   # > 0: obstacle left
+    return np.where(off > 1e-3, -1.0, 1.0)
+
+
 class _Fields:
     """Obstacle fields in one place, batched over seeds."""
 
@@ -115,18 +152,26 @@ class _Fields:
         self.P = P
         self.half = np.deg2rad(P.detect_half_angle_deg)
         self.variant = variant
-        b = np.deg2rad(variant.side_bias_deg)
-        self.bias = np.array([[np.cos(b), -np.sin(b)], [np.sin(b), np.cos(b)]])
+        # rotation of phi_o towards the passing side: passing left means the
+        # obstacle must appear to the right, i.e. rotate phi_o clockwise
+        sign = _side_signs(sc, self.q_o, self.r_o, self.r) if variant.side == "offset" else np.ones(self.n)
+        self.side = sign
+        b = -np.deg2rad(variant.side_bias_deg) * sign                       # (n,)
+        self.rot = np.stack([np.stack([np.cos(b), -np.sin(b)], -1),
+                             np.stack([np.sin(b), np.cos(b)], -1)], -2)      # (n, 2, 2)
+        self.rotate = bool(variant.side_bias_deg) and self.n > 0
+        self.margin = float(variant.critic_margin)
 
     def policy_feature(self, p):
-        """B_bar_o (N, n) and phi_o (N, n, 2): robot-frame grad of the expanded field."""
+        """B_bar_o (N, n) and phi_o (N, n, 2): robot-frame grad of the expanded field,
+        rotated towards the passing side, zero outside the detection sector."""
         P = self.P
         Bb, gBb = expanded_field(p[..., :2], self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
         th = p[..., 2][..., None]
         c, s = np.cos(th), np.sin(th)
         phi = np.stack([c * gBb[..., 0] + s * gBb[..., 1], -s * gBb[..., 0] + c * gBb[..., 1]], -1)
-        if self.variant.side_bias_deg:
-            phi = phi @ self.bias.T
+        if self.rotate:
+            phi = np.einsum("oij,...oj->...oi", self.rot, phi)
         seen = detected(p, self.q_o, P.r_d, self.half)
         return Bb, phi * seen[..., None]
 
@@ -137,13 +182,15 @@ class _Fields:
         rising = Bb > Bb_prev
         if self.variant.switch_off == "step":
             return rising, off
+        if self.variant.switch_off == "none":
+            return Bb > 0, off
         off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
         return rising & ~off, off
 
     def tight(self, q):
-        """B_o^r (N, n) and its gradient (N, n, 2) (eqs. 11, 36)."""
+        """B_o^r (N, n) and its gradient (N, n, 2) (eqs. 11, 36), support r + r_o + margin."""
         P = self.P
-        return barrier_field(q, self.q_o, self.r_o, self.r, P.kappa_o, P.delta_o)
+        return barrier_field(q, self.q_o, self.r_o + self.margin, self.r, P.kappa_o, P.delta_o)
 
     def critic_feature(self, p, phi):
         if self.variant.critic_field == "expanded":
@@ -152,6 +199,12 @@ class _Fields:
         th = p[..., 2][..., None]
         c, s = np.cos(th), np.sin(th)
         return np.stack([c * gB[..., 0] + s * gB[..., 1], -s * gB[..., 0] + c * gB[..., 1]], -1)
+
+
+def _saturate(u, u_max):
+    if u_max is None:
+        return u
+    return np.clip(u, -np.asarray(u_max), np.asarray(u_max))
 
 
 class Learner:
@@ -176,6 +229,8 @@ class Learner:
         self.W_c = np.stack([w["W_c"] for w in ws])
         self.eta = np.stack([w["eta"] for w in ws])
         self.rho = np.stack([w["rho"] for w in ws])
+        if variant.eta_prior and self.f.n:
+            self.eta -= variant.eta_prior * np.eye(2)
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
@@ -237,7 +292,7 @@ class Learner:
         ff = 1.0 if self.variant.feedforward_ur else 0.0
         with np.errstate(all="ignore"):
             for k in range(self.K):
-                u = np.einsum("nij,ni->nj", self.W_a, self.h(e)) + ff * L.u_r[k]
+                u = _saturate(np.einsum("nij,ni->nj", self.W_a, self.h(e)) + ff * L.u_r[k], self.variant.u_max)
                 e = error_step(e, u, L.p_r[k], L.u_r[k], dh, self.variant.literal_error_model)
                 out[k + 1] = e
         return out
@@ -248,6 +303,7 @@ class Learner:
         N, K, n = self.N, self.K, self.f.n
         lit = V.literal_error_model
         ff = 1.0 if V.feedforward_ur else 0.0
+        umax = V.u_max
         act = active[:, None].astype(float)          # (N, 1) learning mask
         e = np.broadcast_to(self.e0, (N, 5)).copy()
         E = np.empty((K + 1, N, 5))
@@ -255,10 +311,10 @@ class Learner:
         r = np.zeros((K, N))
         pdhp2 = phase == 2
         cs = self.method == "cs-rl"
-        use_tight = cs or pdhp2
         W_a, W_c, eta, rho = self.W_a, self.W_c, self.eta, self.rho
         R1i = 1.0 / self.R1d
         Ed = self.e_nominal
+        dphi = _act(V.activation)[1]
         with np.errstate(all="ignore"):
             h = self.h(e)
             if pdhp2:
@@ -268,15 +324,19 @@ class Learner:
                 on, off = self.f.gate(Bb, np.zeros((N, n)), off)
                 phi = phi * on[..., None]
                 psi = self.f.critic_feature(p, phi) * on[..., None]
+                lam = (P.mu_c * np.einsum("nij,ni->nj", W_c, h))[:, None, :] + \
+                    np.einsum("noij,noj->noi", rho, psi)
             for k in range(K):
                 if k % POLL_STEPS == 0:
                     poll()
                 pr_k, ur_k = L.p_r[k], L.u_r[k]
                 u_bar = np.einsum("nij,ni->nj", W_a, h) + ff * ur_k
-                u = u_bar
                 if pdhp2:
-                    du = np.einsum("noij,noj->ni", eta, phi)
-                    u = u_bar + du
+                    du_o = np.einsum("noij,noj->noi", eta, phi)                   # (N, n, 2)
+                    u = _saturate(u_bar + du_o.sum(1), umax)
+                    du = u - u_bar
+                else:
+                    u = _saturate(u_bar, umax)
                 e1 = error_step(e, u, pr_k, ur_k, dh, lit)
                 h1 = self.h(e1)
                 Jf = jac_f(e, pr_k, dh, lit)
@@ -288,30 +348,42 @@ class Learner:
                     psi1 = self.f.critic_feature(p1, phi1) * on1[..., None]
                     base1 = P.mu_c * np.einsum("nij,ni->nj", W_c, h1)            # (N, 5)
                     lam1 = base1[:, None, :] + np.einsum("noij,noj->noi", rho, psi1)   # (N, n, 5)
-                    lam = (P.mu_c * np.einsum("nij,ni->nj", W_c, h))[:, None, :] + \
-                        np.einsum("noij,noj->noi", rho, psi)
                     B, gB = self.f.tight(p[..., :2])                              # (N, n), (N, n, 2)
                     Dq = dq_de(e, pr_k)                                           # (N, 2, 5)
                     dev = e - Ed[k]
                     lam_d = (2 * self.Q2d * dev)[:, None, :] + P.mu * np.einsum("nji,noj->noi", Dq, gB) \
                         + gam * np.einsum("nji,noj->noi", Jf, lam1)
-                    eps_o = 2 * self.R2d * np.einsum("noij,noj->noi", eta, phi)   # (N, n, 2)
-                    eps_d = -gam * np.einsum("ji,noj->noi", self.G, lam1)
+                    gl = -dh * lam1[..., 3:]                                      # grad_g^T lam_o(k+1), (N, n, 2)
+                    if V.full_target:
+                        # (du/de)^T grad_g^T lam(k+1) with du/de = d u_bar/de = W_a^T diag(h'(e))
+                        # (zero where the input saturates); the field's own de-dependence is left out
+                        sat = 1.0 if umax is None else (np.abs(u) < np.asarray(umax)).astype(float)
+                        lam_d = lam_d + gam * dphi(h)[:, None, :] * np.einsum("nij,noj->noi", W_a, gl * sat[:, None, :])
+                    # sub-actor target in control units: eps_d / (2 R2) = -gamma grad_g^T lam / (2 R2)
+                    T = -gam * gl / (2 * self.R2d)                                 # (N, n, 2)
+                    if umax is not None:
+                        T = _saturate(u_bar[:, None, :] + T, umax) - u_bar[:, None, :]
                     if V.normalized_phase2:
                         npsi = 1.0 / (1.0 + np.einsum("noj,noj->no", psi, psi))[..., None, None]
-                        nphi = 1.0 / (1.0 + np.einsum("noj,noj->no", phi, phi))[..., None, None]
                         rho -= P.beta_c * act[:, :, None, None] * npsi * \
                             np.einsum("noi,noj->noij", lam - lam_d, psi)
-                        eta -= P.beta_a * act[:, :, None, None] * nphi * \
-                            np.einsum("noi,noj->noij", (eps_o - eps_d) / (2 * self.R2d), phi)
                     else:
+                        # literal gradient of E_c,o
                         rho -= (P.beta_c * 2) * act[:, :, None, None] * \
                             np.einsum("noi,noj->noij", lam - lam_d, psi)
+                    if V.actor_nlms:
+                        nphi = 1.0 / (1.0 + np.einsum("noj,noj->no", phi, phi))[..., None, None]
+                        eta -= P.beta_a * act[:, :, None, None] * nphi * \
+                            np.einsum("noi,noj->noij", du_o - T, phi)
+                    else:
+                        # literal gradient of E_a,o = ||2 R2 (eta phi) - eps_d||^2
                         eta -= (P.beta_a * 2) * act[:, :, None, None] * \
-                            np.einsum("noi,noj->noij", 2 * self.R2d * (eps_o - eps_d), phi)
-                    r[k] = n * (dev @ self.Q2d * 0 + np.einsum("ni,i,ni->n", dev, self.Q2d, dev)) \
+                            np.einsum("noi,noj->noij", (2 * self.R2d) ** 2 * (du_o - T), phi)
+                    r[k] = n * np.einsum("ni,i,ni->n", dev, self.Q2d, dev) \
                         + n * np.einsum("ni,i,ni->n", du, self.R2d, du) + P.mu * B.sum(-1)
                     p, Bb, phi, psi = p1, Bb1, phi1, psi1
+                    # lam_o(k+1) with the updated rho is lam_o of the next step
+                    lam = base1[:, None, :] + np.einsum("noij,noj->noi", rho, psi)
                 else:
                     lam1 = np.einsum("nij,ni->nj", W_c, h1)
                     lam = np.einsum("nij,ni->nj", W_c, h)
@@ -323,9 +395,9 @@ class Learner:
                         B, gB = self.f.tight(q)
                         lam_d = lam_d + P.mu * np.einsum("nji,nj->ni", dq_de(e, pr_k), gB.sum(1))
                         r[k] += P.mu * B.sum(-1)
-                    u_d = -0.5 * gam * R1i * np.einsum("ji,nj->ni", self.G, lam1) + ur_k
+                    u_d = _saturate(-0.5 * gam * R1i * np.einsum("ji,nj->ni", self.G, lam1) + ur_k, umax)
                     W_c -= (P.alpha_c * 2) * act[:, :, None] * np.einsum("ni,nj->nij", h, lam - lam_d)
-                    W_a -= (P.alpha_a * 2) * act[:, :, None] * np.einsum("ni,nj->nij", h, u - u_d)
+                    W_a -= (P.alpha_a * 2) * act[:, :, None] * np.einsum("ni,nj->nij", h, u_bar - u_d)
                 e, h = e1, h1
                 E[k + 1] = e
             J = _discounted_sum(r, gam)
@@ -443,6 +515,7 @@ class PDHPPolicy:
             self.Bb_prev = Bb
             u = u + np.einsum("noij,noj->ni", np.broadcast_to(self.eta0, (len(p),) + self.eta0.shape[1:]),
                               phi * on[..., None])
+        u = _saturate(u, self.variant.u_max)
         if self.learn_online and self.W_c is not None:
             self._online_update(k, e, h, u)
         return u
@@ -462,6 +535,8 @@ class PDHPPolicy:
             _, gB = self.f.tight(q)
             lam_d = lam_d + P.mu * np.einsum("nji,nj->ni", dq_de(e, L.p_r[k]), gB.sum(1))
         u_d = -0.5 * P.gamma * np.einsum("ij,nj->ni", np.linalg.inv(R1), np.einsum("ji,nj->ni", G, lam1)) \
-            + self.ff * L.u_r[k]
+            + L.u_r[k]
+        u_d = _saturate(u_d, V.u_max)
+        u_bar = np.einsum("nij,ni->nj", self.W_a, h) + self.ff * L.u_r[k]
         self.W_c -= 2 * P.alpha_c * np.einsum("ni,nj->nij", h, lam - lam_d)
-        self.W_a -= 2 * P.alpha_a * np.einsum("ni,nj->nij", h, u - u_d)
+        self.W_a -= 2 * P.alpha_a * np.einsum("ni,nj->nij", h, u_bar - u_d)
