@@ -64,7 +64,7 @@ def run_bench(quick: bool = False) -> dict:
     try:
         from .mpc import bench_mpc
 
-        mpc = bench_mpc(steps=40 if quick else 200)
+        mpc = bench_mpc(steps=40 if quick else 400)   # 400 steps include the first avoidance
         out.update(mpc)
         fast = min(v for k, v in mpc.items() if k.endswith("_step_ms"))
         out["mpc_over_policy_step"] = fast * 1e3 / out["policy_step_us"]

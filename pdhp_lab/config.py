@@ -15,7 +15,7 @@ from .paths import LinePath, Path
 
 __all__ = ["Robot", "Obstacle", "Params", "Scenario", "METHODS", "replace"]
 
-METHODS = ("pdhp", "cs-rl")
+METHODS = ("pdhp", "cs-rl", "mpc-lc", "mpc-dc")   # learners, then the MPC baselines
 
 
 @dataclass(frozen=True)
