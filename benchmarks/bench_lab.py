@@ -1,0 +1,199 @@
+"""Benchmarks of the lab against issue 4's targets; prints one JSON object.
+
+    python benchmarks/bench_lab.py [--quick] [--preset single-obstacle]
+
+Targets:
+  latency_ms       a finished iteration reaches the browser within 100 ms of
+                   the trainer's event (event time in the trainer callback ->
+                   the status line showing that iteration in the page's DOM,
+                   both on this machine's wall clock)
+  throughput       training with one browser connected >= 80 % of headless
+                   (iterations per second, pace "as fast as possible";
+                   headless = the bare Trainer in a thread, no server; runs
+                   are interleaved to even out the machine's load)
+  page_load_s      page load to interactive (the Train button visible)
+                   <= 3 s in headless Chromium
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import threading
+import time
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+OBSERVER_JS = r"""
+() => {
+  window.__seen = {};
+  const re = /(Training|Paused|Done|Stopped) · Phase (\d) · iteration (\d+)\//;
+  const look = (node) => {
+    const t = node && node.textContent;
+    if (!t || t.length > 400) return;
+    const m = re.exec(t);
+    if (m) { const k = m[2] + ":" + m[3]; if (!(k in window.__seen)) window.__seen[k] = Date.now(); }
+  };
+  new MutationObserver((muts) => {
+    for (const m of muts) { look(m.target); for (const n of m.addedNodes) look(n); }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+}
+"""
+
+
+def _pct(a, q):
+    return float(np.percentile(np.asarray(a, float), q)) if len(a) else None
+
+
+def scenario(preset: str, it1: int, it2: int):
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    return resolve_scenario(preset).with_params(max_iter_phase1=it1, max_iter_phase2=it2, eps1=0.0, eps2=0.0)
+
+
+def headless_rate(sc) -> float:
+    from pdhp_lab.trainer import IterationEvent, Trainer
+
+    n = [0]
+
+    def cb(ev):
+        if isinstance(ev, IterationEvent):
+            n[0] += 1
+
+    tr = Trainer(sc, n_seeds=1, on_event=cb)
+    t0 = time.perf_counter()
+    th = threading.Thread(target=tr.run, daemon=True)
+    th.start()
+    th.join()
+    return n[0] / (time.perf_counter() - t0)
+
+
+def lab_rate(lab, sc) -> float:
+    lab.load_scenario(sc)
+    lab.set_pace("as fast as possible")
+    t0 = time.perf_counter()
+    lab.train()
+    lab.wait(timeout=600)
+    return lab.iterations_done / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--preset", default="single-obstacle")
+    args = ap.parse_args()
+    reps = 2 if args.quick else 3
+    it = 6 if args.quick else 10
+
+    from contextlib import redirect_stdout
+    from io import StringIO
+
+    from playwright.sync_api import sync_playwright
+
+    from pdhp_lab.app.lab import Lab
+
+    out: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                             "load_avg_1min": os.getloadavg()[0]}}
+    sc = scenario(args.preset, it, it)
+    with redirect_stdout(StringIO()):
+        lab = Lab(port=0, scenario=sc)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+            # -- page load to interactive -------------------------------------------
+            loads = []
+            for _ in range(reps + 1):
+                ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+                page = ctx.new_page()
+                t0 = time.perf_counter()
+                page.goto(lab.url)
+                page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
+                loads.append(time.perf_counter() - t0)
+                ctx.close()
+            out["page_load_s"] = {"runs": [round(v, 3) for v in loads], "median": round(statistics.median(loads), 3),
+                                  "max": round(max(loads), 3), "target_max": 3.0,
+                                  "ok": statistics.median(loads) <= 3.0}
+
+            # -- latency at the default (watchable) pace and as fast as possible -----
+            ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+            page = ctx.new_page()
+            page.goto(lab.url)
+            page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
+            time.sleep(1.0)
+            lat = {}
+            for pace in ("4 iterations/s", "as fast as possible"):
+                page.evaluate(OBSERVER_JS)
+                lab.load_scenario(scenario(args.preset, it, it))
+                lab.set_pace(pace)
+                lab.train()
+                lab.wait(timeout=600)
+                time.sleep(0.5)
+                seen = page.evaluate("window.__seen")
+                ms, py = [], []
+                sent = {}
+                for key, t_r in lab.render_times:
+                    sent.setdefault(tuple(key), t_r)
+                for (ph, i), t_ev in lab.event_times.items():
+                    t_b = seen.get(f"{ph}:{i}")
+                    if t_b is not None:
+                        ms.append(t_b - t_ev * 1000.0)
+                    if (ph, i) in sent:
+                        py.append((sent[(ph, i)] - t_ev) * 1000.0)
+                lat[pace] = {"n_events": len(lab.event_times), "n_seen": len(ms),
+                             "median_ms": round(statistics.median(ms), 1) if ms else None,
+                             "p90_ms": round(_pct(ms, 90), 1) if ms else None,
+                             "max_ms": round(max(ms), 1) if ms else None,
+                             "server_side_median_ms": round(statistics.median(py), 1) if py else None,
+                             "server_side_max_ms": round(max(py), 1) if py else None}
+                lab.reset()
+            d = lat["4 iterations/s"]
+            out["latency_ms"] = {"by_pace": lat, "target_ms": 100.0,
+                                 "ok": d["p90_ms"] is not None and d["p90_ms"] <= 100.0,
+                                 "note": "at 'as fast as possible' several iterations may share one "
+                                         "frame (the view draws at most 20 times/s); the last one "
+                                         "of each frame is shown, earlier ones are never displayed"}
+
+            # -- throughput: interleave headless, lab + browser, lab alone --------------
+            ctx.close()
+            h, wb, nb = [], [], []
+            for _ in range(reps):
+                h.append(headless_rate(sc))
+                ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+                page = ctx.new_page()
+                page.goto(lab.url)
+                page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
+                time.sleep(1.0)
+                wb.append(lab_rate(lab, sc))
+                lab.reset()
+                ctx.close()
+                time.sleep(0.5)
+                nb.append(lab_rate(lab, sc))
+                lab.reset()
+            hm, wm, nm = statistics.median(h), statistics.median(wb), statistics.median(nb)
+            out["throughput"] = {
+                "iterations_per_run": 2 * it,
+                "headless_it_per_s": [round(v, 2) for v in h],
+                "lab_one_browser_it_per_s": [round(v, 2) for v in wb],
+                "lab_no_browser_it_per_s": [round(v, 2) for v in nb],
+                "ratio_browser_vs_headless": round(wm / hm, 3),
+                "ratio_lab_no_browser_vs_headless": round(nm / hm, 3),
+                "target_ratio": 0.8, "ok": wm / hm >= 0.8,
+            }
+            browser.close()
+    finally:
+        with redirect_stdout(StringIO()):
+            lab.close()
+    out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

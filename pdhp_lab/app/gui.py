@@ -1,0 +1,602 @@
+"""The lab's control panel (viser GUI), bound to ``Lab`` methods.
+
+Callbacks stay thin: each one calls one ``Lab`` method and, if the lab
+refuses (training running, invalid value), shows the reason and puts the
+widget back to the scenario's value. ``refresh`` is called by the lab's view
+thread only; it sets a widget property only when its value changed.
+Handles are named ``gui_*``.
+"""
+from __future__ import annotations
+
+import base64
+import math
+import threading
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+from viser import theme
+
+from ..scenario_io import ScenarioError, data_dir, preset_names, scenario_warnings
+from . import scene as draw
+from .files import WeightsFileError
+from .plots import Plots
+
+if TYPE_CHECKING:
+    from .lab import Lab
+
+__all__ = ["LabGui", "PARAM_SPECS"]
+
+# (field, label, widget, min, max, step, hint) for scalar learner parameters
+PARAM_SPECS = {
+    "Phase 1 · path following": [
+        ("gamma", "γ (discount)", "slider", 0.5, 0.999, 0.001, "discount factor γ"),
+        ("alpha_a", "α_a (actor-1 rate)", "slider", 0.0, 1.0, 0.01, "actor-1 learning rate, eq. (27)"),
+        ("alpha_c", "α_c (critic-1 rate)", "slider", 0.0, 1.0, 0.01, "critic-1 learning rate, eq. (24)"),
+    ],
+    "Phase 2 · obstacle avoidance": [
+        ("mu", "μ (weight of B_o)", "number", 0.0, 100.0, 0.01, "weight of the barrier B_o in r_2"),
+        ("mu_c", "μ_c (sub-critic W_c)", "number", 0.0, 1.0, 0.0001, "weight of W_c in the sub-critic, eq. (28)"),
+        ("beta_a", "β_a (sub-actor rate)", "slider", 0.0, 1.0, 0.01, "sub-actor learning rate, eq. (34)"),
+        ("beta_c", "β_c (sub-critic rate)", "slider", 0.0, 1.0, 0.01, "sub-critic learning rate, eq. (30)"),
+    ],
+    "Potential fields": [
+        ("kappa_o", "κ_o (gain of B_o)", "number", 0.01, 1000.0, 0.1, "gain of B_o, eq. (11)"),
+        ("kappa_bar_o", "κ̄_o (gain of B̄_o)", "number", 0.1, 100000.0, 1.0, "gain of the expanded field, eq. (37)"),
+        ("delta_o", "δ_o [m]", "slider", 0.05, 3.0, 0.05, "relaxation distance of B_o, eq. (36); below r + r_o"),
+        ("delta_bar_o", "δ̄_o [m]", "slider", 0.1, 20.0, 0.1, "relaxation distance of B̄_o; below r_d"),
+        ("r_d", "r_d (detection) [m]", "slider", 1.0, 20.0, 0.5, "detection radius, Assumption 1"),
+        ("detect_half_angle_deg", "sector half-angle [°]", "slider", 10.0, 180.0, 5.0,
+         "half-angle of the detection sector"),
+    ],
+    "Iterations": [
+        ("max_iter_phase1", "iterations, phase 1", "int", 1, 500, 1, "maximum passes of phase 1"),
+        ("max_iter_phase2", "iterations, phase 2", "int", 1, 500, 1, "maximum passes of phase 2"),
+        ("eps1", "tolerance ε_1", "number", 0.0, 1.0, 0.0001, "stop phase 1 when |ΔJ_r1| ≤ ε_1 |J_r1|"),
+        ("eps2", "tolerance ε_2", "number", 0.0, 1.0, 0.0001, "stop phase 2 when |ΔJ_r2| ≤ ε_2 |J_r2|"),
+        ("init_scale", "initial weights ±", "number", 0.0, 10.0, 0.01, "weights ~ U(−s, s)"),
+    ],
+}
+# diagonal matrices: (field, label, n, step, group)
+DIAG_SPECS = [
+    ("Q1", "Q₁", 5, 0.01, "Phase 1 · path following"),
+    ("R1", "R₁", 2, 0.001, "Phase 1 · path following"),
+    ("Q2", "Q₂", 5, 0.0001, "Phase 2 · obstacle avoidance"),
+    ("R2", "R₂", 2, 0.0001, "Phase 2 · obstacle avoidance"),
+]
+_E = ("e_x", "e_y", "e_θ", "e_v", "e_ω")
+_U = ("a_v", "a_ω")
+
+PARAM_NOTE = ("Changes apply to the **next run**: a running training keeps the values it "
+              "started with (press Stop, then Train). Scenario edits (path, obstacles, robot, "
+              "v_r) are locked while training runs.")
+
+
+def _logo_data_uri() -> str:
+    try:
+        svg = (data_dir("static") / "logo.svg").read_bytes()
+    except Exception:
+        return ""
+    return "data:image/svg+xml;base64," + base64.b64encode(svg).decode("ascii")
+
+
+def _help_text() -> str:
+    try:
+        return (data_dir("static") / "help.md").read_text(encoding="utf-8")
+    except Exception:
+        return "Help text not found (static/help.md)."
+
+
+def _fmt(v, unit="", digits=3):
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if not math.isfinite(f):
+        return "∞" if f > 0 else "–"
+    return f"{f:.{digits}g}{unit}"
+
+
+class LabGui:
+    def __init__(self, lab: "Lab"):
+        self.lab = lab
+        self._local = threading.local()     # .syncing: setting values from Python
+        gui = lab.server.gui
+        self.gui = gui
+        sc = lab.scenario
+        logo = _logo_data_uri()
+        gui.configure_theme(
+            titlebar_content=theme.TitlebarConfig(
+                buttons=(),
+                image=theme.TitlebarImage(image_url_light=logo, image_url_dark=None,
+                                          image_alt="pdhp-lab", href=None) if logo else None),
+            control_width="large", show_share_button=False, brand_color=(40, 100, 200))
+        gui.main_panel.dock_right()       # the scene keeps the rest of the window
+        self._scenario_widgets: list = []
+
+        # --- always visible: status and training controls -----------------
+        self.gui_status = gui.add_markdown(f"**{lab.status_text()}**")
+        self.gui_progress = gui.add_progress_bar(0.0, animated=False)
+        self.gui_train = gui.add_button("Train", color="green", icon=None,
+                                        hint="Start a fresh run on the current scenario")
+        self.gui_pause = gui.add_button("Pause", disabled=True, hint="Pause / resume the run")
+        self.gui_stop = gui.add_button("Stop", color="red", disabled=True,
+                                       hint="End the run; the deployed policy is then evaluated")
+        self.gui_reset = gui.add_button("Reset", hint="Stop and clear trajectories, plots and results")
+        from .lab import PACES  # noqa: WPS433
+        self.gui_pace = gui.add_dropdown("Pace", tuple(PACES), initial_value=lab.pace,
+                                         hint="How fast iterations are shown; applies at once")
+        self.gui_message = gui.add_markdown("", visible=False)
+        self.gui_train.on_click(lambda ev: self._call(ev, lab.train))
+        self.gui_pause.on_click(lambda ev: self._call(ev, lab.toggle_pause))
+        self.gui_stop.on_click(lambda ev: self._call(ev, lab.stop))
+        self.gui_reset.on_click(lambda ev: self._call(ev, lab.reset))
+        self.gui_pace.on_update(lambda ev: self._input(ev, lambda: lab.set_pace(self.gui_pace.value)))
+
+        tabs = gui.add_tab_group()
+        # --- Run tab ------------------------------------------------------------
+        with tabs.add_tab("Run"):
+            self.gui_keep = gui.add_slider("Passes kept", 1, 30, 1, lab.keep,
+                                           hint="How many of the latest trajectories stay drawn")
+            self.gui_keep.on_update(lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
+            with gui.add_folder("Plots"):
+                self.plots = Plots(gui)
+            with gui.add_folder("Replay of the deployed policy"):
+                self.gui_play = gui.add_button("Play replay", disabled=True,
+                                               hint="Play / pause the deployed policy (35), seed shown first")
+                self.gui_time = gui.add_slider("Replay time [s]", 0.0, 1.0, 0.05, 0.0, disabled=True)
+                self.gui_play.on_click(lambda ev: self._call(ev, lab.replay_play))
+                self.gui_time.on_update(self._on_time)
+            with gui.add_folder("Metrics"):
+                self.gui_metrics = gui.add_markdown("No results yet: press **Train**.")
+            with gui.add_folder("Legend"):
+                gui.add_html(draw.legend_html())
+
+        # --- Scenario tab ---------------------------------------------------------
+        with tabs.add_tab("Scenario"):
+            names = preset_names()
+            self._preset_names = names
+            self.gui_preset = gui.add_dropdown("Preset", ("(custom)",) + tuple(names),
+                                               initial_value=lab.preset if lab.preset in names else "(custom)",
+                                               hint="Load a scenario from presets/")
+            self.gui_preset.on_update(self._on_preset)
+            from .lab import MODES
+            self.gui_mode = gui.add_dropdown("Mouse", MODES, initial_value=lab.mode,
+                                             hint="What a click on the ground does")
+            self.gui_mode.on_update(lambda ev: self._input(ev, lambda: lab.set_mode(self.gui_mode.value)))
+            self.gui_hint = gui.add_markdown(self._mode_hint(lab.mode))
+            with gui.add_folder("Obstacles"):
+                self.gui_new_radius = gui.add_slider("New obstacle r_o [m]", 0.3, 5.0, 0.1, 1.0)
+                self.gui_new_radius.on_update(
+                    lambda ev: lab.set_new_obstacle_radius(self.gui_new_radius.value))
+                self.gui_sel = gui.add_dropdown("Selected", ("none",), initial_value="none")
+                self.gui_sel.on_update(self._on_select)
+                self.gui_ox = gui.add_number("x [m]", 0.0, step=0.1, disabled=True)
+                self.gui_oy = gui.add_number("y [m]", 0.0, step=0.1, disabled=True)
+                self.gui_or = gui.add_slider("r_o [m]", 0.3, 5.0, 0.05, 1.0, disabled=True)
+                for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"), (self.gui_or, "r")):
+                    h.on_update(lambda ev, key=key: self._on_obstacle_field(ev, key))
+                self.gui_del = gui.add_button("Delete selected", disabled=True)
+                self.gui_del_all = gui.add_button("Delete all obstacles")
+                self.gui_del.on_click(lambda ev: self._call(ev, lab.delete_obstacle))
+                self.gui_del_all.on_click(lambda ev: self._call(ev, lab.delete_all_obstacles))
+                self._scenario_widgets += [self.gui_del_all]
+            with gui.add_folder("Path"):
+                self.gui_ptype = gui.add_dropdown("Type", ("line", "arc", "sine", "spline"),
+                                                  initial_value=sc.path.type)
+                self.gui_ptype.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_path_type(self.gui_ptype.value), revert=True))
+                self.gui_pstart = gui.add_vector2("Start [m]", (0.0, 0.0), step=0.1)
+                self.gui_pheading = gui.add_number("Heading [°]", 0.0, min=-360, max=360, step=1.0)
+                self.gui_plength = gui.add_number("Length [m]", 50.0, min=2.0, max=1000.0, step=1.0)
+                self.gui_pradius = gui.add_number("Radius [m]", 15.0, min=1.0, max=500.0, step=0.5)
+                self.gui_pangle = gui.add_number("Turn [°] (+ left)", 180.0, min=-720, max=720, step=5.0)
+                self.gui_pamp = gui.add_number("Amplitude [m]", 3.0, min=-50, max=50, step=0.1)
+                self.gui_pwave = gui.add_number("Wavelength [m]", 40.0, min=1.0, max=1000, step=1.0)
+                self.gui_pwp = gui.add_markdown("")
+                self._path_fields = {
+                    "start": self.gui_pstart, "heading_deg": self.gui_pheading, "length_m": self.gui_plength,
+                    "radius": self.gui_pradius, "angle_deg": self.gui_pangle, "amplitude": self.gui_pamp,
+                    "wavelength": self.gui_pwave,
+                }
+                for key, h in self._path_fields.items():
+                    h.on_update(lambda ev, key=key, h=h: self._input(
+                        ev, lambda: lab.set_path_params(**{key: h.value}), revert=True))
+                self.gui_draw_finish = gui.add_button("Finish path", visible=False,
+                                                      hint="Make the waypoints a smooth spline path")
+                self.gui_draw_undo = gui.add_button("Undo last waypoint", visible=False)
+                self.gui_draw_clear = gui.add_button("Clear waypoints", visible=False)
+                self.gui_draw_finish.on_click(lambda ev: self._call(ev, lab.draw_finish))
+                self.gui_draw_undo.on_click(lambda ev: self._call(ev, lab.draw_undo))
+                self.gui_draw_clear.on_click(lambda ev: self._call(ev, lab.draw_clear))
+                self._scenario_widgets += [self.gui_ptype, *self._path_fields.values()]
+            with gui.add_folder("Robot"):
+                self.gui_rpos = gui.add_vector2("Start [m]", (sc.robot.x, sc.robot.y), step=0.1)
+                self.gui_rheading = gui.add_number("Start heading [°]", math.degrees(sc.robot.theta),
+                                                   min=-360, max=360, step=1.0)
+                self.gui_rradius = gui.add_slider("Radius r [m]", 0.3, 3.0, 0.05, sc.robot.radius)
+                self.gui_vr = gui.add_slider("Speed v_r [m/s]", 0.2, 3.0, 0.1, sc.v_r)
+                self.gui_rstart = gui.add_button("Robot to path start")
+                self.gui_rpos.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_robot(x=self.gui_rpos.value[0], y=self.gui_rpos.value[1]), revert=True))
+                self.gui_rheading.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_robot(theta=math.radians(self.gui_rheading.value)), revert=True))
+                self.gui_rradius.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_robot(radius=self.gui_rradius.value), revert=True))
+                self.gui_vr.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_v_r(self.gui_vr.value), revert=True))
+                self.gui_rstart.on_click(lambda ev: self._call(ev, lab.robot_to_path_start))
+                self._scenario_widgets += [self.gui_rpos, self.gui_rheading, self.gui_rradius,
+                                           self.gui_vr, self.gui_rstart]
+
+        # --- Parameters tab ---------------------------------------------------------
+        with tabs.add_tab("Parameters"):
+            gui.add_markdown(PARAM_NOTE)
+            self.gui_reset_params = gui.add_button("Reset to paper values",
+                                                   hint="Section 4.1.1 of the paper (keeps the seed)")
+            self.gui_reset_params.on_click(lambda ev: self._call(ev, lab.reset_params))
+            self._param_widgets: dict[str, Any] = {}
+            self._diag_widgets: dict[str, tuple] = {}
+            p = sc.params
+            with gui.add_folder("Run"):
+                from .lab import METHOD_LABELS
+                self._method_of = {v: k for k, v in METHOD_LABELS.items()}
+                self.gui_method = gui.add_dropdown("Method", tuple(METHOD_LABELS.values()),
+                                                   initial_value=METHOD_LABELS[lab.method],
+                                                   hint="P-DHP (two phases) or the CS-based RL baseline")
+                self.gui_nseeds = gui.add_number("Number of seeds", lab.n_seeds, min=1, max=100, step=1,
+                                                 hint="Random initialisations trained at once (Fig. 8)")
+                self.gui_seed = gui.add_number("Seed", int(p.seed), min=0, max=2**31 - 1, step=1)
+                self.gui_method.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_run_options(method=self._method_of[self.gui_method.value])))
+                self.gui_nseeds.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_run_options(n_seeds=int(self.gui_nseeds.value)), revert=True))
+                self.gui_seed.on_update(lambda ev: self._input(
+                    ev, lambda: lab.set_params(seed=int(self.gui_seed.value)), revert=True))
+            for group, specs in PARAM_SPECS.items():
+                with gui.add_folder(group, expand_by_default=group.startswith("Phase")):
+                    for name, label, kind, lo, hi, step, hint in specs:
+                        v = getattr(p, name)
+                        if kind == "slider":
+                            h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
+                        else:
+                            h = gui.add_number(label, int(v) if kind == "int" else float(v),
+                                               min=lo, max=hi, step=step, hint=hint)
+                        h.on_update(lambda ev, name=name, h=h, kind=kind: self._input(
+                            ev, lambda: lab.set_params(**{name: int(h.value) if kind == "int" else float(h.value)}),
+                            revert=True))
+                        self._param_widgets[name] = h
+                    for name, label, n, step, g in DIAG_SPECS:
+                        if g != group:
+                            continue
+                        names = _E if n == 5 else _U
+                        vals = getattr(p, name)
+                        scal = gui.add_number(f"{label} = s·I, s", float(vals[0]), min=0.0, step=step,
+                                              hint=f"set every diagonal entry of {label}")
+                        with gui.add_folder(f"{label} diagonal", expand_by_default=False):
+                            entries = tuple(gui.add_number(f"{label}[{names[k]}]", float(vals[k]), min=0.0,
+                                                           step=step) for k in range(n))
+                        scal.on_update(lambda ev, name=name, scal=scal, n=n: self._input(
+                            ev, lambda: lab.set_params(**{name: (float(scal.value),) * n}), revert=True))
+                        for k, eh in enumerate(entries):
+                            eh.on_update(lambda ev, name=name, k=k, eh=eh: self._input(
+                                ev, lambda: lab.set_params(**{name: self._diag_with(name, k, eh.value)}),
+                                revert=True))
+                        self._diag_widgets[name] = (scal, entries)
+
+        # --- Files tab ---------------------------------------------------------------
+        with tabs.add_tab("Files"):
+            self.gui_export = gui.add_button("Export weights", disabled=True,
+                                             hint="Download the trained weights as JSON (scenario included)")
+            self.gui_upload = gui.add_upload_button("Upload weights or scenario", mime_type="*/*",
+                                                    hint="A weights .json (replayed and evaluated on the current "
+                                                         "scenario) or a scenario .yaml")
+            self.gui_save = gui.add_button("Save scenario", hint="Download the scenario as YAML "
+                                                                 "(accepted by `pdhp-lab train`)")
+            self.gui_snapshot = gui.add_button("Export snapshot",
+                                               hint="Download a self-contained HTML replay of the scene")
+            self.gui_export.on_click(self._on_export)
+            self.gui_upload.on_upload(self._on_upload)
+            self.gui_save.on_click(self._on_save)
+            self.gui_snapshot.on_click(self._on_snapshot)
+            self.gui_files_msg = gui.add_markdown("")
+
+        with tabs.add_tab("Help"):
+            gui.add_markdown(_help_text())
+            gui.add_html(draw.legend_html())
+
+    # ------------------------------------------------------------ helpers
+    @property
+    def _syncing(self) -> bool:
+        return getattr(self._local, "syncing", False)
+
+    def _diag_with(self, name: str, k: int, v: float) -> tuple:
+        cur = list(getattr(self.lab.scenario.params, name))
+        cur[k] = float(v)
+        return tuple(cur)
+
+    def refuse(self, client, text: str) -> None:
+        """Show why something was refused (to the client that asked, and in the panel)."""
+        self.lab._set_message(text, "warning")
+        if client is not None:
+            try:
+                client.add_notification("Refused", text, color="yellow", auto_close_seconds=5.0)
+            except Exception:
+                pass
+
+    def _call(self, ev, fn: Callable[[], Any]) -> None:
+        """A button: run one lab command; report refusals."""
+        from .lab import LabBusy
+        try:
+            fn()
+        except (LabBusy, ScenarioError, WeightsFileError, ValueError) as exc:
+            self.refuse(getattr(ev, "client", None), str(exc))
+
+    def _input(self, ev, fn: Callable[[], Any], revert: bool = False) -> None:
+        """An input widget changed: apply it; on refusal put every widget back."""
+        if self._syncing:
+            return
+        from .lab import LabBusy
+        try:
+            fn()
+        except (LabBusy, ScenarioError, ValueError, TypeError) as exc:
+            self.refuse(getattr(ev, "client", None), str(exc))
+            if revert:
+                self.lab._mark("sync")
+
+    def _set(self, h, attr: str, value) -> None:
+        """Set a widget property only if it differs from the widget's current one
+        (which follows the browser), so unchanged values cost no traffic. Numbers
+        are clamped to the widget's range (a YAML file may hold any value)."""
+        if attr == "value" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            lo, hi = getattr(h, "min", None), getattr(h, "max", None)
+            if isinstance(lo, (int, float)) and value < lo:
+                value = type(value)(lo)
+            if isinstance(hi, (int, float)) and value > hi:
+                value = type(value)(hi)
+        try:
+            cur = getattr(h, attr)
+            same = bool(np.all(np.asarray(cur) == np.asarray(value))) if attr in ("value", "options") \
+                else cur == value
+        except Exception:
+            same = False
+        if same and not (attr == "options" and len(tuple(cur)) != len(tuple(value))):
+            return
+        if attr == "value":
+            self._local.syncing = True
+            try:
+                h.value = value
+            finally:
+                self._local.syncing = False
+        else:
+            setattr(h, attr, value)
+
+    @staticmethod
+    def _mode_hint(mode: str) -> str:
+        from .lab import MODES
+        return {
+            MODES[0]: "Drag to orbit. Click an obstacle to select it, then drag its arrows to move it.",
+            MODES[1]: "Click the ground to place an obstacle (radius below).",
+            MODES[2]: "Click the ground to add waypoints; **Finish path** makes them a smooth path.",
+        }[mode]
+
+    # ------------------------------------------------------------ callbacks
+    def _on_preset(self, ev) -> None:
+        if self._syncing or self.gui_preset.value == "(custom)":
+            return
+        self._input(ev, lambda: self.lab.load_preset(self.gui_preset.value), revert=True)
+
+    def _on_select(self, ev) -> None:
+        if self._syncing:
+            return
+        v = self.gui_sel.value
+        self.lab.select_obstacle(None if v == "none" else int(v) - 1)
+
+    def _on_obstacle_field(self, ev, key: str) -> None:
+        if self._syncing:
+            return
+        i = self.lab.selected
+        if i is None:
+            return
+        if key == "r":
+            fn = lambda: self.lab.set_obstacle_radius(i, self.gui_or.value)  # noqa: E731
+        else:
+            o = self.lab.scenario.obstacles[i]
+            x = self.gui_ox.value if key == "x" else o.x
+            y = self.gui_oy.value if key == "y" else o.y
+            fn = lambda: self.lab.move_obstacle(i, x, y)  # noqa: E731
+        self._input(ev, fn, revert=True)
+
+    def _on_time(self, ev) -> None:
+        if self._syncing:
+            return
+        self.lab.replay_play(False) if self.lab.snapshot()["playing"] else None
+        self.lab.replay_seek(float(self.gui_time.value))
+
+    def _on_export(self, ev) -> None:
+        from .lab import LabBusy
+        try:
+            name, text = self.lab.export_weights()
+        except LabBusy as exc:
+            self.refuse(ev.client, str(exc))
+            return
+        ev.client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
+        self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
+
+    def _on_save(self, ev) -> None:
+        name, text = self.lab.scenario_yaml()
+        ev.client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
+        self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
+
+    def _on_snapshot(self, ev) -> None:
+        html = self.lab.snapshot_html()
+        name = f"snapshot-{self.lab.scenario.name}.html"
+        ev.client.send_file_download(name, html.encode("utf-8"), save_immediately=True)
+        self._set(self.gui_files_msg, "content", f"Downloaded `{name}` ({len(html) // 1024} KiB, opens offline).")
+
+    def _on_upload(self, ev) -> None:
+        from .lab import LabBusy
+        f = self.gui_upload.value
+        try:
+            msg = self.lab.load_file(f.name, f.content)
+        except (LabBusy, ScenarioError, WeightsFileError, ValueError) as exc:
+            self.refuse(ev.client, str(exc))
+            self._set(self.gui_files_msg, "content", f"**Could not load `{f.name}`:** {exc}")
+            return
+        except Exception as exc:  # an unexpected failure must not kill the server
+            self.refuse(ev.client, f"{f.name}: {type(exc).__name__}: {exc}")
+            return
+        self._set(self.gui_files_msg, "content", msg)
+
+    # ------------------------------------------------------------ refresh (view thread)
+    def refresh(self, dirty: set[str], part: str = "all") -> None:
+        """part "status": the status line, progress bar and buttons only (sent
+        first, in their own batch); "rest": everything else; "all": both."""
+        snap = self.lab.snapshot()
+        busy = snap["busy"]
+        st = snap["state"]
+        self._set(self.gui_status, "content", f"**{snap['status']}**")
+        total = max(1, snap["total"])
+        pct = 100.0 if st == "done" else min(100.0, 100.0 * snap["n_iter"] / total)
+        self._set(self.gui_progress, "value", float(pct))
+        # (no striped animation: a CSS animation repaints the page continuously)
+        self._set(self.gui_train, "disabled", busy)
+        self._set(self.gui_pause, "disabled", not busy)
+        self._set(self.gui_pause, "label", "Resume" if st == "paused" else "Pause")
+        self._set(self.gui_stop, "disabled", not busy)
+        res = snap["result"]
+        self._set(self.gui_export, "disabled", res is None or not res.weights)
+        msg = " ".join(m for m in (snap["diverged"], snap["message"]) if m)
+        icon = {"error": "❌ ", "warning": "⚠️ "}.get(snap["message_level"], "")
+        self._set(self.gui_message, "content", icon + msg if msg else "")
+        self._set(self.gui_message, "visible", bool(msg))
+        self._set(self.gui_pace, "value", self.lab.pace)
+        if part == "status":
+            return
+        for h in self._scenario_widgets:
+            self._set(h, "disabled", busy)
+        self._set(self.gui_preset, "disabled", busy)
+        self._set(self.gui_upload, "disabled", busy)
+        if dirty & {"plots", "traj"}:
+            self.plots.update(snap["history"])
+        # replay
+        has_replay = snap["replay_T"] > 0
+        self._set(self.gui_play, "disabled", not has_replay)
+        self._set(self.gui_play, "label", "Pause replay" if snap["playing"] else "Play replay")
+        self._set(self.gui_time, "disabled", not has_replay)
+        if has_replay:
+            self._set(self.gui_time, "max", float(round(snap["replay_T"], 2)))
+            self._set(self.gui_time, "value", float(round(min(snap["replay_t"], snap["replay_T"]), 2)))
+        if dirty & {"metrics", "scenario"}:
+            self._set(self.gui_metrics, "content", self._metrics_md(res, snap["stale"]))
+        # (not on every "gui" frame: during a run only the status line changes)
+        if dirty & {"scenario", "sync", "obstacles", "draft"}:
+            self._sync_scenario(snap)
+
+    def _sync_scenario(self, snap) -> None:
+        sc = snap["scenario"]
+        busy = snap["busy"]
+        lab = self.lab
+        names = self._preset_names
+        self._set(self.gui_preset, "value", lab.preset if lab.preset in names else "(custom)")
+        mode = snap["mode"]
+        self._set(self.gui_mode, "value", mode)
+        self._set(self.gui_hint, "content", self._mode_hint(mode))
+        # obstacles
+        n = len(sc.obstacles)
+        opts = ("none",) + tuple(str(i + 1) for i in range(n))
+        self._set(self.gui_sel, "options", opts)
+        sel = snap["selected"]
+        self._set(self.gui_sel, "value", "none" if sel is None else str(sel + 1))
+        has = sel is not None
+        for h in (self.gui_ox, self.gui_oy, self.gui_or, self.gui_del):
+            self._set(h, "disabled", busy or not has)
+        if has:
+            o = sc.obstacles[sel]
+            self._set(self.gui_ox, "value", round(o.x, 3))
+            self._set(self.gui_oy, "value", round(o.y, 3))
+            self._set(self.gui_or, "value", float(min(max(o.radius, 0.3), 5.0)))
+        # path
+        path = sc.path
+        self._set(self.gui_ptype, "value", path.type)
+        present = {f for f in self._path_fields if hasattr(path, f)}
+        for key, h in self._path_fields.items():
+            self._set(h, "visible", key in present)
+            if key in present:
+                v = getattr(path, key)
+                self._set(h, "value", tuple(float(c) for c in v) if key == "start" else float(v))
+        drawing = mode == "Draw path"
+        for h in (self.gui_draw_finish, self.gui_draw_undo, self.gui_draw_clear):
+            self._set(h, "visible", drawing)
+            self._set(h, "disabled", busy)
+        wp = snap["draft"]
+        info = f"{path.type} path, length {path.length:.1f} m, K = {sc.steps} steps per pass"
+        if path.type == "spline":
+            info += f", {len(path.waypoints)} waypoints"
+        if drawing:
+            info += f"  \nDrawing: {len(wp)} waypoint(s)"
+        try:
+            warns = scenario_warnings(sc)
+        except Exception:
+            warns = []
+        info += "".join(f"  \n⚠️ {w}" for w in warns)
+        self._set(self.gui_pwp, "content", info)
+        # robot
+        rb = sc.robot
+        self._set(self.gui_rpos, "value", (round(rb.x, 3), round(rb.y, 3)))
+        self._set(self.gui_rheading, "value", round(math.degrees(rb.theta), 2))
+        self._set(self.gui_rradius, "value", float(rb.radius))
+        self._set(self.gui_vr, "value", float(sc.v_r))
+        # parameters
+        p = sc.params
+        for name, h in self._param_widgets.items():
+            v = getattr(p, name)
+            self._set(h, "value", int(v) if isinstance(v, int) and not isinstance(v, bool) else float(v))
+        for name, (scal, entries) in self._diag_widgets.items():
+            vals = getattr(p, name)
+            self._set(scal, "value", float(vals[0]))
+            for eh, v in zip(entries, vals):
+                self._set(eh, "value", float(v))
+        from .lab import METHOD_LABELS
+        self._set(self.gui_method, "value", METHOD_LABELS[lab.method])
+        self._set(self.gui_nseeds, "value", int(lab.n_seeds))
+        self._set(self.gui_seed, "value", int(p.seed))
+
+    @staticmethod
+    def _metrics_md(res, stale: bool) -> str:
+        if res is None:
+            return "No results yet: press **Train**."
+        ms = res.metrics
+        ok = sum(bool(m.get("success")) for m in ms)
+        from .lab import METHOD_LABELS
+        head = (f"**{'Uploaded ' + res.source if res.kind == 'upload' else 'Run'}** · "
+                f"{METHOD_LABELS.get(res.method, res.method)} · success **{ok}/{len(ms)}**")
+        if stale:
+            head = "⚠️ *stale: the scenario changed since this run*  \n" + head
+        cols = ms[:4]
+        hdr = "| metric | " + " | ".join(f"seed {res.seeds[j] if j < len(res.seeds) else j}"
+                                         for j in range(len(cols))) + " |"
+        sep = "|---|" + "---|" * len(cols)
+        rows = [
+            ("success", lambda m: _fmt(m.get("success"))),
+            ("collided", lambda m: _fmt(m.get("collided"))),
+            ("min clearance", lambda m: _fmt(m.get("min_clearance_m"), " m")),
+            ("path length", lambda m: _fmt(m.get("path_length_m"), " m", 4)),
+            ("J_e", lambda m: _fmt(m.get("J_e"))),
+            ("final tracking error", lambda m: _fmt(m.get("final_tracking_error_m"), " m")),
+            ("compute / step", lambda m: _fmt(m.get("step_time_us_median"), " µs")),
+            ("iterations (ph. 1, 2)", lambda m: (f"{m.get('phase1_iterations', '–')}, "
+                                                 f"{m.get('phase2_iterations', '–')}")),
+        ]
+        lines = [head, "", hdr, sep] + [f"| {name} | " + " | ".join(f(m) for m in cols) + " |"
+                                        for name, f in rows]
+        if len(ms) > len(cols):
+            cl = [m.get("min_clearance_m") for m in ms if m.get("min_clearance_m") is not None]
+            lines.append("")
+            lines.append(f"{len(ms)} seeds: min clearance over seeds "
+                         f"{_fmt(min(cl) if cl else None, ' m')}; the scene shows all final runs "
+                         "(green success, red failure).")
+        return "\n".join(lines)

@@ -1,0 +1,113 @@
+"""Live uPlot charts of the learning run: J_r1 / J_r2 (Fig. 4), the eta_o
+entries (Fig. 6) and the clearance per iteration.
+
+``RunHistory`` is plain data (filled from the trainer's events, read by the
+view thread); ``Plots`` owns the GUI handles and re-sends a series only when
+it changed. With several seeds the curves are the mean over seeds (the
+clearance curve is the minimum over seeds).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["RunHistory", "Plots"]
+
+_SCALES = {"x": {"time": False}}
+_E0 = np.zeros(1)   # one placeholder point: a chart created empty never draws later data
+_ETA_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
+
+
+@dataclass
+class RunHistory:
+    """Per-iteration scalars of one run (appended by the event callback)."""
+
+    it1: list = field(default_factory=list)      # phase-1 iteration numbers
+    J1: list = field(default_factory=list)       # mean J_r1 over seeds
+    it2: list = field(default_factory=list)
+    J2: list = field(default_factory=list)
+    eta: list = field(default_factory=list)      # (4,) eta_1 entries, mean over seeds (phase 2)
+    it_all: list = field(default_factory=list)   # global iteration index 1..
+    clearance: list = field(default_factory=list)  # min over seeds [m]
+    version: int = 0
+
+    def add(self, ev) -> None:
+        J = float(np.nanmean(np.where(np.isfinite(ev.J), ev.J, np.nan))) if np.any(np.isfinite(ev.J)) else math.nan
+        if ev.phase == 1:
+            self.it1.append(ev.iteration)
+            self.J1.append(J)
+        else:
+            self.it2.append(ev.iteration)
+            self.J2.append(J)
+            if ev.eta is not None and np.size(ev.eta) >= 4:
+                e = np.asarray(ev.eta, float)[:, 0]          # (N, 2, 2) of obstacle 1
+                self.eta.append(e.reshape(len(e), 4).mean(axis=0))
+        self.it_all.append(len(self.it_all) + 1)
+        c = np.asarray(ev.clearance, float)
+        self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) else math.nan)
+        self.version += 1
+
+
+def _clean(y):
+    """uPlot draws gaps for nulls, but NaN breaks its auto-range: replace by the
+    nearest finite value (or 0)."""
+    y = np.asarray(y, dtype=float)
+    if y.size and not np.all(np.isfinite(y)):
+        good = np.isfinite(y)
+        if good.any():
+            idx = np.where(good, np.arange(len(y)), 0)
+            np.maximum.accumulate(idx, out=idx)
+            y = y[idx]
+            y[~np.isfinite(y)] = y[good][0]
+        else:
+            y = np.zeros_like(y)
+    return y
+
+
+class Plots:
+    """The four charts in a GUI container (call inside a folder/tab context)."""
+
+    def __init__(self, gui):
+        axes = ({"label": "iteration"}, {"label": ""})
+        self._J1 = gui.add_uplot(
+            (_E0, _E0), ({"label": "iteration"}, {"label": "J_r1", "stroke": "#1f77b4", "width": 2}),
+            title="J_r1 per iteration (phase 1, Fig. 4)", scales=_SCALES, axes=axes,
+            height=150)
+        self._J2 = gui.add_uplot(
+            (_E0, _E0), ({"label": "iteration"}, {"label": "J_r2", "stroke": "#d62728", "width": 2}),
+            title="J_r2 per iteration (phase 2, Fig. 4)", scales=_SCALES, axes=axes,
+            height=150)
+        eta_series = ({"label": "iteration"},) + tuple(
+            {"label": f"eta({i},{j})", "stroke": c, "width": 2}
+            for (i, j), c in zip(((1, 1), (1, 2), (2, 1), (2, 2)), _ETA_COLORS))
+        self._eta = gui.add_uplot(
+            tuple(_E0 for _ in range(5)), eta_series,
+            title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170)
+        self._clr = gui.add_uplot(
+            (_E0, _E0, _E0),
+            ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
+             {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
+            title="min clearance ||q - q_o|| - r - r_o per pass", scales=_SCALES, axes=axes, height=150)
+        self._shown = -1
+
+    def update(self, h: RunHistory) -> None:
+        """Re-send the series that changed (empty history: empty charts)."""
+        if h.version == self._shown:
+            return
+        self._shown = h.version
+        e = _E0
+        self._J1.data = (np.asarray(h.it1, float), _clean(h.J1)) if h.it1 else (e, e)
+        self._J2.data = (np.asarray(h.it2, float), _clean(h.J2)) if h.it2 else (e, e)
+        if h.eta:
+            E = np.asarray(h.eta, float)
+            x = np.asarray(h.it2[-len(E):], float)
+            self._eta.data = (x,) + tuple(_clean(E[:, k]) for k in range(4))
+        else:
+            self._eta.data = (e,) * 5
+        if any(math.isfinite(c) for c in h.clearance):
+            x = np.asarray(h.it_all, float)
+            self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
+        else:
+            self._clr.data = (e, e, e)

@@ -1,0 +1,527 @@
+"""The lab's logic through its Python API and viser's (no browser).
+
+Every test runs a real viser server on a free port (port=0) and closes it;
+the short scenario (16 m line, one obstacle, 4 + 4 passes of 320 steps)
+keeps a full run around a second.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+
+from pdhp_lab.app.files import WeightsFileError
+from pdhp_lab.app.lab import MODES, Lab, LabBusy
+from pdhp_lab.config import Params
+from pdhp_lab.scenario_io import ScenarioError, loads_scenario, parse_scenario
+from pdhp_lab.trainer import TrainResult
+
+ROOT = Path(__file__).resolve().parents[1]
+# the CLI as the console script runs it (``python -m pdhp_lab.cli`` would load cli twice)
+CLI = [sys.executable, "-c", "import sys; from pdhp_lab.cli import main; sys.exit(main())"]
+
+
+def short_scenario(obstacles=((8.0, 0.0, 1.0),), it1=4, it2=4, length=16.0):
+    return parse_scenario({
+        "name": "short", "description": "test: 16 m line",
+        "path": {"type": "line", "start": [0.0, 0.0], "heading_deg": 0.0, "length_m": length},
+        "robot": {"radius": 1.0, "x": 0.0, "y": -1.0},
+        "obstacles": [{"x": x, "y": y, "radius": r} for x, y, r in obstacles],
+        "params": {"max_iter_phase1": it1, "max_iter_phase2": it2},
+    })
+
+
+def port_free(port: int) -> bool:
+    """Can a new server listen on the port? (SO_REUSEADDR, as servers do: closed
+    connections may linger in TIME_WAIT without holding the port.)"""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+            s.listen()
+        except OSError:
+            return False
+    return True
+
+
+@pytest.fixture
+def lab():
+    lb = Lab(port=0, scenario=short_scenario(), pace="as fast as possible")
+    port = lb.port
+    yield lb
+    lb.close()
+    assert port_free(port), "the lab's port is still bound after close()"
+
+
+def scene_nodes(lb: Lab) -> set[str]:
+    lb.flush()
+    return set(lb.server.scene._handle_from_node_name)
+
+
+# ----------------------------------------------------------------- state machine
+def test_state_machine_idle_training_paused_done(lab):
+    assert lab.state == "idle"
+    assert "Phase 1 · iteration 0/4" in lab.status_text()
+    lab.set_pace("2 iterations/s")                    # slow enough to catch every state
+    lab.train()
+    assert lab.state == "training"
+    assert lab.wait_iterations(1, timeout=30) >= 1
+    lab.pause()
+    assert lab.state == "paused"
+    assert "Paused · Phase" in lab.status_text()
+    time.sleep(0.7)                                   # the pass in flight may finish
+    n = lab.iterations_done
+    time.sleep(0.8)
+    assert lab.iterations_done == n, "iterations advanced while paused"
+    lab.resume()
+    assert lab.state == "training"
+    lab.set_pace("as fast as possible")
+    assert lab.wait(timeout=60) == "done"
+    res = lab.result
+    assert res is not None and res.kind == "training" and len(res.metrics) == 1
+    assert {"success", "min_clearance_m", "path_length_m", "J_e", "final_tracking_error_m",
+            "step_time_us_median"} <= set(res.metrics[0])
+    st = lab.status_text()
+    assert st.startswith("Done · Phase 2 · iteration ") and "success" in st
+    # the scene shows the passes, the nominal trajectory and the replay robot
+    nodes = scene_nodes(lab)
+    assert {"/train/trajectories", "/train/nominal", "/replay/robot"} <= nodes
+    # the plots received one point per iteration
+    h = lab.history
+    assert len(h.it1) + len(h.it2) == lab.iterations_done
+    assert len(h.eta) == len(h.it2) and h.it2
+
+
+def test_stop_is_prompt_even_at_a_slow_pace(lab):
+    lab.set_pace("1 iteration/s")
+    lab.train()
+    assert lab.wait_iterations(1, timeout=30) >= 1
+    t0 = time.perf_counter()
+    assert lab.stop() == "stopped"
+    assert time.perf_counter() - t0 < 3.0
+    assert lab.result is not None and lab.result.status == "stopped"
+    assert "Stopped · Phase" in lab.status_text()
+    # and a fresh run can start afterwards
+    lab.set_pace("as fast as possible")
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+
+
+def test_reset_clears_the_run(lab):
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    assert "/train/trajectories" in scene_nodes(lab)
+    lab.reset()
+    assert lab.state == "idle" and lab.result is None and lab.iterations_done == 0
+    nodes = scene_nodes(lab)
+    assert "/train/trajectories" not in nodes and "/replay/robot" not in nodes
+    assert lab.status_text() == "Ready · Phase 1 · iteration 0/4"
+
+
+def test_concurrent_train_clicks_start_one_run(lab):
+    lab.set_pace("2 iterations/s")
+    outcomes = []
+    barrier = threading.Barrier(4)
+
+    def click():
+        barrier.wait()
+        try:
+            lab.train()
+            outcomes.append("started")
+        except LabBusy:
+            outcomes.append("refused")
+
+    ts = [threading.Thread(target=click) for _ in range(4)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert sorted(outcomes) == ["refused"] * 3 + ["started"]
+    lab.stop()
+
+
+def test_pause_resume_refused_when_idle(lab):
+    with pytest.raises(LabBusy, match="nothing to pause"):
+        lab.pause()
+    with pytest.raises(LabBusy, match="nothing to resume"):
+        lab.resume()
+
+
+# ----------------------------------------------------------------- editing
+def test_edits_refused_while_training_and_results_marked_stale(lab):
+    before = lab.scenario
+    lab.set_pace("1 iteration/s")
+    lab.train()
+    refused = [
+        lambda: lab.add_obstacle(12.0, 4.0),
+        lambda: lab.move_obstacle(0, 9.0, 1.0),
+        lambda: lab.set_obstacle_radius(0, 1.5),
+        lambda: lab.delete_obstacle(0),
+        lambda: lab.delete_all_obstacles(),
+        lambda: lab.set_path_type("arc"),
+        lambda: lab.set_path_params(length_m=30.0),
+        lambda: lab.set_robot(x=1.0),
+        lambda: lab.set_v_r(1.3),
+        lambda: lab.load_preset("no-obstacle"),
+        lambda: lab.draw_add(3.0, 3.0),
+    ]
+    for fn in refused:
+        with pytest.raises(LabBusy, match="training is running"):
+            fn()
+    assert lab.scenario == before
+    # a slider's number box typed into while training (the GUI handle fires
+    # on_update even though the slider is disabled): refused and put back
+    lab.gui.gui_rradius.value = 2.0
+    lab.flush()
+    lab.flush()
+    assert lab.gui.gui_rradius.value == pytest.approx(before.robot.radius)
+    assert lab.scenario.robot.radius == before.robot.radius
+    assert "refused" in lab.message
+    # learner parameters may change: they apply to the next run
+    lab.set_params(alpha_a=0.3)
+    assert lab.scenario.params.alpha_a == 0.3 and "next run" in lab.message
+    lab.set_pace("as fast as possible")
+    assert lab.wait(timeout=60) == "done"
+    assert not lab.stale
+    lab.add_obstacle(12.0, 4.0, 0.8)
+    assert lab.stale and "stale" in lab.status_text()
+    assert lab.selected == 1 and len(lab.scenario.obstacles) == 2
+
+
+def test_obstacle_editing_and_validation(lab):
+    i = lab.add_obstacle(12.0, 3.0, 1.2)
+    assert lab.scenario.obstacles[i].radius == 1.2
+    lab.move_obstacle(i, 13.0, -3.0)
+    lab.set_obstacle_radius(i, 0.9)
+    assert lab.scenario.obstacles[i] == type(lab.scenario.obstacles[i])(13.0, -3.0, 0.9)
+    nodes = scene_nodes(lab)
+    assert {f"/obstacles/{i}", f"/obstacles/{i}/body", f"/obstacles/{i}/safety",
+            f"/obstacles/{i}/influence"} <= nodes
+    with pytest.raises(ScenarioError, match="overlaps the robot's start"):
+        lab.add_obstacle(0.5, -1.0)
+    with pytest.raises(ScenarioError, match="radius: must be > 0"):
+        lab.set_obstacle_radius(i, -1.0)
+    lab.delete_obstacle(i)
+    assert len(lab.scenario.obstacles) == 1 and lab.selected is None
+    lab.delete_all_obstacles()
+    assert lab.scenario.obstacles == ()
+    assert not any(n.startswith("/obstacles/") for n in scene_nodes(lab))
+
+
+def test_scene_click_adds_obstacle_where_the_ray_meets_the_ground(lab):
+    class Ev:   # what viser passes to scene.on_click
+        client = None
+        ray_origin = (10.0, -10.0, 10.0)
+        ray_direction = tuple(np.array([0.0, 10.0, -10.0]) / np.sqrt(200.0))
+
+    lab.set_mode(MODES[1])
+    lab._on_scene_click(Ev())
+    o = lab.scenario.obstacles[-1]
+    assert (o.x, o.y) == pytest.approx((10.0, 0.0))
+    assert lab.selected == len(lab.scenario.obstacles) - 1
+    # clicking inside an existing obstacle selects it instead of adding one
+    lab.select_obstacle(None)
+    lab._on_scene_click(Ev())
+    assert len(lab.scenario.obstacles) == 2 and lab.selected == 1
+    # a ray going up never reaches the ground
+    Ev.ray_direction = (0.0, 0.0, 1.0)
+    lab._on_scene_click(Ev())
+    assert len(lab.scenario.obstacles) == 2
+
+
+def test_draw_path_mode(lab):
+    lab.set_mode(MODES[2])
+    for x, y in ((0, 0), (10, 4), (20, 0), (30, -4)):
+        lab.draw_add(x, y)
+    lab.draw_undo()
+    assert lab.draft == [(0, 0), (10, 4), (20, 0)]
+    assert "/draft/preview" in scene_nodes(lab)
+    lab.draw_finish()
+    p = lab.scenario.path
+    assert p.type == "spline" and p.waypoints == ((0, 0), (10, 4), (20, 0))
+    assert lab.mode == MODES[0] and lab.draft == []
+    # the robot was put 1 m to the right of the start, along the heading
+    _, head, _ = p.sample(np.array([0.0]))
+    assert lab.scenario.robot.theta == pytest.approx(head[0])
+    assert not any(n.startswith("/draft/") for n in scene_nodes(lab))
+    with pytest.raises(ScenarioError, match="at least 2 waypoints"):
+        lab.draw_finish()
+
+
+def test_path_types_and_parameters(lab):
+    for kind in ("arc", "sine", "line"):
+        lab.set_path_type(kind)
+        assert lab.scenario.path.type == kind
+    lab.set_path_params(length_m=24.0)
+    assert lab.scenario.path.length == pytest.approx(24.0)
+    with pytest.raises(ScenarioError, match="no parameter"):
+        lab.set_path_params(amplitude=2.0)
+
+
+def test_parameters_and_reset_to_paper_values(lab):
+    lab.set_params(gamma=0.9, Q2=(0.01,) * 5, r_d=8.0)
+    lab.set_run_options(method="cs-rl", n_seeds=3)
+    lab.flush()
+    assert lab.gui.gui_method.value == "CS-based RL"
+    assert lab.gui._param_widgets["r_d"].value == 8.0
+    lab.reset_params()
+    p, paper = lab.scenario.params, Params()
+    assert (p.gamma, p.Q2, p.r_d, p.mu_c, p.kappa_bar_o) == (paper.gamma, paper.Q2, paper.r_d,
+                                                             paper.mu_c, paper.kappa_bar_o)
+    assert lab.method == "pdhp" and lab.n_seeds == 1
+    with pytest.raises(ScenarioError):
+        lab.set_params(gamma=1.5)
+
+
+def test_presets_load_and_frame(lab):
+    lab.load_preset("three-obstacles")
+    assert lab.scenario.name == "three-obstacles" and len(lab.scenario.obstacles) == 3
+    lab.flush()
+    assert lab.gui.gui_preset.value == "three-obstacles"
+    pos = np.asarray(lab.server.initial_camera.position)
+    look = np.asarray(lab.server.initial_camera.look_at)
+    assert 25 < look[0] < 45 and pos[2] > 20          # the camera looks at the middle, from above
+    with pytest.raises(ScenarioError, match="unknown preset"):
+        lab.load_preset("nope")
+
+
+# ----------------------------------------------------------------- several seeds
+def test_several_seeds_bundle_and_success_count(lab):
+    lab.train(n_seeds=3)
+    assert lab.wait(timeout=90) == "done"
+    res = lab.result
+    assert res.seeds == (0, 1, 2) and len(res.metrics) == 3
+    ok = sum(m["success"] for m in res.metrics)
+    assert f"success {ok}/3" in lab.status_text()
+    assert "/train/bundle" in scene_nodes(lab)
+    assert f"success **{ok}/3**" in lab.gui.gui_metrics.content
+
+
+# ----------------------------------------------------------------- files
+def test_weights_export_import_round_trip(lab):
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    trained = lab.result.metrics[0]
+    name, text = lab.export_weights()
+    assert name.endswith(".json")
+    doc = json.loads(text)
+    assert doc["method"] == "pdhp" and doc["scenario"]["name"] == "short"
+    msg = lab.load_file(name, text.encode())
+    assert "Evaluated" in msg
+    ev = lab.result
+    assert ev.kind == "upload" and ev.source == name
+    # the same deployed policy on the same scenario: the same rollout
+    assert ev.metrics[0]["min_clearance_m"] == pytest.approx(trained["min_clearance_m"], rel=1e-9)
+    assert ev.metrics[0]["path_length_m"] == pytest.approx(trained["path_length_m"], rel=1e-9)
+    assert ev.metrics[0]["success"] == trained["success"]
+    # and it can be exported again
+    assert json.loads(lab.export_weights()[1])["weights"] == doc["weights"]
+
+
+def test_export_before_training_is_refused(lab):
+    with pytest.raises(LabBusy, match="no weights yet"):
+        lab.export_weights()
+
+
+def test_bad_uploads_have_clear_messages(lab):
+    with pytest.raises(WeightsFileError, match=r"bad\.json: not valid JSON at line 1"):
+        lab.load_file("bad.json", b"{not json")
+    with pytest.raises(WeightsFileError, match="not a pdhp-lab weights file"):
+        lab.load_file("other.json", b'{"a": 1}')
+    with pytest.raises(ScenarioError, match="bad.yaml"):
+        lab.load_file("bad.yaml", b"path: {type: zigzag}\n")
+    with pytest.raises(ValueError, match="empty file"):
+        lab.load_file("x", b"")
+    assert lab.state == "idle"
+
+
+def test_scenario_yaml_round_trip(lab):
+    lab.add_obstacle(12.0, 3.0, 0.8)
+    name, text = lab.scenario_yaml()
+    assert name == "short.yaml"
+    sc = loads_scenario(text.encode(), name)
+    assert sc == lab.scenario
+    lab.delete_all_obstacles()
+    lab.load_file(name, text.encode())
+    assert lab.scenario == sc
+
+
+def test_snapshot_html_is_self_contained(lab):
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    ports_before = {t.name for t in threading.enumerate()}
+    html = lab.snapshot_html()
+    assert html.lstrip().lower().startswith("<!doctype html") and "__VISER_EMBED_DATA__" in html
+    assert "http://" not in html.split("__VISER_EMBED_DATA__")[0][-2000:]
+    assert len(html) > 100_000
+    time.sleep(0.2)
+    assert {t.name for t in threading.enumerate()} - ports_before == set()
+
+
+# ----------------------------------------------------------------- errors
+class _BrokenLearner:
+    def __init__(self, *a, **k):
+        raise FloatingPointError("weights exploded")
+
+
+class _DivergingLearner:
+    """Two passes, seed 1 diverges in the second."""
+
+    def __init__(self, sc, method="pdhp", seeds=(0,)):
+        self.sc, self.method, self.seeds = sc, method, tuple(seeds)
+
+    def phases(self):
+        return [1]
+
+    def max_iterations(self, phase):
+        return 2
+
+    def iterate(self, phase, poll):
+        from pdhp_lab.learner import PassResult
+
+        N, K = len(self.seeds), 10
+        for it in (1, 2):
+            poll()
+            q = np.zeros((K + 1, N, 2))
+            q[:, :, 0] = np.linspace(0, 16, K + 1)[:, None]
+            yield it, PassResult(J=np.ones(N), q=q, q_nominal=None, eta=None,
+                                 clearance=np.full(N, 3.0), diverged=np.array([False, it == 2]))
+
+    def result(self, status):
+        return TrainResult(status=status, method=self.method, seeds=self.seeds,
+                           metrics=[{"success": False, "diverged": j == 1} for j in range(len(self.seeds))],
+                           weights=[], rollout=None)
+
+
+def test_training_error_is_shown_and_server_stays_usable(lab, monkeypatch):
+    import pdhp_lab.learner as learner_mod
+
+    monkeypatch.setattr(learner_mod, "Learner", _BrokenLearner)
+    lab.train()
+    assert lab.wait(timeout=10) == "error"
+    assert "weights exploded" in lab.message
+    assert lab.status_text().startswith("Error · Phase 1")
+    lab.flush()
+    assert "weights exploded" in lab.gui.gui_message.content and lab.gui.gui_message.visible
+    monkeypatch.undo()
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+
+
+def test_divergence_is_reported(lab, monkeypatch):
+    import pdhp_lab.learner as learner_mod
+
+    monkeypatch.setattr(learner_mod, "Learner", _DivergingLearner)
+    lab.train(n_seeds=2)
+    assert lab.wait(timeout=10) == "done"
+    lab.flush()
+    assert "Diverged: seed 1 (phase 1, iteration 2)" in lab.gui.gui_message.content
+    assert "/replay/robot" not in scene_nodes(lab)      # no rollout: no replay, no crash
+
+
+# ----------------------------------------------------------------- clients
+def _raw_client(url: str):
+    """A minimal viser client: a websocket that reports a camera (viser counts a
+    client as connected from its first camera message)."""
+    import msgspec
+    from viser import _messages
+    from websockets.sync.client import connect
+
+    c = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+    cam = _messages.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 30.0), fov=0.9, near=0.01, far=1000.0,
+        image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
+    c.send(msgspec.msgpack.encode(cam.as_serializable_dict()))
+    return c
+
+
+def test_several_clients_at_once(lab):
+    url = lab.url.replace("http://", "ws://")
+    conns = [_raw_client(url) for _ in range(3)]
+    try:
+        t_end = time.monotonic() + 5
+        while len(lab.server.get_clients()) < 3 and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert len(lab.server.get_clients()) == 3
+        # each gets the full initial state, then the live updates of one run
+        got = [0, 0, 0]
+        for k, c in enumerate(conns):
+            while True:
+                try:
+                    got[k] += len(c.recv(timeout=0.3))
+                except TimeoutError:
+                    break
+        assert min(got) > 10_000
+        lab.train()
+        assert lab.wait(timeout=60) == "done"
+        for k, c in enumerate(conns):
+            n = 0
+            while True:
+                try:
+                    n += len(c.recv(timeout=0.3))
+                except TimeoutError:
+                    break
+            assert n > 1000, f"client {k} received no run updates"
+    finally:
+        for c in conns:
+            c.close()
+    t_end = time.monotonic() + 5
+    while lab.server.get_clients() and time.monotonic() < t_end:
+        time.sleep(0.02)
+    assert not lab.server.get_clients()
+    lab.reset()
+    assert lab.state == "idle"
+
+
+# ----------------------------------------------------------------- serve()
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_prints_url_and_stops_cleanly_on_sigterm():
+    port = _free_port()
+    proc = subprocess.Popen(CLI + ["serve", "--port", str(port),
+                             "--preset", "no-obstacle"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        t_end = time.monotonic() + 30
+        while "lab running at" not in line and time.monotonic() < t_end:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert f"http://127.0.0.1:{port}" in line
+        import urllib.request
+
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read(4000).lower()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert port_free(port)
+
+
+def test_serve_refuses_a_busy_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(CLI + ["serve", "--port", str(port)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert f"port {port} on 127.0.0.1 is already in use" in r.stderr
+    assert "Traceback" not in r.stderr

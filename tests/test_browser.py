@@ -1,0 +1,312 @@
+"""End to end in headless Chromium (Playwright, sync API).
+
+Run with ``pytest -m browser``. Chromium is the system one (/usr/bin/chromium);
+``playwright install`` is never needed. Screenshots of the key states go to
+test-artifacts/ (gitignored).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+playwright_sync = pytest.importorskip("playwright.sync_api")
+
+from pdhp_lab.app.lab import Lab  # noqa: E402
+from pdhp_lab.weights import load_weights  # noqa: E402
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ART = Path(__file__).resolve().parents[1] / "test-artifacts"
+VIEWPORT = {"width": 1400, "height": 900}
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.skip("no /usr/bin/chromium")
+    with playwright_sync.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def lab():
+    lb = Lab(port=0, preset="no-obstacle", pace="4 iterations/s")
+    yield lb
+    lb.close()
+
+
+def open_lab(browser, lab: Lab, accept_downloads: bool = False):
+    ctx = browser.new_context(viewport=VIEWPORT, accept_downloads=accept_downloads)
+    page = ctx.new_page()
+    page.goto(lab.url)
+    page.get_by_role("button", name="Train").wait_for(state="visible", timeout=30_000)
+    dismiss_notifications(page)
+    return ctx, page
+
+
+def shot(page, name: str, settle: float = 0.6) -> None:
+    ART.mkdir(exist_ok=True)
+    time.sleep(settle)
+    page.screenshot(path=str(ART / f"{name}.png"))
+
+
+def dismiss_notifications(page) -> None:
+    """Close viser's "software WebGL" notice so that it does not cover the scene."""
+    note = page.locator("#webgl-software-rendering")
+    try:
+        note.wait_for(state="visible", timeout=4000)
+        note.locator("button").first.click(timeout=2000)
+        note.wait_for(state="detached", timeout=3000)
+    except Exception:
+        pass        # a GPU browser shows no such notice
+
+
+def status(page) -> str:
+    txt = page.get_by_text(re.compile(r"Phase \d · iteration \d+/\d+")).first.inner_text()
+    return txt.strip()
+
+
+def iteration_of(text: str) -> int:
+    m = re.search(r"Phase (\d) · iteration (\d+)/(\d+)", text)
+    assert m, text
+    return int(m.group(2))
+
+
+def wait_until(cond, timeout=30.0, interval=0.05, what="condition"):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(interval)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def scene_names(page) -> list[str]:
+    return page.evaluate("Object.keys(window.__viserSceneTree.getState())")
+
+
+def choose(page, label: str, option: str) -> None:
+    page.get_by_label(label, exact=True).first.click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def client_of(lab: Lab):
+    clients = list(lab.server.get_clients().values())
+    assert clients, "no client connected"
+    return clients[-1]
+
+
+def project(lab: Lab, page, xyz) -> tuple[float, float]:
+    """World point -> page pixel, from the client's camera (OpenCV convention)."""
+    import viser.transforms as tf
+
+    cam = client_of(lab).camera
+    R = tf.SO3(np.asarray(cam.wxyz)).as_matrix()
+    pc = R.T @ (np.asarray(xyz, float) - np.asarray(cam.position))
+    box = page.evaluate("""() => {
+        let best = null, area = 0;
+        for (const c of document.querySelectorAll('canvas')) {
+            const r = c.getBoundingClientRect();
+            if (r.width * r.height > area) { area = r.width * r.height; best = r; }
+        }
+        return {x: best.x, y: best.y, w: best.width, h: best.height};
+    }""")
+    f = (box["h"] / 2) / math.tan(cam.fov / 2)
+    return box["x"] + box["w"] / 2 + f * pc[0] / pc[2], box["y"] + box["h"] / 2 + f * pc[1] / pc[2]
+
+
+def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
+    ctx, page = open_lab(browser, lab, accept_downloads=True)
+    try:
+        assert status(page).startswith("Ready · Phase 1 · iteration 0/")
+        # --- choose a preset
+        page.get_by_role("tab", name="Scenario").click()
+        choose(page, "Preset", "single-obstacle")
+        wait_until(lambda: lab.scenario.name == "single-obstacle", what="preset loaded")
+        wait_until(lambda: "/obstacles/0/body" in scene_names(page), what="obstacle drawn")
+        shot(page, "01-preset-single-obstacle", settle=1.2)
+
+        # --- no early stop on convergence, so that the run lasts (Parameters tab)
+        page.get_by_role("tab", name="Parameters").click()
+        page.get_by_text("Iterations", exact=True).click()      # open the folder
+        for label in ("tolerance ε_1", "tolerance ε_2"):
+            box = page.get_by_label(label, exact=True)
+            box.fill("0")
+            box.press("Enter")
+        wait_until(lambda: lab.scenario.params.eps1 == 0 and lab.scenario.params.eps2 == 0,
+                   what="tolerances set from the GUI")
+
+        # --- train, watch at least three iterations arrive
+        page.get_by_role("tab", name="Run").click()
+        page.get_by_role("button", name="Train").click()
+        wait_until(lambda: iteration_of(status(page)) >= 3 and status(page).startswith("Training"),
+                   timeout=60, what="3 iterations in the browser")
+        assert "/train/trajectories" in scene_names(page)
+        assert page.get_by_role("button", name="Train").is_disabled()
+        shot(page, "02-training")
+
+        # --- edits are refused while training, also typed into a slider's number box
+        page.get_by_role("tab", name="Scenario").click()
+        box = page.locator('xpath=//label[normalize-space()="Radius r [m]"]'
+                           '/ancestor::div[contains(@class,"mantine-Flex-root")][1]//input[not(@type="hidden")]').first
+        r0 = lab.scenario.robot.radius
+        if box.is_enabled():
+            box.fill("2.5")
+            box.press("Enter")
+            wait_until(lambda: "refused" in lab.message, timeout=10, what="refusal message")
+            wait_until(lambda: float(box.input_value() or "nan") == r0, timeout=10, what="number box put back")
+        assert lab.scenario.robot.radius == r0
+        page.get_by_role("tab", name="Run").click()
+
+        # --- pause / resume
+        page.get_by_role("button", name="Pause").click()
+        page.get_by_role("button", name="Resume").wait_for(timeout=5000)
+        wait_until(lambda: status(page).startswith("Paused"), what="paused status")
+        time.sleep(0.6)          # a pass in flight may still land
+        it_paused = iteration_of(status(page))
+        time.sleep(1.0)
+        assert iteration_of(status(page)) == it_paused and lab.state == "paused"
+        shot(page, "03-paused", settle=0.1)
+        page.get_by_role("button", name="Resume").click()
+        wait_until(lambda: iteration_of(status(page)) > it_paused, timeout=30, what="resumed progress")
+        assert page.get_by_role("button", name="Pause").is_visible()
+
+        # --- stop
+        page.get_by_role("button", name="Stop").click()
+        wait_until(lambda: status(page).startswith("Stopped"), timeout=30, what="stopped status")
+        assert lab.state == "stopped"
+        shot(page, "04-stopped", settle=1.0)
+
+        # --- export weights: a real download whose JSON loads back
+        page.get_by_role("tab", name="Files").click()
+        with page.expect_download(timeout=15_000) as dl:
+            page.get_by_role("button", name="Export weights").click()
+        path = tmp_path / dl.value.suggested_filename
+        dl.value.save_as(path)
+        doc = json.loads(path.read_text())
+        assert doc["format"] == "pdhp-lab-weights" and doc["scenario"]["name"] == "single-obstacle"
+        loaded = load_weights(path.read_bytes(), str(path))
+        assert loaded["weights"]["W_a"].shape == (5, 2)
+
+        # --- upload it again: replayed and evaluated on the current scenario
+        with page.expect_file_chooser(timeout=10_000) as fc:
+            page.get_by_role("button", name="Upload weights or scenario").click()
+        fc.value.set_files(str(path))
+        wait_until(lambda: lab.result is not None and lab.result.kind == "upload", timeout=30,
+                   what="uploaded weights evaluated")
+        page.get_by_text(re.compile(r"Evaluated .*\.json")).first.wait_for(timeout=10_000)
+        assert "/replay/robot" in scene_names(page)
+        page.get_by_role("tab", name="Run").click()
+        shot(page, "05-uploaded-replay", settle=1.5)
+
+        # --- export an offline HTML snapshot and open it with the network cut off
+        page.get_by_role("tab", name="Files").click()
+        with page.expect_download(timeout=60_000) as dl:
+            page.get_by_role("button", name="Export snapshot").click()
+        snap = tmp_path / dl.value.suggested_filename
+        dl.value.save_as(snap)
+        assert snap.suffix == ".html" and snap.stat().st_size > 100_000
+        octx = browser.new_context(viewport=VIEWPORT)
+        octx.route(re.compile(r"^(http|https|ws|wss)://"), lambda route: route.abort())
+        try:
+            op = octx.new_page()
+            op.goto(snap.as_uri())
+            wait_until(lambda: "/replay/robot" in op.evaluate(
+                "window.__viserSceneTree ? Object.keys(window.__viserSceneTree.getState()) : []"),
+                timeout=30, what="snapshot scene loaded offline")
+            names = scene_names(op)
+            assert {"/path/line", "/obstacles/0/body", "/replay/robot", "/replay/trace"} <= set(names)
+            dismiss_notifications(op)
+            shot(op, "09-snapshot-offline", settle=2.5)
+        finally:
+            octx.close()
+
+        # --- add an obstacle with a canvas click, then drag it with its gizmo
+        page.get_by_role("tab", name="Scenario").click()
+        choose(page, "Mouse", "Add obstacle")
+        wait_until(lambda: lab.mode == "Add obstacle", what="add-obstacle mode")
+        n0 = len(lab.scenario.obstacles)
+        x, y = project(lab, page, (12.0, 5.0, 0.0))
+        page.mouse.click(x, y)
+        wait_until(lambda: len(lab.scenario.obstacles) == n0 + 1, timeout=10, what="obstacle added by click")
+        o = lab.scenario.obstacles[-1]
+        assert abs(o.x - 12.0) < 1.0 and abs(o.y - 5.0) < 1.0, o
+        i = len(lab.scenario.obstacles) - 1
+        wait_until(lambda: f"/obstacles/{i}/body" in scene_names(page), what="new obstacle drawn")
+        shot(page, "06-obstacle-added", settle=1.0)
+        choose(page, "Mouse", "Orbit / select")
+        # the new obstacle is selected: its gizmo shows X/Y arrows; drag the X arrow
+        from pdhp_lab.app.scene import gizmo_scale
+        scale = gizmo_scale(o.radius)
+        x0, y0 = project(lab, page, (o.x + 0.7 * scale, o.y, 0.0))
+        x1, y1 = project(lab, page, (o.x + 0.7 * scale + 4.0, o.y, 0.0))
+        page.mouse.move(x0, y0)
+        page.mouse.down()
+        for k in range(1, 11):
+            page.mouse.move(x0 + (x1 - x0) * k / 10, y0 + (y1 - y0) * k / 10)
+            time.sleep(0.06)
+        page.mouse.up()
+        wait_until(lambda: lab.scenario.obstacles[i].x > o.x + 1.5, timeout=10, what="obstacle dragged")
+        moved = lab.scenario.obstacles[i]
+        assert abs(moved.y - o.y) < 0.5, "the drag should follow the X arrow"
+        assert lab.stale
+        shot(page, "07-obstacle-dragged", settle=1.0)
+    finally:
+        ctx.close()
+
+
+def test_two_tabs_share_the_lab(browser, lab):
+    ctx1, p1 = open_lab(browser, lab)
+    ctx2, p2 = open_lab(browser, lab)
+    try:
+        wait_until(lambda: len(lab.server.get_clients()) == 2, what="two clients")
+        lab.set_pace("as fast as possible")
+        p1.get_by_role("button", name="Train").click()
+        wait_until(lambda: lab.state == "done", timeout=60, what="run done")
+        lab.flush()
+        wait_until(lambda: status(p2).startswith("Done · Phase 1"), timeout=10, what="second tab updated")
+        assert "/train/trajectories" in scene_names(p2)
+        shot(p2, "08-second-tab-done", settle=1.0)
+    finally:
+        ctx1.close()
+        ctx2.close()
+
+
+def test_draw_path_by_clicks_and_panels(browser, lab):
+    ctx, page = open_lab(browser, lab)
+    try:
+        page.get_by_role("tab", name="Scenario").click()
+        choose(page, "Mouse", "Draw path")
+        wait_until(lambda: lab.mode == "Draw path", what="draw mode")
+        for wx, wy in ((5.0, 0.0), (15.0, 6.0), (25.0, 0.0), (35.0, -6.0)):
+            page.mouse.click(*project(lab, page, (wx, wy, 0.0)))
+            time.sleep(0.15)
+        wait_until(lambda: len(lab.draft) == 4, timeout=10, what="4 waypoints")
+        wait_until(lambda: "/draft/preview" in scene_names(page), what="live preview")
+        assert all(abs(a - b) < 1.0 for p, q in zip(lab.draft, ((5, 0), (15, 6), (25, 0), (35, -6)))
+                   for a, b in zip(p, q)), lab.draft
+        shot(page, "10-draw-path-preview", settle=1.0)
+        page.get_by_role("button", name="Undo last waypoint").click()
+        wait_until(lambda: len(lab.draft) == 3, what="undo")
+        page.get_by_role("button", name="Finish path").click()
+        wait_until(lambda: lab.scenario.path.type == "spline", what="spline path")
+        assert len(lab.scenario.path.waypoints) == 3
+        page.get_by_role("tab", name="Parameters").click()
+        shot(page, "11-parameters-tab", settle=0.5)
+        page.get_by_role("tab", name="Help").click()
+        page.get_by_text("The method.").wait_for(timeout=5000)
+        shot(page, "12-help-tab", settle=0.5)
+    finally:
+        ctx.close()
