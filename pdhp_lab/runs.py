@@ -139,7 +139,7 @@ def train_command(args) -> int:
         raise CliError(str(exc)) from None
     seeds = res.metrics
     for m, W in zip(seeds, res.weights):
-        save_weights(make_weights(sc, args.method, m["seed"], W, m), out / "weights" / f"seed-{m['seed']}.json")
+        save_weights(make_weights(sc, args.method, m["seed"], W, m, res.variant), out / "weights" / f"seed-{m['seed']}.json")
     doc = write_metrics(out, sc, args.method, seeds, {"train_time_s": time.perf_counter() - t0})
     s = doc["summary"]
     print(f"{sc.name} · {args.method}: success {s['success_count']}/{s['seeds']} "

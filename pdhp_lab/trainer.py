@@ -20,7 +20,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Literal, Optional, Sequence, Union
 
 import numpy as np
@@ -57,6 +57,7 @@ class TrainResult:
     metrics: list = field(default_factory=list)   # per seed dict (metrics.json "seeds" entries)
     weights: list = field(default_factory=list)   # per seed weights dict (weights.py format)
     rollout: object = None            # evaluate.Rollout of the deployed policy, all seeds
+    variant: object = None            # learner.Variant the run used (recorded in weights files)
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ class Trainer:
 
     def __init__(self, scenario: Scenario, method: str = "pdhp", n_seeds: int = 1,
                  seed: Optional[int] = None, on_event: Optional[Callable[[Event], None]] = None,
-                 seeds: Optional[Sequence[int]] = None):
+                 seeds: Optional[Sequence[int]] = None, variant=None):
         if method not in ("pdhp", "cs-rl"):
             raise ValueError(f"method must be 'pdhp' or 'cs-rl', got {method!r}")
         if seeds is None:
@@ -94,6 +95,7 @@ class Trainer:
         self.method = method
         self.seeds = tuple(int(s) for s in seeds)
         self.on_event = on_event or (lambda ev: None)
+        self.variant = variant
         self._lock = threading.Lock()
         self._run_flag = threading.Event()   # set = running, clear = paused
         self._run_flag.set()
@@ -152,7 +154,8 @@ class Trainer:
         learner = None
         status: Status = "done"
         try:
-            learner = Learner(self.scenario, method=self.method, seeds=self.seeds)
+            kw = {} if self.variant is None else {"variant": self.variant}
+            learner = Learner(self.scenario, method=self.method, seeds=self.seeds, **kw)
             try:
                 for phase in learner.phases():
                     for it, pr in learner.iterate(phase, self._poll):
@@ -165,7 +168,7 @@ class Trainer:
                             elapsed_s=time.perf_counter() - t0, seeds=self.seeds))
             except _Stopped:
                 status = "stopped"
-            result = learner.result(status)
+            result = replace(learner.result(status), variant=learner.variant)
             self.result = result
             with self._lock:
                 self._status = status

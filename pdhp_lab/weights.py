@@ -49,7 +49,8 @@ class WeightsError(ValueError):
 
 
 def make_weights(sc: Scenario, method: str, seed: int, W: dict, metrics: dict | None = None,
-                 variant: Variant = Variant()) -> dict:
+                 variant: Variant | None = None) -> dict:
+    variant = Variant() if variant is None else variant
     return {
         "format": FORMAT,
         "version": VERSION,
@@ -64,10 +65,14 @@ def make_weights(sc: Scenario, method: str, seed: int, W: dict, metrics: dict | 
 
 
 def _clean(o: Any):
+    """JSON-ready copy: numpy arrays to lists, non-finite floats to null, and the
+    ``*_obj`` entries that ``load_weights`` adds dropped (a loaded file re-serialises)."""
     if isinstance(o, float) and not math.isfinite(o):
         return None
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: _clean(v) for k, v in o.items() if not (isinstance(k, str) and k.endswith("_obj"))}
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
     if isinstance(o, (list, tuple)):
         return [_clean(v) for v in o]
     if isinstance(o, np.generic):
@@ -139,7 +144,7 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
     if not isinstance(vd, dict) or set(vd) - names:
         raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")
     try:
-        variant = Variant(**vd)
+        variant = Variant(**{k: tuple(v) if isinstance(v, list) else v for k, v in vd.items()})
     except TypeError as exc:
         raise WeightsError(f"{source}: variant: {exc}") from None
     W = w.get("weights")

@@ -216,3 +216,16 @@ def test_eval_cli_bad_weights_exit_2(tmp_path, capsys):
     assert cli.main(["eval", "single-obstacle", "--weights", str(tmp_path / "missing.json"),
                      "--out", str(tmp_path / "e")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
+    from pdhp_lab.learner import Variant
+
+    sc = small()
+    tr, res, _ = run_collect(sc)
+    assert res.variant == Variant()
+    w = make_weights(sc, "pdhp", 0, res.weights[0], res.metrics[0], res.variant)
+    loaded = load_weights(weights_to_json(w), "a")
+    again = load_weights(weights_to_json(loaded), "b")     # arrays and *_obj handled
+    assert again["variant_obj"] == res.variant
+    assert np.array_equal(again["weights"]["eta"], loaded["weights"]["eta"])
