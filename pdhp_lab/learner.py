@@ -14,21 +14,32 @@ carried over to the next pass (NOTES 10):
   target    u_d     = -1/2 gamma R1^-1 grad_g^T lam(k+1) + u_r        (26)
   updates   W -= alpha dE/dW with E = ||.||^2                         (24), (27)
 
+Phase 1 uses normalised steps W -= 2 alpha h (.)^T / (1 + |h|^2) by default
+(``Variant.phase1_nlms``; the literal step diverges for 4/20 seeds at
+v_r = 1.3 and 11/20 at 1.6 on three-obstacles).
+
 Phase 2 (eqs. 18-21, 28-35), W_a and W_c frozen, one sub-critic/sub-actor per
 obstacle; the potential-field feature of obstacle o is
-  phi_o = R(theta)^T grad B_bar_o(q)     (robot frame, NOTES 3)
-switched off outside the detection sector (Assumption 1) and once B_bar_o
-stops increasing (Algorithm 1, lines 27-28):
-  sub-critic  lam_o = mu_c W_c^T h(e) + rho_o phi_o,  rho_o in R^{5x2}     (28), NOTES 2
+  phi_o = R(b_o) R(theta)^T grad B_bar_o(q)   (robot frame, NOTES 3; R(b_o) rotates
+          towards the passing side chosen from the obstacle's offset to the path,
+          left when head-on, |b_o| = side_bias_deg, NOTES 11)
+switched off outside the detection sector (Assumption 1) and while B_bar_o
+does not increase (Algorithm 1, lines 27-28, read per step on B_bar_o):
+  sub-critic  lam_o = mu_c W_c^T h(e) + rho_o psi_o,  rho_o in R^{5x2}     (28), NOTES 2
+              (psi_o = phi_o; NLMS step beta_c / (1 + |psi_o|^2))
   target      lam_o^d = 2 Q2 (e - e_bar) + mu (dq/de)^T grad B_o(q) + gamma grad_f^T lam_o(k+1)   (29)
-  policy      u = W_a^T h(e) + u_r + sum_o eta_o phi_o                       (31), (35)
+              (B_o with support r + r_o + critic_margin, 2 m by default)
+  policy      u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)                  (31), (35)
   sub-actor   eps_o = 2 R2 eta_o phi_o,  eps_o^d = -gamma grad_g^T lam_o(k+1)  (32)-(34)
+              (NLMS step in control units at beta_a * actor_rate_scale:
+               eta_o -= beta_a c (eta_o phi_o - eps_d / 2 R2) phi_o^T / (1 + |phi_o|^2);
+               eta_o(0) = -eta_prior I + U(-s, s); u clipped to u_max in phase 2 and deployment)
 
 CS-based RL (Section 4.1.2): phase 1's structure on the world with
 obstacles, mu B_o added to the stage cost (its costate term
 mu (dq/de)^T grad B_o in the critic target), no field term in the policy.
 
-docs/algorithm.md records every reading and its measured evidence.
+docs/algorithm.md and docs/learner-findings.md record every reading and its measured evidence.
 This module imports numpy only.
 """
 from __future__ import annotations
@@ -40,7 +51,7 @@ import numpy as np
 
 from .config import Scenario
 from .evaluate import leader_of, obstacle_arrays, rollout_metrics, simulate
-from .fields import barrier_field, detected, expanded_field
+from .fields import barrier_field, detected, effective_delta_o, expanded_field
 from .model import dq_de, error_step, jac_f, jac_g, position_from_error, tracking_error
 
 __all__ = ["Learner", "PassResult", "Variant", "PDHPPolicy", "init_weights", "W_MAX", "POLL_STEPS"]
@@ -64,14 +75,26 @@ class Variant:
     critic_field: str = "expanded"      # feature of rho_o in (28): "expanded" B_bar_o or "tight" B_o
     side: str = "offset"                # passing side: "offset" (away from the obstacle's offset to the
     #                                     path, left when head-on) or "none" (symmetric field, literal)
-    side_bias_deg: float = 0.0          # rotate phi_o by this angle towards the passing side (0 = literal)
-    switch_off: str = "latch"           # Algorithm 1 l. 27-28: "step" (literal, per step) or "latch" (stays off)
+    side_bias_deg: float = 70.0         # rotate phi_o by this angle towards the passing side (0 = literal)
+    switch_off: str = "step"            # Algorithm 1 l. 27-28: "step" (literal: off while B_bar_o does not
+    #                                     increase), "latch" (stays off until B_bar_o = 0), "none" (never)
     normalized_phase2: bool = True      # normalised LMS step for rho_o (False: the literal gradient of E_c,o)
     actor_nlms: bool = True             # normalised LMS step for eta_o in control units (False: literal gradient of E_a,o)
-    critic_margin: float = 0.0          # extra support [m] of B_o in r_2 / (29) (and CS-RL's cost); 0 = literal
-    u_max: Optional[tuple] = None       # (|a_v|, |a_omega|) bounds [m/s^2, rad/s^2] of the applied input; None = literal
+    actor_rate_scale: float = 0.0025    # NLMS actor rate = beta_a * this (beta_a = 0.4 -> 0.001; 1.0 = NLMS at beta_a)
+    actor_update: str = "online"        # "online": eta_o updated every step (34); "pass": one regularised
+    #                                     least-squares step of (33) per pass (iteration i -> i+1 of (21))
+    critic_margin: float = 2.0          # extra support [m] of B_o in r_2 / (29) (and CS-RL's cost); 0 = literal
+    u_max: Optional[tuple] = (4.0, 8.0) # (|a_v|, |a_omega|) bounds [m/s^2, rad/s^2], see u_max_mode; None = literal
+    u_max_mode: str = "total"           # what u_max bounds: "field" (sum_o eta_o phi_o) or "total" (the applied
+    #                                     u in phase 2 and deployment; phase 1 and e_bar stay unbounded)
     full_target: bool = False           # add the policy's (du/de)^T terms to the DHP critic target (NOTES 6)
-    eta_prior: float = 0.0              # eta_o(0) = -eta_prior I + U(-s, s) (0 = the paper's uniform init)
+    eta_prior: float = 8.0              # eta_o(0) = -eta_prior I + U(-s, s) (0 = the paper's uniform init)
+    cs_field: str = "tight"             # CS-based RL shaping cost mu B: "tight" B_o (+ critic_margin) or
+    #                                     "expanded" B_bar_o (kappa_bar_o, r_d)
+    cs_side: bool = True                # CS-based RL: rotate grad B in its critic target towards the passing
+    #                                     side (side, side_bias_deg), the same symmetry break as P-DHP's phi_o
+    stop_patience: int = 2              # a phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (1 = literal)
+    phase1_nlms: bool = True            # phase 1 / CS-RL: steps (24), (27) divided by 1 + |h|^2 (False: literal)
 
     def __post_init__(self):
         if self.u_max is not None:
@@ -80,7 +103,9 @@ class Variant:
     @classmethod
     def literal(cls) -> "Variant":
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
-                   normalized_phase2=False, actor_nlms=False, critic_margin=0.0, u_max=None, full_target=False, eta_prior=0.0)
+                   normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, actor_update="online",
+                   critic_margin=0.0,
+                   u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1)
 
 
 def _act(name: str):
@@ -161,6 +186,12 @@ class _Fields:
                              np.stack([np.sin(b), np.cos(b)], -1)], -2)      # (n, 2, 2)
         self.rotate = bool(variant.side_bias_deg) and self.n > 0
         self.margin = float(variant.critic_margin)
+        self._cb, self._sb = np.cos(b), np.sin(b)
+        self._eb = np.exp(1j * b)
+        self._zo = self.q_o[:, 0] + 1j * self.q_o[:, 1]
+        self._cos_half = np.cos(self.half)
+        self._pc = None
+        self._profile_consts()
 
     def policy_feature(self, p):
         """B_bar_o (N, n) and phi_o (N, n, 2): robot-frame grad of the expanded field,
@@ -192,6 +223,126 @@ class _Fields:
         P = self.P
         return barrier_field(q, self.q_o, self.r_o + self.margin, self.r, P.kappa_o, P.delta_o)
 
+    def cs_cost(self, q):
+        """CS-based RL: shaping cost sum_o B (N,) and the gradient used in its critic
+        target (N, 2): sum_o grad B_o, rotated towards the passing side if ``cs_side``."""
+        V, P = self.variant, self.P
+        if V.cs_field == "expanded":
+            B, gB = expanded_field(q, self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        else:
+            B, gB = self.tight(q)
+        if V.cs_side and self.rotate:
+            gB = np.einsum("oij,noj->noi", self.rot, gB)
+        return B.sum(-1), gB.sum(1)
+
+    # -- specialised evaluation of both fields for the learner's inner loop -------
+    def _profile_consts(self):
+        """Stacked radial profiles [expanded (37) | tight (11)+margin] as (2n,) constants."""
+        if getattr(self, "_pc", None) is not None:
+            return self._pc
+        P, n = self.P, self.n
+        rho = np.concatenate([np.full(n, float(P.r_d)), self.r_o + self.r + self.margin])
+        kap = np.concatenate([np.full(n, float(P.kappa_bar_o)), np.full(n, float(P.kappa_o))])
+        dl = np.concatenate([np.full(n, float(P.delta_bar_o)),
+                             np.broadcast_to(effective_delta_o(P.delta_o, self.r_o + self.margin, self.r), (n,))])
+        live = dl < rho
+        relax = (dl > 0) & live
+        w = 1.0 / np.where(relax, dl, 1.0) - 1.0 / rho
+        x = np.where(relax, dl, 1.0)
+        s2 = np.where(relax, -kap * w / x ** 2, 0.0)
+        s1 = np.where(relax, kap * (1.0 / x ** 4 + 2.0 * w / x ** 3), 0.0)
+        # a relaxation radius outside the support leaves no field (fields.radial_barrier)
+        kap = np.where(live | (dl <= 0), kap, 0.0)
+        self._pc = (1.0 / rho, kap, np.where(relax, dl, 1e-12), np.where(relax, dl, 0.0), s1, s2)
+        self._pc_policy = tuple(a[:n] for a in self._pc)
+        return self._pc
+
+    def fast(self, qx, qy, c, s):
+        """Both fields at positions (qx, qy) (N,) with heading cos/sin (c, s) (N,).
+
+        Returns Bb (N, n), phi (N, n, 2) (rotated, detection applied), Bt (N, n)
+        and the robot-frame gradient of the tight field gt (N, n, 2). Same values
+        as ``policy_feature`` / ``tight`` (up to rounding), a fraction of the calls.
+        """
+        n = self.n
+        irho, kap, dmin, dl, s1, s2 = self._profile_consts()
+        dx = qx[:, None] - self.q_o[:, 0]
+        dy = qy[:, None] - self.q_o[:, 1]
+        d = np.sqrt(dx * dx + dy * dy)
+        inv = 1.0 / np.maximum(d, 1e-12)
+        cc, ss = c[:, None], s[:, None]
+        ux = (cc * dx + ss * dy) * inv              # robot-frame unit vector of q - q_o
+        uy = (cc * dy - ss * dx) * inv
+        D = np.concatenate([d, d], 1)
+        dc = np.maximum(D, dmin)
+        w = np.maximum(1.0 / dc - irho, 0.0)
+        B = (0.5 * kap) * w * w
+        dB = -kap * w / (dc * dc)
+        x = np.minimum(D - dl, 0.0)
+        B += x * (s2 + (0.5 * s1) * x)
+        dB += s1 * x
+        seen = (d <= self.P.r_d) & ((-ux >= self._cos_half) | (d == 0.0))
+        dBb = dB[:, :n] * seen
+        if self.rotate:
+            phi = np.stack([dBb * (self._cb * ux - self._sb * uy), dBb * (self._sb * ux + self._cb * uy)], -1)
+        else:
+            phi = np.stack([dBb * ux, dBb * uy], -1)
+        dBt = dB[:, n:]
+        return B[:, :n], phi, B[:, n:], np.stack([dBt * ux, dBt * uy], -1)
+
+    def fast_policy(self, p):
+        """Gate quantity G = max(r_d - d, 0) (N, n) and phi_o (N, n, 2) at poses p (N, 5),
+        the same values as ``policy_feature`` (up to rounding) with few numpy calls."""
+        G, phi = self.fast_policy_c(p)
+        return G, phi.view(np.float64).reshape(len(p), self.n, 2)
+
+    def fast_policy_c(self, p):
+        """As ``fast_policy`` with phi_o as complex numbers phi_x + i phi_y (N, n)."""
+        irho, kap, dmin, dl, s1, s2 = self._pc_policy
+        dz = np.ascontiguousarray(p[:, :2]).view(np.complex128) - self._zo    # q - q_o (N, n)
+        fz = dz * np.exp(-1j * p[:, 2:3])                                     # robot frame
+        d = np.abs(dz)
+        dc = np.maximum(d, dmin)
+        w = np.maximum(1.0 / dc - irho, 0.0)
+        g = np.minimum(d - dl, 0.0)
+        g *= s1
+        g -= kap * w / (dc * dc)                    # dB/dd
+        g /= np.maximum(d, 1e-12)
+        g *= (-fz.real >= self._cos_half * d)       # Assumption 1 (|bearing| <= half angle)
+        phi = g * fz
+        if self.rotate:
+            phi *= self._eb
+        return np.maximum(self.P.r_d - d, 0.0), phi
+
+    def fast_rf(self, fx, fy):
+        """Both fields from the robot-frame vector f = R(theta)^T (q - q_o), components (N, n).
+
+        Returns G (N, n) = max(r_d - d, 0), which rises exactly when B_bar_o does
+        (the gate of Algorithm 1 l. 27-28 compares it instead of B_bar_o), phi (N, n, 2)
+        (rotated towards the passing side, detection applied) and the robot-frame
+        gradient of the tight field (gtx, gty), each (N, n).
+        """
+        n = self.n
+        irho, kap, dmin, dl, s1, s2 = self._profile_consts()
+        d = np.sqrt(fx * fx + fy * fy)
+        D = np.concatenate([d, d], 1)
+        dc = np.maximum(D, dmin)
+        w = np.maximum(1.0 / dc - irho, 0.0)
+        g = np.minimum(D - dl, 0.0)
+        g *= s1
+        g -= kap * w / (dc * dc)                    # dB/dd, [expanded | tight]
+        g /= np.maximum(D, 1e-12)                   # dB/dd / d
+        ge = g[:, :n] * (-fx >= self._cos_half * d)  # Assumption 1 (|bearing| <= half angle)
+        gt = g[:, n:]
+        phi = np.empty(d.shape + (2,))
+        if self.rotate:
+            phi[..., 0] = ge * (self._cb * fx - self._sb * fy)
+            phi[..., 1] = ge * (self._sb * fx + self._cb * fy)
+        else:
+            phi[..., 0] = ge * fx
+            phi[..., 1] = ge * fy
+        return np.maximum(self.P.r_d - d, 0.0), phi, gt * fx, gt * fy
+
     def critic_feature(self, p, phi):
         if self.variant.critic_field == "expanded":
             return phi
@@ -199,12 +350,6 @@ class _Fields:
         th = p[..., 2][..., None]
         c, s = np.cos(th), np.sin(th)
         return np.stack([c * gB[..., 0] + s * gB[..., 1], -s * gB[..., 0] + c * gB[..., 1]], -1)
-
-
-def _saturate(u, u_max):
-    if u_max is None:
-        return u
-    return np.clip(u, -np.asarray(u_max), np.asarray(u_max))
 
 
 class Learner:
@@ -231,6 +376,7 @@ class Learner:
         self.rho = np.stack([w["rho"] for w in ws])
         if variant.eta_prior and self.f.n:
             self.eta -= variant.eta_prior * np.eye(2)
+        self._eta_init = self.eta.copy()
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
@@ -275,9 +421,10 @@ class Learner:
                 if phase == 2:
                     self.eta_hist[j].append(self.eta[j].tolist())
                     self.clear_hist[j].append(float(pr.clearance[j]))
-                if len(hist[j]) >= 2:
-                    a, b = hist[j][-2], hist[j][-1]
-                    if abs(b - a) <= eps * max(abs(a), 1e-12):
+                m = self.variant.stop_patience
+                if len(hist[j]) >= m + 1:
+                    if all(abs(hist[j][-i] - hist[j][-i - 1]) <= eps * max(abs(hist[j][-i - 1]), 1e-12)
+                           for i in range(1, m + 1)):
                         active[j] = False
             active &= ~self.diverged
             yield it, pr
@@ -292,120 +439,284 @@ class Learner:
         ff = 1.0 if self.variant.feedforward_ur else 0.0
         with np.errstate(all="ignore"):
             for k in range(self.K):
-                u = _saturate(np.einsum("nij,ni->nj", self.W_a, self.h(e)) + ff * L.u_r[k], self.variant.u_max)
+                u = np.einsum("nij,ni->nj", self.W_a, self.h(e)) + ff * L.u_r[k]
                 e = error_step(e, u, L.p_r[k], L.u_r[k], dh, self.variant.literal_error_model)
                 out[k + 1] = e
         return out
 
     def _pass(self, phase: int, active: np.ndarray, poll) -> PassResult:
+        if phase == 1:
+            return self._pass1(active, poll)
+        return self._pass2(active, poll)
+
+    def _pass2(self, active: np.ndarray, poll) -> PassResult:
+        """Phase 2: eqs. (28)-(35) with W_a, W_c frozen, specialised for few numpy calls per step."""
+        L, dh, P, V = self.lead, self.sc.dh, self.P, self.variant
+        gam = P.gamma
+        N, K, n = self.N, self.K, self.f.n
+        f = self.f
+        lit = V.literal_error_model
+        umax = None if V.u_max is None else np.asarray(V.u_max)
+        ff = 1.0 if V.feedforward_ur else 0.0
+        W_a, W_c, eta, rho = self.W_a, self.W_c, self.eta, self.rho
+        muWc = P.mu_c * W_c
+        Ed = self.e_nominal
+        act4 = active.astype(float)[:, None, None, None]
+        q2 = 2.0 * self.Q2d
+        kT = gam * dh / (2.0 * self.R2d)             # T_o = eps_d / (2 R2) = kT * lam_o(k+1)[3:]
+        tight_critic = V.critic_field == "tight"
+        gate = V.switch_off
+        if V.normalized_phase2:
+            cc = P.beta_c * act4
+        else:
+            cc = (2.0 * P.beta_c) * act4
+        actor = "pass" if V.actor_update == "pass" else ("nlms" if V.actor_nlms else "literal")
+        ca = (P.beta_a * V.actor_rate_scale) * act4 if actor == "nlms" else (2.0 * P.beta_a) * (2 * self.R2d) ** 2 * act4
+        dphi = _act(V.activation)[1]
+        vr_all, omr_all, thr_all = L.p_r[:, 3], L.p_r[:, 4], L.p_r[:, 2]
+        ur_all, qr_all = L.u_r, L.p_r[:, :2]
+        vr_l, omr_l = vr_all.tolist(), omr_all.tolist()
+        mu = float(P.mu)
+        total = V.u_max_mode == "total"
+        lo = None if umax is None else -umax
+        add_reduce, minimum, maximum = np.add.reduce, np.minimum, np.maximum
+        E = np.empty((K + 1, N, 5))
+        DU = np.empty((K, N, 2))
+        e = np.broadcast_to(self.e0, (N, 5)).copy()
+        E[0] = e
+        J = np.zeros((N, 5, 5))
+        J[:, np.arange(5), np.arange(5)] = 1.0
+        J[:, 0, 3] = dh
+        J[:, 2, 4] = dh
+        if lit:
+            J[:, 1, 3] = -dh
+        tanh = self.h
+        Gq = np.zeros((N, n, 2, 2))
+        Hq = np.zeros((N, n, 2, 2))
+
+        AX = (qr_all[:, 0:1] - f.q_o[:, 0])          # (K+1, n): q_r(k) - q_o
+        AY = (qr_all[:, 1:2] - f.q_o[:, 1])
+
+        def feats(e, k):
+            # robot-frame q - q_o = R(theta)^T (q_r - q_o) - e_xy, theta = theta_r - e_theta
+            th = thr_all[k] - e[:, 2:3]
+            c, s = np.cos(th), np.sin(th)
+            ax, ay = AX[k], AY[k]
+            fx = c * ax + s * ay - e[:, 0:1]
+            fy = c * ay - s * ax - e[:, 1:2]
+            return f.fast_rf(fx, fy)
+
+        with np.errstate(all="ignore"):
+            h = tanh(e)[:, None, :]
+            Bb, phi, gtx, gty = feats(e, 0)
+            off = np.zeros((N, n), dtype=bool)
+            on = None
+            if gate != "none":
+                on, off = f.gate(Bb, np.zeros((N, n)), off)
+                phi = phi * on[..., None]
+
+            def critic_psi(phi, gtx, gty, on):
+                if not tight_critic:
+                    return phi
+                psi = np.stack([gtx, gty], -1)
+                return psi if on is None else psi * on[..., None]
+
+            psi = critic_psi(phi, gtx, gty, on)
+            lam = np.matmul(h, muWc) + np.matmul(rho, psi[..., None])[..., 0]        # (N, n, 5)
+            for k in range(K):
+                if k % POLL_STEPS == 0:
+                    poll()
+                ur = ur_all[k]
+                vr, omr = vr_l[k], omr_l[k]
+                u_bar = np.matmul(h, W_a)[:, 0]                                       # (N, 2)
+                if ff:
+                    u_bar += ur
+                du_o = np.matmul(eta, phi[..., None])[..., 0]                        # (N, n, 2)
+                du = du_o[:, 0] if n == 1 else add_reduce(du_o, 1)
+                if umax is not None:
+                    if total:
+                        du = minimum(maximum(u_bar + du, lo), umax) - u_bar
+                    else:
+                        du = minimum(maximum(du, lo), umax)                          # bounded avoidance input
+                u = u_bar + du
+                DU[k] = du
+                ex, ey, eth, ev, eom = e.T
+                c, s = np.cos(eth), np.sin(eth)
+                om = omr - eom
+                rate = np.empty((N, 5))
+                rate[:, 0] = om * ey + ev + (vr * c - vr)
+                rate[:, 1] = vr * s - om * ex
+                if lit:
+                    rate[:, 1] += vr - ev
+                rate[:, 2] = eom
+                rate[:, 3:] = ur - u
+                e1 = e + dh * rate
+                dom = dh * om
+                J[:, 0, 1] = dom
+                J[:, 1, 0] = -dom
+                J[:, 0, 2] = (-dh * vr) * s
+                J[:, 1, 2] = (dh * vr) * c
+                J[:, 0, 4] = -dh * ey
+                J[:, 1, 4] = dh * ex
+                h1 = tanh(e1)[:, None, :]
+                Bb1, phi1, gtx1, gty1 = feats(e1, k + 1)
+                on1 = None
+                if gate != "none":
+                    on1, off = f.gate(Bb1, Bb, off)
+                    phi1 = phi1 * on1[..., None]
+                psi1 = critic_psi(phi1, gtx1, gty1, on1)
+                base1 = np.matmul(h1, muWc)                                           # (N, 1, 5)
+                lam1 = base1 + np.matmul(rho, psi1[..., None])[..., 0]               # (N, n, 5) lam_o(k+1)
+                # target (29): 2 Q2 (e - e_bar) + mu (dq/de)^T grad B_o + gamma grad_f^T lam_o(k+1)
+                lam_d = np.matmul(lam1, J)
+                lam_d *= gam
+                lam_d += (q2 * (e - Ed[k]))[:, None, :]
+                gx, gy = gtx, gty                                                    # robot-frame grad B_o
+                lam_d[..., 0] -= mu * gx
+                lam_d[..., 1] -= mu * gy
+                lam_d[..., 2] += mu * (e[:, 0:1] * gy - e[:, 1:2] * gx)
+                l1 = lam1[..., 3:]
+                if V.full_target:
+                    gl = -dh * l1
+                    lam_d += gam * dphi(h) * np.matmul(gl, np.swapaxes(W_a, 1, 2))
+                T = kT * l1                                                          # (N, n, 2)
+                if umax is not None:
+                    if total:
+                        ub = u_bar[:, None, :]
+                        T = minimum(maximum(ub + T, lo), umax) - ub
+                    else:
+                        T = minimum(maximum(T, lo), umax)
+                lam -= lam_d
+                if V.normalized_phase2:
+                    lam /= (1.0 + add_reduce(psi * psi, -1))[..., None]
+                rho -= cc * (lam[..., :, None] * psi[..., None, :])
+                du_o -= T
+                if actor == "pass":
+                    Gq += act4 * (du_o[..., :, None] * phi[..., None, :])
+                    Hq += act4 * (phi[..., :, None] * phi[..., None, :])
+                else:
+                    if actor == "nlms":
+                        du_o /= (1.0 + add_reduce(phi * phi, -1))[..., None]
+                    eta -= ca * (du_o[..., :, None] * phi[..., None, :])
+                # lam_o(k+1) with the updated rho is the next step's lam_o(k)
+                lam = base1 + np.matmul(rho, psi1[..., None])[..., 0]
+                e, h = e1, h1
+                Bb, phi, gtx, gty, psi = Bb1, phi1, gtx1, gty1, psi1
+                E[k + 1] = e
+            dev = E[:-1] - Ed[:K]
+            q = position_from_error(E, L.p_r[:K + 1, None, :])
+            BS = f.tight(q[:-1])[0].sum(-1)                                          # (K, N) sum_o B_o(k)
+            r = n * (np.einsum("kni,i,kni->kn", dev, self.Q2d, dev) + np.einsum("kni,i,kni->kn", DU, self.R2d, DU)) \
+                + P.mu * BS
+            Jr = _discounted_sum(r, gam)
+            if actor == "pass":
+                ridge = 1.0 + 1e-2 * np.trace(Hq, axis1=-2, axis2=-1)
+                A = Hq + ridge[..., None, None] * np.eye(2)
+                eta -= P.beta_a * np.swapaxes(np.linalg.solve(A, np.swapaxes(Gq, -1, -2)), -1, -2)
+        self._check_divergence(E, active)
+        return PassResult(J=Jr, q=q, q_nominal=position_from_error(Ed, L.p_r[:K + 1, None, :]),
+                          eta=self.eta.copy(), clearance=self._clearance(q), diverged=self.diverged.copy())
+
+    def _pass1(self, active: np.ndarray, poll) -> PassResult:
+        """Phase 1 (and CS-based RL): eqs. (22)-(27), specialised for few numpy calls per step."""
         L, dh, P, V = self.lead, self.sc.dh, self.P, self.variant
         gam = P.gamma
         N, K, n = self.N, self.K, self.f.n
         lit = V.literal_error_model
+        cs = self.method == "cs-rl" and n > 0
+        W_a, W_c = self.W_a, self.W_c
+        f = self.f
+        act = active.astype(float)[:, None, None]
+        ca = (2 * P.alpha_a) * act                   # (N, 1, 1)
+        cc = (2 * P.alpha_c) * act
+        q1 = 2.0 * self.Q1d
+        kd = 0.5 * gam * dh / self.R1d               # u_d = kd * lam(k+1)[3:] + u_r   (grad_g = -dh on e_v, e_omega)
         ff = 1.0 if V.feedforward_ur else 0.0
-        umax = V.u_max
-        act = active[:, None].astype(float)          # (N, 1) learning mask
-        e = np.broadcast_to(self.e0, (N, 5)).copy()
+        vr_all, omr_all, thr_all = L.p_r[:, 3], L.p_r[:, 4], L.p_r[:, 2]
+        ur_all = L.u_r
+        qr_all = L.p_r[:, :2]
+        vr_l, omr_l = vr_all.tolist(), omr_all.tolist()
         E = np.empty((K + 1, N, 5))
+        U = np.empty((K, N, 2))
+        Bsum = np.zeros((K, N)) if cs else None
+        e = np.broadcast_to(self.e0, (N, 5)).copy()
         E[0] = e
-        r = np.zeros((K, N))
-        pdhp2 = phase == 2
-        cs = self.method == "cs-rl"
-        W_a, W_c, eta, rho = self.W_a, self.W_c, self.eta, self.rho
-        R1i = 1.0 / self.R1d
-        Ed = self.e_nominal
-        dphi = _act(V.activation)[1]
+        J = np.zeros((N, 5, 5))
+        J[:, np.arange(5), np.arange(5)] = 1.0
+        J[:, 0, 3] = dh
+        J[:, 2, 4] = dh
+        if lit:
+            J[:, 1, 3] = -dh
+        tanh = self.h
         with np.errstate(all="ignore"):
-            h = self.h(e)
-            if pdhp2:
-                p = _pose(e, L.p_r[0])
-                Bb, phi = self.f.policy_feature(p)
-                off = np.zeros((N, n), dtype=bool)
-                on, off = self.f.gate(Bb, np.zeros((N, n)), off)
-                phi = phi * on[..., None]
-                psi = self.f.critic_feature(p, phi) * on[..., None]
-                lam = (P.mu_c * np.einsum("nij,ni->nj", W_c, h))[:, None, :] + \
-                    np.einsum("noij,noj->noi", rho, psi)
+            h = tanh(e)[:, None, :]                                # (N, 1, 5)
             for k in range(K):
                 if k % POLL_STEPS == 0:
                     poll()
-                pr_k, ur_k = L.p_r[k], L.u_r[k]
-                u_bar = np.einsum("nij,ni->nj", W_a, h) + ff * ur_k
-                if pdhp2:
-                    du_o = np.einsum("noij,noj->noi", eta, phi)                   # (N, n, 2)
-                    u = _saturate(u_bar + du_o.sum(1), umax)
-                    du = u - u_bar
-                else:
-                    u = _saturate(u_bar, umax)
-                e1 = error_step(e, u, pr_k, ur_k, dh, lit)
-                h1 = self.h(e1)
-                Jf = jac_f(e, pr_k, dh, lit)
-                if pdhp2:
-                    p1 = _pose(e1, L.p_r[k + 1])
-                    Bb1, phi1 = self.f.policy_feature(p1)
-                    on1, off = self.f.gate(Bb1, Bb, off)
-                    phi1 = phi1 * on1[..., None]
-                    psi1 = self.f.critic_feature(p1, phi1) * on1[..., None]
-                    base1 = P.mu_c * np.einsum("nij,ni->nj", W_c, h1)            # (N, 5)
-                    lam1 = base1[:, None, :] + np.einsum("noij,noj->noi", rho, psi1)   # (N, n, 5)
-                    B, gB = self.f.tight(p[..., :2])                              # (N, n), (N, n, 2)
-                    Dq = dq_de(e, pr_k)                                           # (N, 2, 5)
-                    dev = e - Ed[k]
-                    lam_d = (2 * self.Q2d * dev)[:, None, :] + P.mu * np.einsum("nji,noj->noi", Dq, gB) \
-                        + gam * np.einsum("nji,noj->noi", Jf, lam1)
-                    gl = -dh * lam1[..., 3:]                                      # grad_g^T lam_o(k+1), (N, n, 2)
-                    if V.full_target:
-                        # (du/de)^T grad_g^T lam(k+1) with du/de = d u_bar/de = W_a^T diag(h'(e))
-                        # (zero where the input saturates); the field's own de-dependence is left out
-                        sat = 1.0 if umax is None else (np.abs(u) < np.asarray(umax)).astype(float)
-                        lam_d = lam_d + gam * dphi(h)[:, None, :] * np.einsum("nij,noj->noi", W_a, gl * sat[:, None, :])
-                    # sub-actor target in control units: eps_d / (2 R2) = -gamma grad_g^T lam / (2 R2)
-                    T = -gam * gl / (2 * self.R2d)                                 # (N, n, 2)
-                    if umax is not None:
-                        T = _saturate(u_bar[:, None, :] + T, umax) - u_bar[:, None, :]
-                    if V.normalized_phase2:
-                        npsi = 1.0 / (1.0 + np.einsum("noj,noj->no", psi, psi))[..., None, None]
-                        rho -= P.beta_c * act[:, :, None, None] * npsi * \
-                            np.einsum("noi,noj->noij", lam - lam_d, psi)
-                    else:
-                        # literal gradient of E_c,o
-                        rho -= (P.beta_c * 2) * act[:, :, None, None] * \
-                            np.einsum("noi,noj->noij", lam - lam_d, psi)
-                    if V.actor_nlms:
-                        nphi = 1.0 / (1.0 + np.einsum("noj,noj->no", phi, phi))[..., None, None]
-                        eta -= P.beta_a * act[:, :, None, None] * nphi * \
-                            np.einsum("noi,noj->noij", du_o - T, phi)
-                    else:
-                        # literal gradient of E_a,o = ||2 R2 (eta phi) - eps_d||^2
-                        eta -= (P.beta_a * 2) * act[:, :, None, None] * \
-                            np.einsum("noi,noj->noij", (2 * self.R2d) ** 2 * (du_o - T), phi)
-                    r[k] = n * np.einsum("ni,i,ni->n", dev, self.Q2d, dev) \
-                        + n * np.einsum("ni,i,ni->n", du, self.R2d, du) + P.mu * B.sum(-1)
-                    p, Bb, phi, psi = p1, Bb1, phi1, psi1
-                    # lam_o(k+1) with the updated rho is lam_o of the next step
-                    lam = base1[:, None, :] + np.einsum("noij,noj->noi", rho, psi)
-                else:
-                    lam1 = np.einsum("nij,ni->nj", W_c, h1)
-                    lam = np.einsum("nij,ni->nj", W_c, h)
-                    lam_d = 2 * self.Q1d * e + gam * np.einsum("nji,nj->ni", Jf, lam1)
-                    du = u - ur_k
-                    r[k] = np.einsum("ni,i,ni->n", e, self.Q1d, e) + np.einsum("ni,i,ni->n", du, self.R1d, du)
-                    if cs and n:
-                        q = position_from_error(e, pr_k)
-                        B, gB = self.f.tight(q)
-                        lam_d = lam_d + P.mu * np.einsum("nji,nj->ni", dq_de(e, pr_k), gB.sum(1))
-                        r[k] += P.mu * B.sum(-1)
-                    u_d = _saturate(-0.5 * gam * R1i * np.einsum("ji,nj->ni", self.G, lam1) + ur_k, umax)
-                    W_c -= (P.alpha_c * 2) * act[:, :, None] * np.einsum("ni,nj->nij", h, lam - lam_d)
-                    W_a -= (P.alpha_a * 2) * act[:, :, None] * np.einsum("ni,nj->nij", h, u_bar - u_d)
+                ur = ur_all[k]
+                vr, omr = vr_l[k], omr_l[k]
+                u_bar = np.matmul(h, W_a)                          # (N, 1, 2)
+                if ff:
+                    u_bar += ur
+                u = u_bar
+                U[k] = u[:, 0]
+                # error model (6) and its Jacobian, sharing the trig
+                ex, ey, eth, ev, eom = e.T
+                c, s = np.cos(eth), np.sin(eth)
+                om = omr - eom
+                rate = np.empty((N, 5))
+                rate[:, 0] = om * ey + ev + (vr * c - vr)
+                rate[:, 1] = vr * s - om * ex
+                if lit:
+                    rate[:, 1] += vr - ev
+                rate[:, 2] = eom
+                rate[:, 3:] = ur - u[:, 0]
+                e1 = e + dh * rate
+                dom = dh * om
+                J[:, 0, 1] = dom
+                J[:, 1, 0] = -dom
+                J[:, 0, 2] = (-dh * vr) * s
+                J[:, 1, 2] = (dh * vr) * c
+                J[:, 0, 4] = -dh * ey
+                J[:, 1, 4] = dh * ex
+                h1 = tanh(e1)[:, None, :]
+                lam1 = np.matmul(h1, W_c)                          # (N, 1, 5)  lam(k+1)
+                lam = np.matmul(h, W_c)
+                lam_d = np.matmul(lam1, J)                         # (grad_f^T lam(k+1))^T
+                lam_d *= gam
+                lam_d += q1 * e[:, None, :]
+                if cs:
+                    th = thr_all[k] - eth
+                    ct, st = np.cos(th), np.sin(th)
+                    qx = qr_all[k, 0] - (ct * ex - st * ey)
+                    qy = qr_all[k, 1] - (st * ex + ct * ey)
+                    Bsum[k], g = f.cs_cost(np.stack([qx, qy], -1))     # (N,), (N, 2)
+                    gx, gy = g[:, 0], g[:, 1]
+                    # mu (dq/de)^T grad B (model.dq_de)
+                    extra = np.zeros((N, 5))
+                    extra[:, 0] = -ct * gx - st * gy
+                    extra[:, 1] = st * gx - ct * gy
+                    extra[:, 2] = -(st * ex + ct * ey) * gx + (ct * ex - st * ey) * gy
+                    lam_d += P.mu * extra[:, None, :]
+                u_d = kd * lam1[..., 3:]
+                u_d += ur
+                hT = np.swapaxes(h, 1, 2)                          # (N, 5, 1)
+                if V.phase1_nlms:
+                    hT = hT / (1.0 + np.matmul(h, hT))
+                lam -= lam_d
+                W_c -= (cc * hT) * lam
+                u_bar -= u_d
+                W_a -= (ca * hT) * u_bar
                 e, h = e1, h1
                 E[k + 1] = e
-            J = _discounted_sum(r, gam)
+            du = U - ur_all[:K, None, :]
+            r = np.einsum("kni,i,kni->kn", E[:-1], self.Q1d, E[:-1]) + np.einsum("kni,i,kni->kn", du, self.R1d, du)
+            if cs:
+                r += P.mu * Bsum
+            Jr = _discounted_sum(r, gam)
         self._check_divergence(E, active)
-        q = position_from_error(E, L.p_r[:, None, :])
-        clearance = self._clearance(q)
-        return PassResult(J=J, q=q, q_nominal=None if not pdhp2 else position_from_error(Ed, L.p_r[:, None, :]),
-                          eta=self.eta.copy() if pdhp2 else None, clearance=clearance,
+        q = position_from_error(E, L.p_r[:K + 1, None, :])
+        return PassResult(J=Jr, q=q, q_nominal=None, eta=None, clearance=self._clearance(q),
                           diverged=self.diverged.copy())
 
     def _check_divergence(self, E: np.ndarray, active: np.ndarray) -> None:
@@ -440,6 +751,16 @@ class Learner:
             "eta": self.eta[j].tolist(), "rho": self.rho[j].tolist(),
         }
 
+    def set_weights(self, j: int, w: dict) -> None:
+        """Replace seed j's weights (the ``weights(j)`` format; missing keys are kept)."""
+        for key, arr in (("W_a", self.W_a), ("W_c", self.W_c), ("eta", self.eta), ("rho", self.rho)):
+            if key in w and w[key] is not None:
+                v = np.asarray(w[key], dtype=float)
+                if v.size != arr[j].size:
+                    raise ValueError(f"{key}: expected {arr[j].shape}, got {v.shape}")
+                arr[j] = v.reshape(arr[j].shape)
+        self._eta_init[j] = self.eta[j]
+
     def seed_metrics(self, ro) -> list[dict]:
         ms = rollout_metrics(self.sc, ro, self.lead)
         out = []
@@ -467,12 +788,6 @@ class Learner:
         weights = [self.weights(j) for j in range(self.N)]
         return TrainResult(status=status, method=self.method, seeds=self.seeds,
                            metrics=metrics, weights=weights, rollout=ro)
-
-
-def _pose(e, p_r):
-    from .model import pose_from_error
-
-    return pose_from_error(e, p_r)
 
 
 class PDHPPolicy:
@@ -504,18 +819,35 @@ class PDHPPolicy:
         self.W_c = None if self.W_c0 is None else np.broadcast_to(self.W_c0, (n, 5, 5)).copy()
         self.Bb_prev = np.zeros((n, self.f.n))
         self.off = np.zeros((n, self.f.n), dtype=bool)
+        nn = self.f.n
+        if self.eta0 is not None:
+            eta = np.broadcast_to(self.eta0, (n, nn, 2, 2))
+            # eta2[m, i, 2 o + j] = eta_o[i, j]: the field term is one matmul with phi flattened
+            self._eta2 = np.ascontiguousarray(np.transpose(eta, (0, 2, 1, 3)).reshape(n, 2, 2 * nn))
+        self._ffur = self.ff * self.lead.u_r
+        self._umax = None if self.variant.u_max is None else np.asarray(self.variant.u_max)
+        self._umin = None if self._umax is None else -self._umax
 
     def __call__(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
-        L = self.lead
         h = self.h(e)
-        u = np.einsum("nij,ni->nj", self.W_a, h) + self.ff * L.u_r[k]
+        u = np.matmul(h[:, None, :], self.W_a)[:, 0]
+        u += self._ffur[k]
         if self.eta0 is not None:
-            Bb, phi = self.f.policy_feature(p)
-            on, self.off = self.f.gate(Bb, self.Bb_prev, self.off)
-            self.Bb_prev = Bb
-            u = u + np.einsum("noij,noj->ni", np.broadcast_to(self.eta0, (len(p),) + self.eta0.shape[1:]),
-                              phi * on[..., None])
-        u = _saturate(u, self.variant.u_max)
+            Bb, phi = self.f.fast_policy_c(p)
+            so = self.variant.switch_off
+            if so == "step":
+                phi *= Bb > self.Bb_prev
+                self.Bb_prev = Bb
+            elif so != "none":
+                on, self.off = self.f.gate(Bb, self.Bb_prev, self.off)
+                self.Bb_prev = Bb
+                phi *= on
+            du = np.matmul(self._eta2, phi.view(np.float64)[..., None])[..., 0]
+            if self._umax is not None and self.variant.u_max_mode == "field":
+                du = np.minimum(np.maximum(du, self._umin), self._umax)
+            u += du
+            if self._umax is not None and self.variant.u_max_mode == "total":
+                u = np.minimum(np.maximum(u, self._umin), self._umax)
         if self.learn_online and self.W_c is not None:
             self._online_update(k, e, h, u)
         return u
@@ -532,11 +864,11 @@ class PDHPPolicy:
         lam_d = 2 * e @ Q1 + P.gamma * np.einsum("nji,nj->ni", jac_f(e, L.p_r[k], dh, V.literal_error_model), lam1)
         if self.f.n:
             q = position_from_error(e, L.p_r[k])
-            _, gB = self.f.tight(q)
-            lam_d = lam_d + P.mu * np.einsum("nji,nj->ni", dq_de(e, L.p_r[k]), gB.sum(1))
+            _, g = self.f.cs_cost(q)
+            lam_d = lam_d + P.mu * np.einsum("nji,nj->ni", dq_de(e, L.p_r[k]), g)
         u_d = -0.5 * P.gamma * np.einsum("ij,nj->ni", np.linalg.inv(R1), np.einsum("ji,nj->ni", G, lam1)) \
             + L.u_r[k]
-        u_d = _saturate(u_d, V.u_max)
         u_bar = np.einsum("nij,ni->nj", self.W_a, h) + self.ff * L.u_r[k]
-        self.W_c -= 2 * P.alpha_c * np.einsum("ni,nj->nij", h, lam - lam_d)
-        self.W_a -= 2 * P.alpha_a * np.einsum("ni,nj->nij", h, u_bar - u_d)
+        hs = h / (1.0 + np.sum(h * h, -1, keepdims=True)) if V.phase1_nlms else h
+        self.W_c -= 2 * P.alpha_c * np.einsum("ni,nj->nij", hs, lam - lam_d)
+        self.W_a -= 2 * P.alpha_a * np.einsum("ni,nj->nij", hs, u_bar - u_d)

@@ -168,7 +168,7 @@ class Trainer:
                             elapsed_s=time.perf_counter() - t0, seeds=self.seeds))
             except _Stopped:
                 status = "stopped"
-            result = replace(learner.result(status), variant=learner.variant)
+            result = replace(learner.result(status), variant=getattr(learner, "variant", None))
             self.result = result
             with self._lock:
                 self._status = status

@@ -35,10 +35,12 @@ def run_one_pass(L, phase):
 
 
 @pytest.mark.parametrize("seed", [0, 7])
-def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed):
+@pytest.mark.parametrize("nlms", [False, True], ids=["literal-step", "normalised-step"])
+def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed, nlms):
+    """(24), (27): W -= alpha dE/dW; the default divides the step by 1 + ||h||^2 (NLMS)."""
     sc = one_step()
     P = sc.params
-    L = Learner(sc, "pdhp", seeds=[seed])
+    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
@@ -53,8 +55,9 @@ def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed):
     u_d = -0.5 * P.gamma * np.linalg.inv(R1) @ jac_g(sc.dh).T @ lam1 + lead.u_r[0]  # eq. (26)
     E_c = lambda W: float(np.sum((W.T @ h - lam_d) ** 2))                           # E_c(k)
     E_a = lambda W: float(np.sum((W.T @ h + lead.u_r[0] - u_d) ** 2))               # E_a(k)
-    np.testing.assert_allclose(W1["W_c"], W0["W_c"] - P.alpha_c * fd_grad(E_c, W0["W_c"]), rtol=1e-6, atol=1e-9)  # (24)
-    np.testing.assert_allclose(W1["W_a"], W0["W_a"] - P.alpha_a * fd_grad(E_a, W0["W_a"]), rtol=1e-6, atol=1e-9)  # (27)
+    step = 1.0 / (1.0 + h @ h) if nlms else 1.0
+    np.testing.assert_allclose(W1["W_c"], W0["W_c"] - step * P.alpha_c * fd_grad(E_c, W0["W_c"]), rtol=1e-6, atol=1e-9)  # (24)
+    np.testing.assert_allclose(W1["W_a"], W0["W_a"] - step * P.alpha_a * fd_grad(E_a, W0["W_a"]), rtol=1e-6, atol=1e-9)  # (27)
 
 
 def test_cs_rl_critic_target_includes_the_barrier_costate():
@@ -65,7 +68,8 @@ def test_cs_rl_critic_target_includes_the_barrier_costate():
     # start inside the collision boundary so B_o > 0 (built directly: no validation)
     sc = one_step(obstacles=(Obstacle(x=0.8, y=-0.4, radius=0.5),), robot=Robot(radius=0.5, x=0.0, y=-0.4))
     P = sc.params
-    L = Learner(sc, "cs-rl", seeds=[3])
+    # the printed reading: support r + r_o, no passing-side rotation, literal step
+    L = Learner(sc, "cs-rl", seeds=[3], variant=Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}

@@ -1,0 +1,44 @@
+"""Learner checks: seed independence (seed k of a batch == seed k alone, bit for bit),
+determinism, and the deployed rollout of a batch vs one seed.
+
+usage: python benchmarks/learner_checks.py [PRESET] [METHOD]
+"""
+import sys
+
+import numpy as np
+
+from pdhp_lab.evaluate import simulate
+from pdhp_lab.learner import Learner
+from pdhp_lab.scenario_io import resolve_scenario
+
+name = sys.argv[1] if len(sys.argv) > 1 else "three-obstacles"
+method = sys.argv[2] if len(sys.argv) > 2 else "pdhp"
+sc = resolve_scenario(name).with_params(max_iter_phase1=6, max_iter_phase2=6)
+
+
+def train(seeds):
+    L = Learner(sc, method, seeds=seeds)
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    return L
+
+
+B = train([3, 7, 11])
+ok = True
+for j, s in enumerate([3, 7, 11]):
+    A = train([s])
+    for key in ("W_a", "W_c", "eta", "rho"):
+        same = np.array_equal(getattr(A, key)[0], getattr(B, key)[j])
+        ok &= same
+        if not same:
+            print("MISMATCH", s, key, np.abs(getattr(A, key)[0] - getattr(B, key)[j]).max())
+    ok &= A.J_r1[0] == B.J_r1[j] and A.J_r2[0] == B.J_r2[j]
+    ra, rb = simulate(sc, A.policy(), 1), simulate(sc, B.policy(), 3)
+    same = np.array_equal(ra.p[:, 0], rb.p[:, j])
+    ok &= same
+    if not same:
+        print("rollout MISMATCH", s, np.abs(ra.p[:, 0] - rb.p[:, j]).max())
+C = train([3, 7, 11])
+ok &= all(np.array_equal(getattr(B, k), getattr(C, k)) for k in ("W_a", "W_c", "eta", "rho"))
+print(name, method, "independent + deterministic:", bool(ok))

@@ -1,0 +1,59 @@
+"""Success counts of P-DHP / CS-based RL over seeds, per preset and Variant.
+
+usage: python benchmarks/phase2_sweep.py PRESET[@v_r] N 'VARIANT_JSON' ['PARAMS_JSON'] [--cs] [--literal]
+
+  PRESET@1.3  runs the preset at v_r = 1.3 m/s (dataclasses.replace(sc, v_r=1.3))
+  VARIANT_JSON  Variant fields overriding the default (or Variant.literal() with --literal)
+  PARAMS_JSON   Params overrides, e.g. '{"alpha_a": 0.05}'
+Prints one JSON line with the counts and a few summary numbers.
+"""
+import json
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from pdhp_lab.learner import Learner, Variant
+from pdhp_lab.scenario_io import resolve_scenario
+
+
+def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
+    name, _, vr = preset.partition("@")
+    sc = resolve_scenario(name)
+    if vr:
+        sc = replace(sc, v_r=float(vr))
+    if params:
+        sc = sc.with_params(**params)
+    base = Variant.literal() if literal else Variant()
+    V = replace(base, **var)
+    t = time.time()
+    L = Learner(sc, method, seeds=range(seed0, seed0 + N), variant=V)
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    ms = L.result().metrics
+    out = {
+        "preset": preset, "method": method, "N": N, "literal": literal, "variant": var, "params": params or {},
+        "success": sum(m["success"] for m in ms), "collided": sum(m["collided"] for m in ms),
+        "passed": sum(m["passed_all_obstacles"] for m in ms), "diverged": sum(m["diverged"] for m in ms),
+        "final_err_ok": sum(m["final_tracking_error_m"] < 0.1 for m in ms),
+        "min_clear_med": float(np.median([m["min_clearance_m"] for m in ms])),
+        "min_clear_min": float(np.min([m["min_clearance_m"] for m in ms])),
+        "it1_max": int(L.iters[1].max()), "it2_med": float(np.median(L.iters[2])),
+        "J_e_med": float(np.median([m["J_e"] for m in ms])),
+        "u_abs_max": np.round(np.abs(L.result().rollout.u).max(axis=(0, 1)), 2).tolist(),
+        "eta_change_med": float(np.median(np.abs(L.eta - L._eta_init).reshape(N, -1).max(1))) if L.f.n else 0.0,
+        "failed_seeds": [m["seed"] for m in ms if not m["success"]][:20],
+        "train_s": round(time.time() - t, 1),
+    }
+    return out, L, ms
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    method = "cs-rl" if "--cs" in sys.argv else "pdhp"
+    var = json.loads(args[2]) if len(args) > 2 else {}
+    params = json.loads(args[3]) if len(args) > 3 else {}
+    out, _, _ = run(args[0], int(args[1]), var, params, method, "--literal" in sys.argv)
+    print(json.dumps(out), flush=True)
