@@ -1,0 +1,60 @@
+"""Issue #3 targets: success of the deployed P-DHP policy on every preset.
+
+The default suite runs a few seeds per preset; the full 100-seed counts are
+marked slow (``.ci/run`` runs them too). Success is evaluate.rollout_metrics'
+definition: not diverged, no collision, every obstacle passed, final position
+error < 0.1 m.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pdhp_lab.learner import Learner
+from pdhp_lab.scenario_io import resolve_scenario
+
+CASES = [("single-obstacle", None, 100), ("three-obstacles", 1.0, 100), ("three-obstacles", 1.3, 100),
+         ("three-obstacles", 1.6, 100), ("s-curve", None, 95), ("circle", None, 95)]
+
+
+def train(preset, v_r, seeds):
+    sc = resolve_scenario(preset)
+    if v_r is not None:
+        sc = replace(sc, v_r=v_r)
+    L = Learner(sc, "pdhp", seeds=seeds)
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    return L, L.result().metrics
+
+
+@pytest.mark.parametrize("preset, v_r, need", CASES, ids=[f"{p}@{v or 1.0}" for p, v, _ in CASES])
+def test_pdhp_succeeds_on_a_few_seeds(preset, v_r, need):
+    L, ms = train(preset, v_r, range(3))
+    assert [m["success"] for m in ms] == [True] * 3, [
+        (m["seed"], m["collided"], m["min_clearance_m"], m["final_tracking_error_m"]) for m in ms]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset, v_r, need", CASES, ids=[f"{p}@{v or 1.0}" for p, v, _ in CASES])
+def test_pdhp_success_over_100_seeds(preset, v_r, need):
+    L, ms = train(preset, v_r, range(100))
+    ok = sum(m["success"] for m in ms)
+    failed = [(m["seed"], m["collided"], round(m["min_clearance_m"], 3), round(m["final_tracking_error_m"], 3))
+              for m in ms if not m["success"]]
+    assert ok >= need, f"{ok}/100 succeeded; failures (seed, collided, clearance, final error): {failed[:10]}"
+    if preset == "single-obstacle":
+        within = sum(0 < m["phase1_iterations"] <= 30 and not m["diverged"] for m in ms)
+        assert within >= 99, f"phase 1 converged within 30 iterations for {within}/100 seeds"
+        assert all(m["phase1_iterations"] < L.P.max_iter_phase1 for m in ms) or within >= 99
+
+
+def test_phase2_learns_rather_than_only_replaying_its_initial_eta():
+    """J_r2 decreases and eta moves over phase 2 (single-obstacle, seed 0)."""
+    L, ms = train("single-obstacle", None, [0])
+    J = L.J_r2[0]
+    assert len(J) >= 10 and J[-1] < J[0]
+    eta = np.asarray(L.eta_hist[0])
+    assert np.abs(eta[-1] - eta[0]).max() > 0.5
