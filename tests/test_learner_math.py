@@ -126,3 +126,72 @@ def test_linear_quadratic_critic_approaches_the_riccati_costate():
     assert errs[-1] < 0.05, f"critic relative error {errs[-1]:.3f} (first {errs[0]:.3f})"
     gain_err = np.linalg.norm(-np.array(W["W_a"]).T - K) / np.linalg.norm(K)
     assert gain_err < 0.05, f"actor gain relative error {gain_err:.3f}"
+
+
+def _phase2_expected(sc, V, W):
+    """E_c,o(rho) and E_a,o(eta) of one phase-2 step at k = 0, computed from the model and
+    fields modules (eqs. 28-34), for the weights W = {W_a, W_c, eta, rho} before the step."""
+    from pdhp_lab.fields import barrier_field, expanded_field
+    from pdhp_lab.model import dq_de, pose_from_error
+
+    P = sc.params
+    lead = leader_of(sc)
+    _, _, Q2, R2 = P.matrices()
+    q_o = np.array([[o.x, o.y] for o in sc.obstacles])
+    r_o = np.array([o.radius for o in sc.obstacles])
+    r = sc.robot.radius
+
+    def phi_at(e, k):
+        p = pose_from_error(e, lead.p_r[k])
+        Bb, gBb = expanded_field(p[:2], q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        c, s = np.cos(p[2]), np.sin(p[2])
+        return Bb[0], np.array([c * gBb[0, 0] + s * gBb[0, 1], -s * gBb[0, 0] + c * gBb[0, 1]])
+
+    e = tracking_error(lead.p_r[0], np.array(sc.robot.p0))     # e_bar(0) = e(0)
+    h = np.tanh(e)
+    Bb, phi = phi_at(e, 0)
+    assert Bb > 0                                                # the field term is on (B_bar rises from 0)
+    u = W["W_a"].T @ h + lead.u_r[0] + W["eta"][0] @ phi         # (31)
+    e1 = error_step(e, u, lead.p_r[0], lead.u_r[0], sc.dh)
+    Bb1, phi1 = phi_at(e1, 1)
+    assert Bb1 > Bb                                              # still approaching: on at k + 1
+    lam1 = P.mu_c * W["W_c"].T @ np.tanh(e1) + W["rho"][0] @ phi1                      # (28) at k + 1
+    q = pose_from_error(e, lead.p_r[0])[:2]
+    _, gB = barrier_field(q, q_o, r_o + V.critic_margin, r, P.kappa_o, P.delta_o)
+    lam_d = 2 * Q2 @ (e - e) + P.mu * dq_de(e, lead.p_r[0]).T @ gB[0] \
+        + P.gamma * jac_f(e, lead.p_r[0], sc.dh).T @ lam1                                # (29)
+    base = P.mu_c * W["W_c"].T @ h
+    E_c = lambda rho: float(np.sum((base + rho[0] @ phi - lam_d) ** 2))                  # E_c,o
+    eps_d = -P.gamma * jac_g(sc.dh).T @ lam1                                              # (32)
+    E_a = lambda eta: float(np.sum((2 * R2 @ eta[0] @ phi - eps_d) ** 2))                 # (33)
+    return E_c, E_a, phi
+
+
+@pytest.mark.parametrize("literal_steps", [True, False], ids=["literal-steps", "normalised-steps"])
+def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
+    """(30), (34): rho_o -= beta_c dE_c,o/drho_o and eta_o -= beta_a dE_a,o/deta_o (literal steps);
+    the default normalised steps point along the same gradients (positive multiples)."""
+    sc = one_step(obstacles=(Obstacle(x=3.0, y=0.0, radius=0.5),))
+    P = sc.params
+    V = Variant(side="none", side_bias_deg=0.0, u_max=None, critic_margin=2.5,
+                normalized_phase2=not literal_steps, actor_nlms=not literal_steps)
+    L = Learner(sc, "pdhp", seeds=[5], variant=V)
+    run_one_pass(L, 1)                                  # phase 1 (one step), then frozen
+    W0 = {k: np.array(v) for k, v in L.weights(0).items()}
+    run_one_pass(L, 2)
+    W1 = {k: np.array(v) for k, v in L.weights(0).items()}
+    np.testing.assert_array_equal(W1["W_a"], W0["W_a"])  # phase 1 frozen in phase 2
+    np.testing.assert_array_equal(W1["W_c"], W0["W_c"])
+    E_c, E_a, phi = _phase2_expected(sc, V, W0)
+    g_rho = fd_grad(E_c, W0["rho"])
+    g_eta = fd_grad(E_a, W0["eta"], h=1e-4)
+    d_rho, d_eta = W1["rho"] - W0["rho"], W1["eta"] - W0["eta"]
+    assert np.abs(g_rho).max() > 1e-6 and np.abs(g_eta).max() > 1e-12
+    if literal_steps:
+        np.testing.assert_allclose(d_rho, -P.beta_c * g_rho, rtol=1e-5, atol=1e-10)
+        np.testing.assert_allclose(d_eta, -P.beta_a * g_eta, rtol=1e-4, atol=1e-14)
+    else:
+        for d, g in ((d_rho, g_rho), (d_eta, g_eta)):
+            c = -np.sum(d * g) / np.sum(g * g)
+            assert c > 0
+            np.testing.assert_allclose(d, -c * g, rtol=1e-4, atol=1e-12 * np.abs(d).max())
