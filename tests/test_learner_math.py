@@ -195,3 +195,49 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
             c = -np.sum(d * g) / np.sum(g * g)
             assert c > 0
             np.testing.assert_allclose(d, -c * g, rtol=1e-4, atol=1e-12 * np.abs(d).max())
+
+
+@pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant()],
+                         ids=["unrotated-unbounded", "default"])
+def test_deployed_policy_35_matches_an_independent_computation(variant):
+    """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
+    on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles."""
+    from pdhp_lab.fields import detected, expanded_field
+    from pdhp_lab.learner import PDHPPolicy, _side_signs
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario("three-obstacles")
+    P = sc.params
+    rng = np.random.default_rng(1)
+    n = len(sc.obstacles)
+    W_a = rng.normal(size=(5, 2))
+    eta = rng.normal(size=(n, 2, 2))
+    pol = PDHPPolicy(sc, W_a, None, eta, "pdhp", variant)
+    N = 64
+    pol.reset(N)
+    lead = leader_of(sc)
+    q_o = np.array([[o.x, o.y] for o in sc.obstacles])
+    sides = _side_signs(sc, q_o, np.array([o.radius for o in sc.obstacles]), sc.robot.radius)
+    # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
+    b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
+    prev = np.zeros((N, n))
+    for k in (300, 301):
+        p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
+                             np.ones(N), np.zeros(N)])
+        if k == 301:
+            p[:, :2] = p_prev[:, :2] + 0.05 * np.column_stack([np.cos(p_prev[:, 2]), np.sin(p_prev[:, 2])])
+            p[:, 2] = p_prev[:, 2]
+        e = tracking_error(lead.p_r[k], p)
+        u = pol(k, p, e)
+        Bb, gB = expanded_field(p[:, :2], q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
+        fx = c * gB[..., 0] + s * gB[..., 1]
+        fy = -s * gB[..., 0] + c * gB[..., 1]
+        cb, sb = np.cos(b), np.sin(b)
+        phi = np.stack([cb * fx - sb * fy, sb * fx + cb * fy], -1)
+        on = (Bb > prev) & detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        want = np.tanh(e) @ W_a + lead.u_r[k] + np.einsum("oij,noj->ni", eta, phi * on[..., None])
+        if variant.u_max is not None:
+            want = np.clip(want, -np.asarray(variant.u_max), np.asarray(variant.u_max))
+        np.testing.assert_allclose(u, want, rtol=1e-9, atol=1e-9)
+        prev, p_prev = Bb, p
