@@ -13,6 +13,10 @@ Targets:
                    are interleaved to even out the machine's load)
   page_load_s      page load to interactive (the Train button visible)
                    <= 3 s in headless Chromium
+  mpc_in_lab       (issue 5, item 2) an MPC-lc closed-loop run in the lab with a
+                   browser open: steps per second against the bare simulator,
+                   the round trip of a GUI command during the run (stays
+                   responsive: max < 0.5 s) and how long Stop takes (< 1 s)
 """
 from __future__ import annotations
 
@@ -84,10 +88,59 @@ def lab_rate(lab, sc) -> float:
     return lab.iterations_done / (time.perf_counter() - t0)
 
 
+def _mpc_steps_headless(sc, n_steps: int) -> float:
+    """Steps per second of MPC-lc in the bare simulator over the first n_steps."""
+    from pdhp_lab.evaluate import simulate
+    from pdhp_lab.mpc import MPCController
+
+    class Enough(Exception):
+        pass
+
+    def on_step(k):
+        if k >= n_steps:
+            raise Enough
+
+    t0 = time.perf_counter()          # (the controller's construction counts, as in the lab)
+    ctrl = MPCController(sc, kind="lc")
+    try:
+        simulate(sc, ctrl, n=1, on_step=on_step)
+    except Enough:
+        pass
+    return n_steps / (time.perf_counter() - t0)
+
+
+def mpc_in_lab(lab, sc, n_steps: int) -> dict:
+    """Run MPC-lc in the lab until n_steps, poking it with commands, then Stop."""
+    lab.load_scenario(sc)
+    lab.set_run_options(method="mpc-lc")
+    t0 = time.perf_counter()
+    lab.train()
+    rtt = []
+    while lab._mpc_steps[0] < n_steps and lab.state == "training":
+        t = time.perf_counter()
+        lab.set_pace("4 iterations/s" if len(rtt) % 2 else "2 iterations/s")
+        lab.flush(timeout=10)
+        rtt.append(time.perf_counter() - t)
+        time.sleep(0.2)
+    k = lab._mpc_steps[0]
+    rate = k / (time.perf_counter() - t0)
+    t = time.perf_counter()
+    lab.stop()
+    stop_s = time.perf_counter() - t
+    lab.set_run_options(method="pdhp")
+    lab.reset()
+    return {"steps": k, "lab_steps_per_s": round(rate, 1),
+            "command_round_trip_ms_median": round(1e3 * statistics.median(rtt), 1) if rtt else None,
+            "command_round_trip_ms_max": round(1e3 * max(rtt), 1) if rtt else None,
+            "stop_s": round(stop_s, 3),
+            "ok": bool(rtt) and max(rtt) < 0.5 and stop_s < 1.0}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--preset", default="single-obstacle")
+    ap.add_argument("--mpc-preset", default="three-obstacles")
     args = ap.parse_args()
     reps = 2 if args.quick else 3
     it = 6 if args.quick else 10
@@ -186,6 +239,21 @@ def main() -> int:
                 "ratio_lab_no_browser_vs_headless": round(nm / hm, 3),
                 "target_ratio": 0.8, "ok": wm / hm >= 0.8,
             }
+            # -- an MPC run in the lab, with a browser open -------------------------------
+            from pdhp_lab.scenario_io import resolve_scenario
+
+            msc = resolve_scenario(args.mpc_preset)
+            n_steps = 200 if args.quick else 600
+            ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+            page = ctx.new_page()
+            page.goto(lab.url)
+            page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
+            m = mpc_in_lab(lab, msc, n_steps)
+            m["headless_steps_per_s"] = round(_mpc_steps_headless(msc, n_steps), 1)
+            m["ratio_lab_vs_headless"] = round(m["lab_steps_per_s"] / m["headless_steps_per_s"], 3)
+            m["preset"] = args.mpc_preset
+            out["mpc_in_lab"] = m
+            ctx.close()
             browser.close()
     finally:
         with redirect_stdout(StringIO()):

@@ -53,6 +53,13 @@ def port_free(port: int) -> bool:
     return True
 
 
+@pytest.fixture(autouse=True)
+def _private_data_dir(tmp_path, monkeypatch):
+    """Autosave (and anything else using the per-user data directory) goes to a
+    temporary folder, never to the real home; subprocesses inherit it."""
+    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "pdhp-lab-data"))
+
+
 @pytest.fixture
 def lab():
     lb = Lab(port=0, scenario=short_scenario(), pace="as fast as possible")
@@ -378,6 +385,7 @@ class _DivergingLearner:
 
     def __init__(self, sc, method="pdhp", seeds=(0,)):
         self.sc, self.method, self.seeds = sc, method, tuple(seeds)
+        self.variant = None      # (the Trainer records the learner variant in the result)
 
     def phases(self):
         return [1]

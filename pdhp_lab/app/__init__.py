@@ -35,8 +35,11 @@ def _port_busy(host: str, port: int) -> bool:
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obstacle",
-          open_browser: bool = False) -> int:
-    """Run the lab until interrupted; returns the exit code (0)."""
+          open_browser: bool = False, autosave: bool = True) -> int:
+    """Run the lab until interrupted; returns the exit code (0). With autosave
+    (the default) the scenario and the last trained weights are kept in the
+    per-user data directory (``$PDHP_LAB_DATA``, see ``pdhp_lab.autosave``) and
+    offered for restoring at the next start."""
     from ..scenario_io import preset_names, resolve_scenario
     from .lab import Lab
 
@@ -54,8 +57,8 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
             old[sig] = signal.signal(sig, lambda *_: stop.set())
     lab = None
     try:
-        lab = Lab(host=host, port=port, preset=preset) if is_preset else \
-            Lab(host=host, port=port, scenario=scenario)
+        lab = Lab(host=host, port=port, preset=preset, autosave=autosave) if is_preset else \
+            Lab(host=host, port=port, scenario=scenario, autosave=autosave)
         print(f"pdhp-lab lab running at {lab.url}  (scenario: {scenario.name}; Ctrl-C to stop)", flush=True)
         if open_browser:
             import webbrowser

@@ -13,15 +13,17 @@ from ..config import Scenario
 from ..weights import WeightsError, load_weights, make_weights, policy_from_weights, weights_to_json
 
 __all__ = ["WeightsFileError", "weights_document", "weights_json", "parse_weights",
-           "controller_for", "sniff_upload", "MAX_UPLOAD_BYTES"]
+           "controller_for", "sniff_upload", "display_name", "MAX_UPLOAD_BYTES"]
 
 MAX_UPLOAD_BYTES = 10_000_000
 WeightsFileError = WeightsError      # one error type for bad weights files
 
 
-def weights_document(sc: Scenario, method: str, seed: int, w: dict, metrics: dict | None = None) -> dict:
-    """One seed's trained weights as a self-describing document (scenario included)."""
-    return make_weights(sc, method, int(seed), w, metrics)
+def weights_document(sc: Scenario, method: str, seed: int, w: dict, metrics: dict | None = None,
+                     variant=None) -> dict:
+    """One seed's trained weights as a self-describing document (scenario and
+    learner variant included)."""
+    return make_weights(sc, method, int(seed), w, metrics, variant)
 
 
 def weights_json(doc: dict) -> str:
@@ -58,3 +60,13 @@ def sniff_upload(name: str, content: bytes) -> str:
     if low.endswith((".yaml", ".yml")):
         return "scenario"
     return "weights" if content.lstrip()[:1] == b"{" else "scenario"
+
+
+def display_name(name: str, limit: int = 80) -> str:
+    """A client's file name made safe to show: the last path component, no
+    control characters or markdown code marks, at most ``limit`` characters.
+    (Names are only ever shown; nothing a client sends is opened as a path.)"""
+    base = str(name).replace("\\", "/").rsplit("/", 1)[-1]
+    base = "".join(c for c in base if c.isprintable() and c not in "`<>|*[]")
+    base = base.strip() or "upload"
+    return base if len(base) <= limit else base[: limit - 1] + "…"

@@ -18,7 +18,7 @@ from viser import theme
 
 from ..scenario_io import ScenarioError, data_dir, preset_names, scenario_warnings
 from . import scene as draw
-from .files import WeightsFileError
+from .files import MAX_UPLOAD_BYTES, WeightsFileError, display_name
 from .plots import Plots
 
 if TYPE_CHECKING:
@@ -100,6 +100,22 @@ def _fmt(v, unit="", digits=3):
     return f"{f:.{digits}g}{unit}"
 
 
+def _could_not_load(name: str, text: str) -> str:
+    """The Files tab's message about a refused file (its name once)."""
+    if text.startswith(name + ": "):
+        text = text[len(name) + 2:]
+    return f"**Could not load `{name}`:** {text}"
+
+
+def _fmt_us(us) -> str:
+    """A compute time given in µs, shown in ms from 1 ms on."""
+    try:
+        us = float(us)
+    except (TypeError, ValueError):
+        return "–"
+    return _fmt(us / 1e3, " ms") if us >= 1000 else _fmt(us, " µs")
+
+
 class LabGui:
     def __init__(self, lab: "Lab"):
         self.lab = lab
@@ -117,9 +133,28 @@ class LabGui:
         gui.main_panel.dock_right()       # the scene keeps the rest of the window
         self._scenario_widgets: list = []
 
+        # --- an autosave found at start: offered, never restored silently ---------
+        offer = lab.restore_offer
+        self.gui_restore_md = gui.add_markdown(self._restore_md(offer), visible=offer is not None)
+        self.gui_restore = gui.add_button("Restore last session", color="blue", visible=offer is not None,
+                                          hint="Load the autosaved scenario and weights")
+        self.gui_fresh = gui.add_button("Start fresh", color="gray", visible=offer is not None,
+                                        hint="Keep the current scenario (the autosave is replaced by the next change)")
+        self.gui_restore.on_click(lambda ev: self._call(ev, lab.restore_session))
+        self.gui_fresh.on_click(lambda ev: self._call(ev, lab.dismiss_restore))
+
         # --- always visible: status and training controls -----------------
         self.gui_status = gui.add_markdown(f"**{lab.status_text()}**")
         self.gui_progress = gui.add_progress_bar(0.0, animated=False)
+        from .lab import METHOD_LABELS
+        self._method_of = {v: k for k, v in METHOD_LABELS.items()}
+        self.gui_method = gui.add_dropdown(
+            "Method", tuple(METHOD_LABELS.values()), initial_value=METHOD_LABELS[lab.method],
+            hint="P-DHP (two phases) or CS-based RL: Train learns. MPC-lc / MPC-dc: Train runs one "
+                 "closed-loop evaluation (10-60 s). Applies to the next run.")
+        self.gui_method.on_update(lambda ev: self._input(
+            ev, lambda: lab.set_run_options(method=self._method_of.get(self.gui_method.value, "")),
+            revert=True))
         self.gui_train = gui.add_button("Train", color="green", icon=None,
                                         hint="Start a fresh run on the current scenario")
         self.gui_pause = gui.add_button("Pause", disabled=True, hint="Pause / resume the run")
@@ -152,6 +187,18 @@ class LabGui:
                 self.gui_time.on_update(self._on_time)
             with gui.add_folder("Metrics"):
                 self.gui_metrics = gui.add_markdown("No results yet: press **Train**.")
+            with gui.add_folder("Compare methods"):
+                gui.add_markdown("The last result of each method on this scenario. Tick a method to "
+                                 "overlay its trajectory; after an edit results turn *stale* (dashed, pale).")
+                self.gui_overlay = {}
+                for m, label in METHOD_LABELS.items():
+                    h = gui.add_checkbox(label, initial_value=m in lab.overlay, disabled=True,
+                                         hint=f"Overlay the last {label} result in the scene")
+                    h.on_update(lambda ev, m=m, h=h: self._input(ev, lambda: lab.set_overlay(m, h.value)))
+                    self.gui_overlay[m] = h
+                self.gui_compare = gui.add_html(self._compare_html({}, set(), lab.scenario))
+                self.gui_clear_kept = gui.add_button("Clear kept results", disabled=True)
+                self.gui_clear_kept.on_click(lambda ev: self._call(ev, lab.clear_kept))
             with gui.add_folder("Legend"):
                 gui.add_html(draw.legend_html())
 
@@ -242,16 +289,11 @@ class LabGui:
             self._diag_widgets: dict[str, tuple] = {}
             p = sc.params
             with gui.add_folder("Run"):
-                from .lab import METHOD_LABELS
-                self._method_of = {v: k for k, v in METHOD_LABELS.items()}
-                self.gui_method = gui.add_dropdown("Method", tuple(METHOD_LABELS.values()),
-                                                   initial_value=METHOD_LABELS[lab.method],
-                                                   hint="P-DHP (two phases) or the CS-based RL baseline")
+                gui.add_markdown("The method is chosen above **Train**. The MPCs use Q₁, R₁ as their "
+                                 "stage cost and ignore the seeds (one deterministic run).")
                 self.gui_nseeds = gui.add_number("Number of seeds", lab.n_seeds, min=1, max=100, step=1,
                                                  hint="Random initialisations trained at once (Fig. 8)")
                 self.gui_seed = gui.add_number("Seed", int(p.seed), min=0, max=2**31 - 1, step=1)
-                self.gui_method.on_update(lambda ev: self._input(
-                    ev, lambda: lab.set_run_options(method=self._method_of[self.gui_method.value])))
                 self.gui_nseeds.on_update(lambda ev: self._input(
                     ev, lambda: lab.set_run_options(n_seeds=int(self.gui_nseeds.value)), revert=True))
                 self.gui_seed.on_update(lambda ev: self._input(
@@ -300,6 +342,7 @@ class LabGui:
                                                hint="Download a self-contained HTML replay of the scene")
             self.gui_export.on_click(self._on_export)
             self.gui_upload.on_upload(self._on_upload)
+            self._limit_uploads()
             self.gui_save.on_click(self._on_save)
             self.gui_snapshot.on_click(self._on_snapshot)
             self.gui_files_msg = gui.add_markdown("")
@@ -383,6 +426,43 @@ class LabGui:
             MODES[2]: "Click the ground to add waypoints; **Finish path** makes them a smooth path.",
         }[mode]
 
+    def _limit_uploads(self) -> None:
+        """Refuse an upload larger than MAX_UPLOAD_BYTES when it is announced,
+        before its parts are buffered (viser itself would keep any size in
+        memory). Runs after viser's own handler of the announcement."""
+        from viser import _messages
+
+        def on_start(client_id, msg) -> None:
+            if msg.source_component_uuid != self.gui_upload._impl.uuid or msg.size_bytes <= MAX_UPLOAD_BYTES:
+                return
+            self.gui._current_file_upload_states.pop(msg.transfer_uuid, None)   # later parts are dropped
+            # a final acknowledgement ends the page's "uploading" state (the button stays usable)
+            self.gui._websock_interface.queue_message(_messages.FileTransferPartAck(
+                source_component_uuid=msg.source_component_uuid, transfer_uuid=msg.transfer_uuid,
+                transferred_bytes=msg.size_bytes, total_bytes=msg.size_bytes))
+            name = display_name(msg.filename)
+            text = (f"{name}: {msg.size_bytes / 1e6:.1f} MB is too large (uploads are limited to "
+                    f"{MAX_UPLOAD_BYTES / 1e6:.0f} MB); refused without reading it.")
+            self.lab._set_message(text, "warning")
+            self._set(self.gui_files_msg, "content", _could_not_load(name, text))
+            client = self.lab.server.get_clients().get(client_id)
+            if client is not None:
+                # turn the page's own upload notification ("upload-<transfer>", which the
+                # acknowledgement just marked successful) into the refusal, once it is shown
+                note = _messages.NotificationUpdateMessage("upload-" + msg.transfer_uuid, _messages.NotificationProps(
+                    title="Upload refused", body=text, loading=False, with_close_button=True,
+                    auto_close_seconds=10.0, color="yellow"))
+                def send(note=note):
+                    import warnings
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")       # the tab may be gone by now
+                        client._websock_connection.queue_message(note)
+                t = threading.Timer(0.4, send)
+                t.daemon = True
+                t.start()
+
+        self.lab.server._websock_server.register_handler(_messages.FileTransferStartUpload, on_start)
+
     # ------------------------------------------------------------ callbacks
     def _on_preset(self, ev) -> None:
         if self._syncing or self.gui_preset.value == "(custom)":
@@ -423,31 +503,55 @@ class LabGui:
         except LabBusy as exc:
             self.refuse(ev.client, str(exc))
             return
-        ev.client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
-        self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
+        if self._download(ev, name, text.encode("utf-8")):
+            self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
 
     def _on_save(self, ev) -> None:
         name, text = self.lab.scenario_yaml()
-        ev.client.send_file_download(name, text.encode("utf-8"), save_immediately=True)
-        self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
+        if self._download(ev, name, text.encode("utf-8")):
+            self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
 
     def _on_snapshot(self, ev) -> None:
-        html = self.lab.snapshot_html()
-        name = f"snapshot-{self.lab.scenario.name}.html"
-        ev.client.send_file_download(name, html.encode("utf-8"), save_immediately=True)
-        self._set(self.gui_files_msg, "content", f"Downloaded `{name}` ({len(html) // 1024} KiB, opens offline).")
+        try:
+            html = self.lab.snapshot_html()
+        except Exception as exc:  # must not kill the server
+            self.refuse(ev.client, f"snapshot failed: {type(exc).__name__}: {exc}")
+            return
+        name = display_name(f"snapshot-{self.lab.scenario.name}.html")
+        if self._download(ev, name, html.encode("utf-8")):
+            self._set(self.gui_files_msg, "content", f"Downloaded `{name}` ({len(html) // 1024} KiB, opens offline).")
+
+    @staticmethod
+    def _download(ev, name: str, data: bytes) -> bool:
+        """Send a file to the client that asked (in 256 KiB parts). A client gone
+        meanwhile (tab closed mid-download) just does not get it."""
+        import warnings
+
+        client = getattr(ev, "client", None)
+        if client is None:
+            return False
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")       # "queued on a closed connection"
+                client.send_file_download(name, data, chunk_size=256 * 1024, save_immediately=True)
+        except Exception:
+            return False
+        return True
 
     def _on_upload(self, ev) -> None:
         from .lab import LabBusy
         f = self.gui_upload.value
+        name = display_name(f.name)
         try:
-            msg = self.lab.load_file(f.name, f.content)
+            msg = self.lab.load_file(name, f.content)
         except (LabBusy, ScenarioError, WeightsFileError, ValueError) as exc:
             self.refuse(ev.client, str(exc))
-            self._set(self.gui_files_msg, "content", f"**Could not load `{f.name}`:** {exc}")
+            self._set(self.gui_files_msg, "content", _could_not_load(name, str(exc)))
             return
         except Exception as exc:  # an unexpected failure must not kill the server
-            self.refuse(ev.client, f"{f.name}: {type(exc).__name__}: {exc}")
+            text = f"{name}: {type(exc).__name__}: {exc}"
+            self.refuse(ev.client, text)
+            self._set(self.gui_files_msg, "content", _could_not_load(name, text))
             return
         self._set(self.gui_files_msg, "content", msg)
 
@@ -459,9 +563,7 @@ class LabGui:
         busy = snap["busy"]
         st = snap["state"]
         self._set(self.gui_status, "content", f"**{snap['status']}**")
-        total = max(1, snap["total"])
-        pct = 100.0 if st == "done" else min(100.0, 100.0 * snap["n_iter"] / total)
-        self._set(self.gui_progress, "value", float(pct))
+        self._set(self.gui_progress, "value", float(snap["pct"]))
         # (no striped animation: a CSS animation repaints the page continuously)
         self._set(self.gui_train, "disabled", busy)
         self._set(self.gui_pause, "disabled", not busy)
@@ -474,8 +576,16 @@ class LabGui:
         self._set(self.gui_message, "content", icon + msg if msg else "")
         self._set(self.gui_message, "visible", bool(msg))
         self._set(self.gui_pace, "value", self.lab.pace)
+        offer = snap["restore"]
+        for h in (self.gui_restore_md, self.gui_restore, self.gui_fresh):
+            self._set(h, "visible", offer is not None)
+        if offer is not None:
+            self._set(self.gui_restore_md, "content", self._restore_md(offer))
+            self._set(self.gui_restore, "disabled", busy)
         if part == "status":
             return
+        from .lab import METHOD_LABELS
+        self._set(self.gui_method, "value", METHOD_LABELS[snap["method"]])
         for h in self._scenario_widgets:
             self._set(h, "disabled", busy)
         self._set(self.gui_preset, "disabled", busy)
@@ -492,6 +602,13 @@ class LabGui:
             self._set(self.gui_time, "value", float(round(min(snap["replay_t"], snap["replay_T"]), 2)))
         if dirty & {"metrics", "scenario"}:
             self._set(self.gui_metrics, "content", self._metrics_md(res, snap["stale"]))
+        if dirty & {"compare", "scenario"}:
+            kept = snap["kept"]
+            for m, h in self.gui_overlay.items():
+                self._set(h, "disabled", m not in kept)
+                self._set(h, "value", m in snap["overlay"] and m in kept)   # no tick without a result
+            self._set(self.gui_compare, "content", self._compare_html(kept, snap["overlay"], snap["scenario"]))
+            self._set(self.gui_clear_kept, "disabled", not kept)
         # (not on every "gui" frame: during a run only the status line changes)
         if dirty & {"scenario", "sync", "obstacles", "draft"}:
             self._sync_scenario(snap)
@@ -566,19 +683,71 @@ class LabGui:
         self._set(self.gui_seed, "value", int(p.seed))
 
     @staticmethod
+    def _restore_md(offer) -> str:
+        if offer is None:
+            return ""
+        parts = []
+        if offer.scenario is not None:
+            parts.append(f"scenario **{offer.scenario.name}**")
+        if offer.weights is not None:
+            from .lab import METHOD_LABELS
+            w = offer.weights
+            parts.append(f"weights ({METHOD_LABELS.get(w.get('method'), w.get('method'))}, seed {w.get('seed', 0)})")
+        return (f"**Last session found** (saved {offer.saved_at}): {' and '.join(parts)}. "
+                "Restore it, or start fresh with the current scenario?")
+
+    @staticmethod
+    def _compare_html(kept: dict, overlay: set, sc) -> str:
+        """A table of the kept results, one row per method, with its colour."""
+        from .lab import METHOD_LABELS
+        if not kept:
+            return ('<div style="font-size:0.85em;opacity:0.75;padding:2px 4px">No results yet: train '
+                    'P-DHP or CS-based RL, or run an MPC, on this scenario.</div>')
+        th = "".join(f'<th style="text-align:{a};padding:2px 4px;font-weight:600">{h}</th>' for h, a in (
+            ("method", "left"), ("success", "center"), ("clearance", "right"), ("length", "right"),
+            ("J_e", "right"), ("step", "right")))
+        rows = []
+        for m, label in METHOD_LABELS.items():
+            k = kept.get(m)
+            if k is None:
+                continue
+            stale = k.scenario != sc
+            col = draw.METHOD_COLORS[m]
+            if stale:
+                col = draw.stale_color(col)
+            mt = k.metrics
+            step = _fmt_us(mt.get("step_time_us_median"))
+            style = "border-top:3px dashed" if stale else "border-top:3px solid"
+            sw = (f'<span style="display:inline-block;width:16px;{style} rgb{tuple(col)};'
+                  f'margin-right:5px;vertical-align:middle"></span>')
+            name = label + (" <i>stale</i>" if stale else "") + ("" if m in overlay else " <i>hidden</i>")
+            cells = [sw + name, "✔" if mt.get("success") else "✘", _fmt(mt.get("min_clearance_m"), " m"),
+                     _fmt(mt.get("path_length_m"), " m", 4), _fmt(mt.get("J_e")), step]
+            tds = "".join(f'<td style="padding:2px 4px;text-align:{a};white-space:{w}">{c}</td>'
+                          for c, a, w in zip(cells, ("left", "center", "right", "right", "right", "right"),
+                                             ("normal",) + ("nowrap",) * 5))
+            rows.append(f'<tr style="{"opacity:0.6" if stale else ""}">{tds}</tr>')
+        return ('<table style="font-size:0.8em;border-collapse:collapse;width:100%">'
+                f'<tr style="border-bottom:1px solid #ccc">{th}</tr>{"".join(rows)}</table>')
+
+    @staticmethod
     def _metrics_md(res, stale: bool) -> str:
         if res is None:
             return "No results yet: press **Train**."
         ms = res.metrics
         ok = sum(bool(m.get("success")) for m in ms)
         from .lab import METHOD_LABELS
-        head = (f"**{'Uploaded ' + res.source if res.kind == 'upload' else 'Run'}** · "
-                f"{METHOD_LABELS.get(res.method, res.method)} · success **{ok}/{len(ms)}**")
+        label = METHOD_LABELS.get(res.method, res.method)
+        what = {"upload": f"Uploaded {res.source}", "mpc": "Closed-loop run"}.get(res.kind, "Run")
+        head = f"**{what}** · {label} · success **{ok}/{len(ms)}**"
         if stale:
             head = "⚠️ *stale: the scenario changed since this run*  \n" + head
         cols = ms[:4]
-        hdr = "| metric | " + " | ".join(f"seed {res.seeds[j] if j < len(res.seeds) else j}"
-                                         for j in range(len(cols))) + " |"
+        if res.kind == "mpc":
+            hdr = f"| metric | {label} |"
+        else:
+            hdr = "| metric | " + " | ".join(f"seed {res.seeds[j] if j < len(res.seeds) else j}"
+                                             for j in range(len(cols))) + " |"
         sep = "|---|" + "---|" * len(cols)
         rows = [
             ("success", lambda m: _fmt(m.get("success"))),
@@ -587,10 +756,17 @@ class LabGui:
             ("path length", lambda m: _fmt(m.get("path_length_m"), " m", 4)),
             ("J_e", lambda m: _fmt(m.get("J_e"))),
             ("final tracking error", lambda m: _fmt(m.get("final_tracking_error_m"), " m")),
-            ("compute / step", lambda m: _fmt(m.get("step_time_us_median"), " µs")),
-            ("iterations (ph. 1, 2)", lambda m: (f"{m.get('phase1_iterations', '–')}, "
-                                                 f"{m.get('phase2_iterations', '–')}")),
+            ("compute / step", lambda m: _fmt_us(m.get("step_time_us_median"))),
         ]
+        if res.kind == "mpc":
+            rows += [
+                ("solver failures", lambda m: f"{m.get('solver_failures', '–')} of {m.get('solves', '–')}"),
+                ("median solve time", lambda m: _fmt(m.get("solve_time_ms_median"), " ms")),
+                ("max solve time", lambda m: _fmt(m.get("solve_time_ms_max"), " ms")),
+            ]
+        else:
+            rows.append(("iterations (ph. 1, 2)", lambda m: (f"{m.get('phase1_iterations', '–')}, "
+                                                             f"{m.get('phase2_iterations', '–')}")))
         lines = [head, "", hdr, sep] + [f"| {name} | " + " | ".join(f(m) for m in cols) + " |"
                                         for name, f in rows]
         if len(ms) > len(cols):

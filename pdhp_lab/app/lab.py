@@ -27,6 +27,17 @@ State machine (``Lab.state``)::
 Scenario edits are refused (``LabBusy``) while training or paused and mark
 the results of an earlier run as stale. Learner parameters may change at any
 time: they apply to the next run.
+
+Methods: P-DHP and CS-based RL learn (``trainer.Trainer``); for MPC-lc and
+MPC-dc, Train runs one closed-loop evaluation (``baselines.MpcRun``) in the
+same kind of background thread, with the same state machine. The last result
+of each method is kept (``kept``) and can be overlaid in the scene; it turns
+stale (drawn dashed and pale) when the scenario differs from the one it ran on.
+
+Autosave (``Lab(autosave=True)``, as ``pdhp-lab serve`` runs it): the
+scenario after every change and the weights after every finished training go
+to ``pdhp_lab.autosave``'s data directory, written by one autosave thread; an
+autosave found at start is offered for restoring, never restored silently.
 """
 from __future__ import annotations
 
@@ -51,9 +62,10 @@ from ..scenario_io import (ScenarioError, dumps_scenario, loads_scenario, parse_
 from ..trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
 from . import files
 from . import scene as draw
+from .baselines import MPC_METHODS, MpcDoneEvent, MpcRun, StepEvent
 from .plots import RunHistory
 
-__all__ = ["Lab", "LabBusy", "State", "PACES", "MODES"]
+__all__ = ["Lab", "LabBusy", "State", "PACES", "MODES", "METHOD_LABELS", "Kept"]
 
 State = Literal["idle", "training", "paused", "done", "stopped", "error"]
 BUSY: tuple[str, ...] = ("training", "paused")
@@ -76,7 +88,8 @@ PACES = {                     # iterations per second (None: as fast as possible
 }
 DEFAULT_PACE = "4 iterations/s"
 MODES = ("Orbit / select", "Add obstacle", "Draw path")
-METHOD_LABELS = {"pdhp": "P-DHP", "cs-rl": "CS-based RL"}
+METHOD_LABELS = {"pdhp": "P-DHP", "cs-rl": "CS-based RL", "mpc-lc": "MPC-lc", "mpc-dc": "MPC-dc"}
+AUTOSAVE_DEBOUNCE_S = 0.2         # the autosave thread coalesces changes this close together
 
 
 class LabBusy(RuntimeError):
@@ -87,7 +100,7 @@ class LabBusy(RuntimeError):
 class Evaluation:
     """A result shown in the lab: a training run or an uploaded policy."""
 
-    kind: Literal["training", "upload"]
+    kind: Literal["training", "upload", "mpc"]
     status: str
     method: str
     seeds: tuple
@@ -95,6 +108,26 @@ class Evaluation:
     weights: list          # per seed weights documents (files.weights_document)
     rollout: object        # evaluate.Rollout or None
     source: str = ""       # file name for uploads
+
+
+@dataclass(frozen=True)
+class Kept:
+    """The last result of one method, kept for comparison in the scene."""
+
+    method: str
+    q: np.ndarray          # (n, 2) positions of the shown run [m] (downsampled)
+    metrics: dict          # its evaluate.rollout_metrics (+ solver statistics for an MPC)
+    scenario: Scenario     # what it ran on: stale once the lab's scenario differs
+    source: str            # "run" or the uploaded file's name
+
+
+@dataclass(frozen=True)
+class RestoreOffer:
+    """An autosave found at start, waiting for the user's choice."""
+
+    scenario: Optional[Scenario]
+    weights: Optional[dict]        # load_weights' dict
+    saved_at: str                  # local time of the newest autosaved file
 
 
 def _ground_hit(origin, direction) -> Optional[tuple[float, float]]:
@@ -120,7 +153,7 @@ class Lab:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, preset: str = "single-obstacle",
                  *, scenario: Scenario | None = None, pace: str = DEFAULT_PACE, keep: int = 10,
-                 verbose: bool = False):
+                 verbose: bool = False, autosave: bool = False):
         self._lock = threading.RLock()
         self._scenario: Scenario = scenario if scenario is not None else resolve_scenario(preset)
         self._preset = preset if scenario is None else ""
@@ -139,7 +172,8 @@ class Lab:
         self.keep = int(keep)
         # run
         self._run_id = 0
-        self._trainer: Optional[Trainer] = None
+        self._run_method = self.method
+        self._trainer = None          # Trainer or MpcRun of the current run (pause/resume/stop)
         self._thread: Optional[threading.Thread] = None
         self._stop_flag = threading.Event()
         self._run_scenario: Optional[Scenario] = None
@@ -154,6 +188,21 @@ class Lab:
         self._replay_dt = self._scenario.dh
         self._replay_t = 0.0
         self._playing = False
+        self._mpc_steps = (0, self._scenario.steps, 0.0)     # (k, K, elapsed_s) of an MPC run
+        self._mpc_q: Optional[np.ndarray] = None             # its positions so far (n, 2)
+        # comparison: the last result of each method, and which are overlaid
+        self._kept: dict[str, Kept] = {}
+        self._overlay: set[str] = set(METHOD_LABELS)
+        # autosave
+        self._autosave = bool(autosave)
+        self._restore: Optional[RestoreOffer] = None
+        self._save_pending: dict[str, object] = {}
+        self._save_wake = threading.Event()
+        self._save_cv = threading.Condition()
+        self._save_seq = [0, 0]       # (requested, written)
+        self._autosave_error = ""
+        if self._autosave:
+            self._find_autosave()
         # instrumentation for tests and benchmarks
         self.event_times: dict[tuple[int, int], float] = {}   # (phase, iteration) -> time.time() at the event
         self.render_count = 0
@@ -176,9 +225,13 @@ class Lab:
         self.gui = LabGui(self)
         self.server.on_client_connect(self._on_connect)
         self.server.scene.on_click()(self._on_scene_click)
-        self._mark("scenario", "frame", "traj", "bundle", "replay", "gui")
+        self._mark("scenario", "frame", "traj", "bundle", "replay", "gui", "compare")
         self._view = threading.Thread(target=self._view_loop, name="pdhp-lab-view", daemon=True)
         self._view.start()
+        self._saver = None
+        if self._autosave:
+            self._saver = threading.Thread(target=self._autosave_loop, name="pdhp-lab-autosave", daemon=True)
+            self._saver.start()
         self.flush()
 
     # ------------------------------------------------------------------ props
@@ -241,16 +294,50 @@ class Lab:
     def history(self) -> RunHistory:
         return self._hist
 
+    @property
+    def kept(self) -> dict[str, Kept]:
+        """method -> its last result (for comparison)."""
+        with self._lock:
+            return dict(self._kept)
+
+    @property
+    def overlay(self) -> set[str]:
+        return set(self._overlay)
+
+    @property
+    def restore_offer(self) -> Optional[RestoreOffer]:
+        return self._restore
+
+    def is_stale(self, method: str) -> bool:
+        """Did the kept result of ``method`` run on another scenario than the current one?"""
+        with self._lock:
+            k = self._kept.get(method)
+            return k is not None and k.scenario != self._scenario
+
+    def _shows_mpc(self) -> bool:
+        """The status line speaks of MPC steps (a run of an MPC, or one selected)."""
+        if self._state == "idle" and self._result is None:
+            return self.method in MPC_METHODS
+        return self._run_method in MPC_METHODS and (self._result is None or self._result.kind == "mpc")
+
     def status_text(self) -> str:
-        """One line that always names the phase and the iteration."""
+        """One line that always names the phase and the iteration (for an MPC: the step)."""
         with self._lock:
             ph, it, mx, el = self._progress
             st = self._state
-            head = {"idle": "Ready", "training": "Training", "paused": "Paused", "done": "Done",
-                    "stopped": "Stopped", "error": "Error"}[st]
+            mpc = self._shows_mpc()
+            head = {"idle": "Ready", "training": "Running" if mpc else "Training", "paused": "Paused",
+                    "done": "Done", "stopped": "Stopped", "error": "Error"}[st]
             if self._result is not None and self._result.kind == "upload" and st not in BUSY:
                 head = "Uploaded policy evaluated"
-            s = f"{head} · Phase {ph} · iteration {it}/{mx}"
+            if mpc:
+                k, K, el = self._mpc_steps
+                if st == "idle":
+                    k, K = 0, self._scenario.steps
+                m = self.method if st == "idle" else self._run_method
+                s = f"{head} · {METHOD_LABELS[m]} · step {k}/{K}"
+            else:
+                s = f"{head} · Phase {ph} · iteration {it}/{mx}"
             if st != "idle" and el:
                 s += f" · {el:.1f} s"
             if self._result is not None and st in ("done", "stopped"):
@@ -364,6 +451,8 @@ class Lab:
             replay_p, replay_t, dt = self._replay_p, self._replay_t, self._replay_dt
             draft = list(self._draft)
             mode = self._mode
+            mpc_q, run_method = self._mpc_q, self._run_method
+            compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay]
         if "scenario" in dirty:
             draw.draw_static(scene, sc)
             draw.draw_path(scene, sc)
@@ -380,6 +469,9 @@ class Lab:
         if "traj" in dirty:
             draw.draw_trajectories(scene, traj, total, self.keep, stale)
             draw.draw_nominal(scene, None if stale else nominal)
+            draw.draw_mpc_run(scene, mpc_q, run_method, stale)
+        if "compare" in dirty:
+            draw.draw_compare(scene, compare)
         if "bundle" in dirty:
             if res is not None and res.rollout is not None and len(res.metrics) > 1:
                 succ = [bool(m.get("success")) for m in res.metrics]
@@ -479,7 +571,16 @@ class Lab:
     def _total_iterations(self) -> int:
         sc = self._run_scenario or self._scenario
         p = sc.params
-        return p.max_iter_phase1 + (p.max_iter_phase2 if (sc.obstacles and self.method == "pdhp") else 0)
+        method = self._run_method if self._state != "idle" else self.method
+        return p.max_iter_phase1 + (p.max_iter_phase2 if (sc.obstacles and method == "pdhp") else 0)
+
+    def _progress_pct(self) -> float:
+        if self._state == "done":
+            return 100.0
+        if self._shows_mpc():
+            k, K, _ = self._mpc_steps
+            return 0.0 if self._state == "idle" else min(100.0, 100.0 * k / max(1, K))
+        return min(100.0, 100.0 * self._n_iter_done / max(1, self._total_iterations()))
 
     # ------------------------------------------------------------ snapshot API
     def snapshot(self) -> dict:
@@ -495,6 +596,8 @@ class Lab:
                 "replay_T": 0.0 if self._replay_p is None else (len(self._replay_p) - 1) * self._replay_dt,
                 "scenario": self._scenario, "selected": self._selected, "mode": self._mode,
                 "draft": list(self._draft), "diverged": self._diverged_note,
+                "pct": self._progress_pct(), "kept": dict(self._kept), "overlay": set(self._overlay),
+                "restore": self._restore, "method": self.method, "run_method": self._run_method,
             }
 
     # --------------------------------------------------------------- editing
@@ -511,14 +614,17 @@ class Lab:
             if self._selected is not None and self._selected >= len(new.obstacles):
                 self._selected = None
             self._message = ""
-        self._mark("scenario", "traj", "bundle", "gui")
+        self._mark("scenario", "traj", "bundle", "gui", "compare")
+        self._autosave_scenario(new)
         return new
 
     def load_scenario(self, sc: Scenario, frame: bool = True) -> None:
-        self._edit(lambda _: sc, "loading a scenario")
+        """Replace the scenario; kept results of other scenarios are dropped."""
+        new = self._edit(lambda _: sc, "loading a scenario")
         with self._lock:
             self._selected = None
             self._draft = []
+            self._kept = {m: k for m, k in self._kept.items() if k.scenario == new}
         if frame:
             self._mark("frame", "draft")
 
@@ -697,7 +803,8 @@ class Lab:
             elif self._result is not None or self._traj:
                 self._stale = True
         # r_d and the detection sector are drawn
-        self._mark("scenario", "traj", "gui")
+        self._mark("scenario", "traj", "gui", "compare")
+        self._autosave_scenario(new)
 
     def reset_params(self) -> None:
         """The paper's values (Section 4.1.1), keeping the seed."""
@@ -713,7 +820,7 @@ class Lab:
         with self._lock:
             if method is not None:
                 if method not in METHOD_LABELS:
-                    raise ValueError(f"method must be 'pdhp' or 'cs-rl', got {method!r}")
+                    raise ValueError(f"method must be one of {', '.join(METHOD_LABELS)}, got {method!r}")
                 self.method = method
             if n_seeds is not None:
                 if not 1 <= int(n_seeds) <= 100:
@@ -735,7 +842,8 @@ class Lab:
 
     # ------------------------------------------------------------- training
     def train(self, method: str | None = None, n_seeds: int | None = None, seed: int | None = None) -> None:
-        """Start a fresh run in a background thread."""
+        """Start a fresh run in a background thread: training (P-DHP, CS-based RL)
+        or a closed-loop evaluation (MPC-lc, MPC-dc)."""
         with self._lock:
             if self._state in BUSY:
                 raise LabBusy("already training: Pause, Stop or Reset first")
@@ -744,13 +852,18 @@ class Lab:
             sc = _validated(self._scenario)
             self._run_id += 1
             rid = self._run_id
+            self._run_method = self.method
             self._clear_run()
             self._run_scenario = sc
             stop_flag = threading.Event()
             self._stop_flag = stop_flag
-            trainer = Trainer(sc, method=self.method, n_seeds=self.n_seeds,
-                              seed=sc.params.seed if seed is None else int(seed),
-                              on_event=lambda ev: self._on_event(rid, stop_flag, ev))
+            on_event = lambda ev: self._on_event(rid, stop_flag, ev)  # noqa: E731
+            if self.method in MPC_METHODS:
+                trainer = MpcRun(sc, self.method, on_event=on_event)
+                self._mpc_steps = (0, sc.steps, 0.0)
+            else:
+                trainer = Trainer(sc, method=self.method, n_seeds=self.n_seeds,
+                                  seed=sc.params.seed if seed is None else int(seed), on_event=on_event)
             self._trainer = trainer
             self._progress = (1, 0, sc.params.max_iter_phase1, 0.0)
             self._state = "training"
@@ -763,7 +876,7 @@ class Lab:
             th.start()
         self._mark("obstacles", "traj", "bundle", "replay", "gui")
 
-    def _run_trainer(self, trainer: Trainer, rid: int) -> None:
+    def _run_trainer(self, trainer, rid: int) -> None:
         try:
             trainer.run()
         except Exception as exc:  # Trainer.run does not raise; belt and braces
@@ -782,6 +895,8 @@ class Lab:
         self.event_times = {}
         self.render_times = []
         self._progress = (1, 0, self._scenario.params.max_iter_phase1, 0.0)
+        self._mpc_steps = (0, self._scenario.steps, 0.0)
+        self._mpc_q = None
 
     def _on_event(self, rid: int, stop_flag: threading.Event, ev) -> None:
         """Trainer thread: copy what the view needs, then keep the pace."""
@@ -805,10 +920,35 @@ class Lab:
                     self._diverged_note = (f"Diverged: seed {', '.join(bad)} (phase {ev.phase}, "
                                            f"iteration {ev.iteration}); the others continue.")
                 self._dirty.update(("traj", "gui", "plots"))
+            elif isinstance(ev, StepEvent):
+                self._mpc_steps = (ev.step, ev.steps, ev.elapsed_s)
+                self._mpc_q = ev.q
+                self._dirty.update(("traj", "gui"))
+            elif isinstance(ev, MpcDoneEvent):
+                sc = self._run_scenario or self._scenario
+                self._mpc_steps = (ev.step, ev.steps, ev.elapsed_s)
+                label = METHOD_LABELS[ev.method]
+                if ev.rollout is not None:
+                    self._result = Evaluation("mpc", ev.status, ev.method, (0,), list(ev.metrics), [],
+                                              ev.rollout)
+                    self._set_replay(ev.rollout, sc.dh)
+                    self._mpc_q = draw.downsample(np.asarray(ev.rollout.p)[:, 0, :2], MAX_TRAJ_POINTS)
+                    self._keep_result(ev.method, ev.rollout, list(ev.metrics), sc, "run")
+                    m = ev.metrics[0]
+                    if m.get("solver_failures"):
+                        self._message = (f"{label}: {m['solver_failures']} of {m.get('solves', '?')} solves "
+                                         "failed (each replaced by the fallback control).")
+                        self._message_level = "warning"
+                else:
+                    self._message = f"{label} evaluation stopped at step {ev.step}/{ev.steps}: no result."
+                self._state = "stopped" if ev.status == "stopped" else "done"
+                self._dirty.update(("traj", "bundle", "replay", "gui", "plots", "obstacles", "metrics",
+                                    "compare"))
             elif isinstance(ev, DoneEvent):
                 r = ev.result
                 sc = self._run_scenario or self._scenario
-                docs = [files.weights_document(sc, r.method, s, w, m)
+                variant = getattr(r, "variant", None)
+                docs = [files.weights_document(sc, r.method, s, w, m, variant)
                         for s, w, m in zip(r.seeds, r.weights, r.metrics or [{}] * len(r.seeds))]
                 self._result = Evaluation("training", r.status, r.method, tuple(r.seeds),
                                           list(r.metrics), docs, r.rollout)
@@ -816,7 +956,13 @@ class Lab:
                 self._state = "stopped" if r.status == "stopped" else "done"
                 if r.rollout is None:
                     self._message = "The run ended without a deployed-policy rollout."
-                self._dirty.update(("traj", "bundle", "replay", "gui", "plots", "obstacles", "metrics"))
+                else:
+                    self._keep_result(r.method, r.rollout, list(r.metrics), sc, "run")
+                if r.status == "done" and docs:
+                    ok = [j for j, m in enumerate(r.metrics) if m.get("success")]
+                    self._autosave_weights(docs[ok[0] if ok else 0])
+                self._dirty.update(("traj", "bundle", "replay", "gui", "plots", "obstacles", "metrics",
+                                    "compare"))
             elif isinstance(ev, ErrorEvent):
                 self._state = "error"
                 self._message = ev.message
@@ -827,6 +973,29 @@ class Lab:
         self._wake.set()
         if isinstance(ev, IterationEvent):
             self._keep_pace(stop_flag)
+
+    def _keep_result(self, method: str, rollout, metrics: list, sc: Scenario, source: str) -> None:
+        """(under _lock) Keep this as the last result of ``method`` (first successful seed)."""
+        if rollout is None or not metrics:
+            return
+        ok = [j for j, m in enumerate(metrics) if m.get("success")]
+        j = ok[0] if ok else 0
+        q = draw.downsample(np.asarray(rollout.p)[:, j, :2], 400)
+        self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source)
+
+    def set_overlay(self, method: str, shown: bool) -> None:
+        """Overlay (or hide) the kept result of ``method`` in the scene."""
+        if method not in METHOD_LABELS:
+            raise ValueError(f"method must be one of {', '.join(METHOD_LABELS)}, got {method!r}")
+        with self._lock:
+            (self._overlay.add if shown else self._overlay.discard)(method)
+        self._mark("compare", "gui")
+
+    def clear_kept(self) -> None:
+        """Forget the kept results of every method."""
+        with self._lock:
+            self._kept = {}
+        self._mark("compare", "gui")
 
     def _keep_pace(self, stop_flag: threading.Event) -> None:
         rate = PACES.get(self._pace)
@@ -951,6 +1120,9 @@ class Lab:
     def _export_evaluation(self) -> tuple[Evaluation, int]:
         with self._lock:
             res = self._result
+        if res is not None and res.kind == "mpc":
+            raise LabBusy(f"{METHOD_LABELS[res.method]} has no weights to export: it solves an optimal "
+                          "control problem at every step (train P-DHP or CS-based RL for weights)")
         if res is None or not res.weights:
             raise LabBusy("no weights yet: train (or upload weights) first")
         ok = [j for j, m in enumerate(res.metrics) if m.get("success")]
@@ -973,8 +1145,12 @@ class Lab:
         """An uploaded weights JSON (evaluated on the current scenario) or a
         scenario YAML (loaded). Returns a one-line description; raises
         ScenarioError / files.WeightsFileError / LabBusy / ValueError."""
+        name = files.display_name(name)      # only ever shown: never opened
         kind = files.sniff_upload(name, content)
         if kind == "scenario":
+            with self._lock:
+                if self._state in BUSY:
+                    raise LabBusy("loading a scenario refused: training is running — press Stop first")
             sc = loads_scenario(content, name)
             self.load_scenario(sc)
             with self._lock:
@@ -983,14 +1159,23 @@ class Lab:
         with self._lock:
             if self._state in BUSY:
                 raise LabBusy("loading weights refused: training is running — press Stop first")
-            sc = self._scenario
         doc = files.parse_weights(content, name)
+        return self._evaluate_weights(doc, name)
+
+    def _evaluate_weights(self, doc: dict, name: str) -> str:
+        """Replay and evaluate loaded weights on the current scenario (the result
+        replaces the shown one only once the evaluation succeeded)."""
+        with self._lock:
+            sc = self._scenario
         ctrl = files.controller_for(doc, sc)
         ro = simulate(sc, ctrl, n=1)
         ms = rollout_metrics(sc, ro)
         method = doc.get("method", "pdhp") if isinstance(doc, dict) else "pdhp"
+        method = method if method in METHOD_LABELS else "pdhp"
         seed = doc.get("seed", 0) if isinstance(doc, dict) else 0
         with self._lock:
+            if self._state in BUSY:
+                raise LabBusy("loading weights refused: training is running — press Stop first")
             self._run_id += 1      # detach any finished run
             self._clear_run()
             self._result = Evaluation("upload", "evaluated", method, (seed,), ms, [files.exportable(doc)],
@@ -1004,7 +1189,8 @@ class Lab:
                              + ("success" if ms[0]["success"] else "no success"))
             self._message_level = "info"
             self._playing = True
-        self._mark("traj", "bundle", "replay", "gui", "plots", "metrics")
+            self._keep_result(method, ro, ms, sc, name)
+        self._mark("traj", "bundle", "replay", "gui", "plots", "metrics", "compare")
         return self._message
 
     def snapshot_html(self) -> str:
@@ -1016,6 +1202,8 @@ class Lab:
             res = self._result
             replay_p, dt = self._replay_p, self._replay_dt
             stale = self._stale
+            mpc_q, run_method = self._mpc_q, self._run_method
+            compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay]
         with contextlib.redirect_stdout(io.StringIO()):   # no banner for the throw-away server
             srv = viser.ViserServer(host="127.0.0.1", port=0, label="pdhp-lab snapshot", verbose=False)
         try:
@@ -1026,6 +1214,8 @@ class Lab:
             draw.draw_obstacles(s, sc, None, locked=True)
             draw.draw_robot(s, sc)
             draw.draw_trajectories(s, traj, total, self.keep, stale)
+            draw.draw_mpc_run(s, mpc_q, run_method, stale)
+            draw.draw_compare(s, compare)
             if res is not None and res.rollout is not None and len(res.metrics) > 1:
                 draw.draw_bundle(s, np.asarray(res.rollout.p)[..., :2],
                                  [bool(m.get("success")) for m in res.metrics])
@@ -1045,6 +1235,120 @@ class Lab:
         finally:
             with contextlib.redirect_stdout(io.StringIO()):
                 srv.stop()
+
+    # ------------------------------------------------------------- autosave
+    def _find_autosave(self) -> None:
+        """(init) Look for an autosave; keep it as an offer, report damaged files."""
+        from .. import autosave
+
+        sc, w, msgs = autosave.load_autosave()
+        if msgs:
+            self._message = "Autosave: " + "; ".join(msgs)
+            self._message_level = "warning"
+        if sc is None and w is None:
+            return
+        times = []
+        for name in (autosave.SCENARIO_FILE, autosave.WEIGHTS_FILE):
+            try:
+                times.append((autosave.data_dir() / name).stat().st_mtime)
+            except OSError:
+                pass
+        saved = time.strftime("%Y-%m-%d %H:%M", time.localtime(max(times))) if times else "earlier"
+        self._restore = RestoreOffer(sc, w, saved)
+
+    def restore_session(self) -> str:
+        """Load the autosaved scenario and evaluate the autosaved weights on it."""
+        with self._lock:
+            offer = self._restore
+            if offer is None:
+                raise LabBusy("no autosaved session to restore")
+            if self._state in BUSY:
+                raise LabBusy("restoring refused: training is running — press Stop first")
+        done = []
+        if offer.scenario is not None:
+            self.load_scenario(offer.scenario)
+            with self._lock:
+                self._preset = ""
+            done.append(f"scenario '{offer.scenario.name}'")
+        with self._lock:
+            self._restore = None
+        if offer.weights is not None:
+            try:
+                self._evaluate_weights(offer.weights, "autosaved weights")
+                done.append("weights (evaluated on it)")
+            except Exception as exc:       # weights of another scenario's shape, ...
+                self._set_message(f"Restored {' and '.join(done) or 'nothing'}; the autosaved weights "
+                                  f"could not be evaluated: {exc}", "warning")
+                return self._message
+            if offer.scenario is None:
+                self._autosave_scenario(self._scenario)
+            self._autosave_weights(files.exportable(offer.weights))
+        self._set_message(f"Restored the last session: {' and '.join(done)}.")
+        return self._message
+
+    def dismiss_restore(self) -> None:
+        """Start fresh: forget the offer (the files are replaced by the next change)."""
+        with self._lock:
+            self._restore = None
+            if self._message.startswith("Autosave:"):
+                self._message = ""
+        self._mark("gui")
+
+    def _autosave_scenario(self, sc: Scenario) -> None:
+        if self._autosave:
+            self._queue_save("scenario", sc)
+
+    def _autosave_weights(self, doc: dict) -> None:
+        if self._autosave:
+            self._queue_save("weights", doc)
+
+    def _queue_save(self, what: str, obj) -> None:
+        with self._save_cv:
+            self._save_pending[what] = obj
+            self._save_seq[0] += 1
+        self._save_wake.set()
+
+    def autosave_flush(self, timeout: float = 5.0) -> bool:
+        """Block until everything queued for autosave so far is on disk."""
+        if not self._autosave:
+            return True
+        with self._save_cv:
+            target = self._save_seq[0]
+            return self._save_cv.wait_for(lambda: self._save_seq[1] >= target or self._closed.is_set(),
+                                          timeout)
+
+    def _autosave_loop(self) -> None:
+        """The autosave thread: writes the newest pending scenario / weights
+        (atomically, by pdhp_lab.autosave); a failure is reported, never raised."""
+        from .. import autosave
+
+        while True:
+            self._save_wake.wait()
+            if not self._closed.is_set():
+                time.sleep(AUTOSAVE_DEBOUNCE_S)    # coalesce a burst of edits (typing, dragging)
+            self._save_wake.clear()
+            with self._save_cv:
+                pending, self._save_pending = self._save_pending, {}
+                target = self._save_seq[0]
+            err = ""
+            for what, obj in pending.items():
+                try:
+                    if what == "scenario":
+                        autosave.save_scenario_autosave(obj)
+                    else:
+                        autosave.save_weights_autosave(obj)
+                except Exception as exc:
+                    err = f"Autosave failed ({what}): {type(exc).__name__}: {exc}"
+            if err and err != self._autosave_error:
+                self._set_message(err, "warning")
+            self._autosave_error = err
+            with self._save_cv:
+                self._save_seq[1] = max(self._save_seq[1], target)
+                self._save_cv.notify_all()
+            if self._closed.is_set():
+                with self._save_cv:
+                    if not self._save_pending:
+                        return
 
     # ------------------------------------------------------------- clicks
     def _obstacle_at(self, x: float, y: float) -> Optional[int]:
@@ -1101,6 +1405,9 @@ class Lab:
                 self._render_cv.notify_all()
             if self._view.is_alive() and self._view is not threading.current_thread():
                 self._view.join(5.0)
+            if self._saver is not None:          # write what is pending, then end
+                self._save_wake.set()
+                self._saver.join(5.0)
             self.server.stop()
 
     def __enter__(self) -> "Lab":

@@ -14,6 +14,8 @@ data, and adds or replaces nodes named like paths:
   /train/trajectories         last N passes, coloured early -> late, older fading (Fig. 5)
   /train/nominal              nominal trajectory e-bar of phase 2
   /train/bundle               final trajectories of all seeds (Fig. 8 in the scene)
+  /train/mpc                  the closed-loop trajectory of an MPC run (live, then final)
+  /compare/<method>           kept results overlaid for comparison (stale: dashed, pale)
   /replay/robot               the deployed policy (35) replayed
   /draft/...                  draw-path preview and waypoints
 
@@ -31,7 +33,8 @@ from ..config import Scenario
 __all__ = ["COLORS", "draw_static", "draw_obstacles", "draw_robot", "draw_path",
            "trajectory_segments", "draw_trajectories", "draw_nominal", "draw_bundle",
            "draw_replay_robot", "draw_draft", "camera_pose", "iteration_color",
-           "legend_html", "polyline_segments", "downsample"]
+           "legend_html", "polyline_segments", "downsample", "METHOD_COLORS",
+           "draw_mpc_run", "draw_compare", "stale_color"]
 
 # Colours (RGB 0-255): readable on the light default background.
 COLORS = {
@@ -51,6 +54,13 @@ COLORS = {
     "draft": (150, 60, 200),
     "stale": (170, 170, 170),
     "replay": (230, 90, 20),
+}
+# one colour per method for the comparison overlay (Okabe-Ito, colour-blind safe)
+METHOD_COLORS = {
+    "pdhp": (0, 158, 115),        # bluish green
+    "cs-rl": (0, 114, 178),       # blue
+    "mpc-lc": (120, 60, 200),     # violet (the nominal e-bar is magenta)
+    "mpc-dc": (180, 115, 0),      # ochre
 }
 
 # early -> late iteration colour ramp (viridis, clipped before the pale yellow end)
@@ -262,6 +272,41 @@ def draw_bundle(scene, qs: np.ndarray | None, success: Sequence[bool] | None):
                                    thickness_units="screen")
 
 
+def stale_color(col) -> tuple[int, int, int]:
+    """A method's colour washed out toward grey (a result of another scenario)."""
+    c = 0.4 * np.asarray(col, float) + 0.6 * np.asarray(COLORS["stale"], float)
+    return tuple(int(v) for v in c)
+
+
+def draw_mpc_run(scene, q: np.ndarray | None, method: str, stale: bool = False):
+    """The trajectory of an MPC run so far (n, 2); None removes it."""
+    if q is None or len(q) < 2:
+        scene.remove_by_name("/train/mpc")
+        return None
+    col = METHOD_COLORS.get(method, COLORS["path"])
+    return scene.add_line_segments("/train/mpc", polyline_segments(q, Z_LINE + 0.02),
+                                   COLORS["stale"] if stale else col, thickness=3.0,
+                                   thickness_units="screen")
+
+
+def draw_compare(scene, kept: Sequence[tuple[object, bool]]) -> None:
+    """Kept results (objects with .method and .q (n, 2)), each with its stale flag:
+    solid in the method's colour, or dashed and pale when stale."""
+    shown = set()
+    for k, stale in kept:
+        col = METHOD_COLORS.get(k.method, COLORS["path"])
+        seg = polyline_segments(np.asarray(k.q), Z_LINE + 0.06)
+        if stale:
+            seg, col = seg[::2], stale_color(col)
+        name = f"/compare/{k.method}"
+        scene.add_line_segments(name, seg, col, thickness=2.5 if stale else 3.5,
+                                thickness_units="screen")
+        shown.add(k.method)
+    for m in METHOD_COLORS:
+        if m not in shown:
+            scene.remove_by_name(f"/compare/{m}")
+
+
 def draw_draft(scene, waypoints: Sequence[tuple[float, float]], preview: np.ndarray | None) -> None:
     scene.remove_by_name("/draft")
     for k, (x, y) in enumerate(waypoints):
@@ -320,5 +365,8 @@ def legend_html() -> str:
         (sw(COLORS["success"]) + sw(COLORS["failure"]), "final runs of all seeds: success / fail"),
         (sw(COLORS["replay"], "disc"), "replay of the deployed policy"),
     ]
+    from .lab import METHOD_LABELS
+    rows += [(sw(METHOD_COLORS[m]), f"kept result: {METHOD_LABELS[m]}") for m in METHOD_COLORS]
+    rows.append((sw(stale_color(METHOD_COLORS["pdhp"]), "dashed"), "kept result, stale (scenario changed)"))
     body = "".join(f'<div style="font-size:0.8em;line-height:1.5">{a}{b}</div>' for a, b in rows)
     return f'<div style="padding:2px 4px">{body}</div>'

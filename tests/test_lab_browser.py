@@ -1,0 +1,163 @@
+"""End to end in headless Chromium: the MPC baselines in the method selector,
+the comparison overlay, the restore offer of an autosave and bad input typed
+into the page. Screenshots go to test-artifacts/ (look at them).
+"""
+from __future__ import annotations
+
+import re
+import time
+
+import pytest
+
+from test_app import _private_data_dir  # noqa: F401  (autouse)
+from test_app import short_scenario
+from test_browser import browser, dismiss_notifications, open_lab, scene_names, shot, wait_until  # noqa: F401
+
+from pdhp_lab import autosave
+from pdhp_lab.app.lab import Lab
+
+pytestmark = pytest.mark.browser
+
+
+def status_line(page) -> str:
+    return page.get_by_text(re.compile(r"(Phase \d · iteration|MPC-(lc|dc) · step) \d+/\d+")).first.inner_text()
+
+
+def choose_method(page, label: str) -> None:
+    page.get_by_label("Method", exact=True).first.click()
+    page.get_by_role("option", name=label, exact=True).click()
+
+
+@pytest.fixture
+def mpc_lab(tmp_path, monkeypatch):
+    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "data"))
+    lb = Lab(port=0, scenario=short_scenario(length=12.0, obstacles=((6.0, 0.3, 1.0),)),
+             pace="as fast as possible")
+    yield lb
+    lb.close()
+
+
+def test_mpc_in_the_method_selector_and_overlay(browser, mpc_lab):  # noqa: F811
+    lab = mpc_lab
+    ctx, page = open_lab(browser, lab)
+    try:
+        choose_method(page, "MPC-lc")
+        wait_until(lambda: lab.method == "mpc-lc", what="MPC-lc chosen in the page")
+        wait_until(lambda: status_line(page).startswith("Ready · MPC-lc · step 0/"), what="MPC status line")
+        page.get_by_role("button", name="Train").click()
+        wait_until(lambda: "Running · MPC-lc · step" in status_line(page) or lab.state == "done",
+                   timeout=20, what="MPC running in the page")
+        wait_until(lambda: lab.state == "done", timeout=60, what="MPC run done")
+        wait_until(lambda: status_line(page).startswith("Done · MPC-lc"), timeout=10, what="done in the page")
+        page.get_by_text("solver failures").first.wait_for(timeout=10_000)
+        names = scene_names(page)
+        assert "/train/mpc" in names and "/compare/mpc-lc" in names
+        assert page.get_by_role("button", name="Play replay").is_enabled()
+
+        choose_method(page, "P-DHP")
+        wait_until(lambda: lab.method == "pdhp", what="P-DHP chosen")
+        page.get_by_role("button", name="Train").click()
+        wait_until(lambda: lab.state == "training" or lab.state == "done", timeout=10, what="training")
+        wait_until(lambda: lab.state == "done", timeout=60, what="P-DHP run done")
+        wait_until(lambda: {"/compare/pdhp", "/compare/mpc-lc"} <= set(scene_names(page)), timeout=10,
+                   what="both results overlaid")
+        shot(page, "20-method-selector-top", settle=1.5)
+        page.get_by_text("Compare methods", exact=True).scroll_into_view_if_needed()
+        shot(page, "20-method-selector-and-overlay", settle=0.5)
+
+        # untick P-DHP: its overlay goes, MPC-lc stays
+        page.get_by_label("P-DHP", exact=True).uncheck()
+        wait_until(lambda: "pdhp" not in lab.overlay, what="overlay unticked")
+        wait_until(lambda: "/compare/pdhp" not in scene_names(page), what="overlay removed")
+        assert "/compare/mpc-lc" in scene_names(page)
+        page.get_by_label("P-DHP", exact=True).check()
+        wait_until(lambda: "/compare/pdhp" in scene_names(page), what="overlay back")
+
+        # an edit makes the kept results stale (dashed, pale, marked in the table)
+        lab.move_obstacle(0, 6.0, -0.6)
+        wait_until(lambda: page.get_by_text("stale", exact=True).count() >= 2, timeout=10, what="stale rows")
+        shot(page, "21-overlay-stale", settle=1.2)
+    finally:
+        ctx.close()
+
+
+def test_restore_offer_in_the_page(browser, tmp_path, monkeypatch):  # noqa: F811
+    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "data"))
+    saved = short_scenario(obstacles=((9.0, 1.0, 1.3),))
+    autosave.save_scenario_autosave(saved)
+    lab = Lab(port=0, preset="no-obstacle", autosave=True)
+    try:
+        ctx, page = open_lab(browser, lab)
+        try:
+            page.get_by_text("Last session found").wait_for(timeout=10_000)
+            assert lab.scenario.name == "no-obstacle", "an autosave must not be restored silently"
+            shot(page, "22-restore-offer", settle=1.0)
+            page.get_by_role("button", name="Restore last session").click()
+            wait_until(lambda: lab.scenario == saved, timeout=10, what="session restored")
+            page.get_by_role("button", name="Restore last session").wait_for(state="hidden", timeout=10_000)
+            wait_until(lambda: "/obstacles/0/body" in scene_names(page), what="restored obstacle drawn")
+        finally:
+            ctx.close()
+    finally:
+        lab.close()
+
+
+def test_out_of_range_typed_into_a_number_box_is_refused(browser, mpc_lab):  # noqa: F811
+    lab = mpc_lab
+    ctx, page = open_lab(browser, lab)
+    try:
+        before = lab.scenario
+        page.get_by_role("tab", name="Parameters").click()
+        page.get_by_text("Potential fields", exact=True).click()      # open the folder
+        box = page.get_by_label("κ_o (gain of B_o)", exact=True)
+        box.fill("-5")
+        box.press("Enter")
+        time.sleep(0.5)
+        # either the page clamps to the box's minimum or the lab refuses: never a bad value
+        assert lab.scenario.params.kappa_o > 0
+        page.get_by_role("tab", name="Scenario").click()
+        page.get_by_text("Robot", exact=True).first.scroll_into_view_if_needed()
+        # an obstacle on the robot's start, typed into the selected obstacle's x, y
+        lab.select_obstacle(0)
+        xb = page.get_by_label("x [m]", exact=True)
+        wait_until(lambda: xb.is_enabled(), what="obstacle fields enabled")
+        xb.fill(str(before.robot.x))          # (x = 0, y = 0.3): within r + r_o of the start
+        xb.press("Enter")
+        wait_until(lambda: "robot's start" in lab.message, timeout=10, what="refusal message")
+        page.get_by_text(re.compile("overlaps the robot's start")).first.wait_for(timeout=10_000)
+        assert lab.scenario.obstacles == before.obstacles
+        wait_until(lambda: float(xb.input_value()) == before.obstacles[0].x, timeout=10, what="x put back")
+        shot(page, "23-obstacle-on-start-refused", settle=0.5)
+    finally:
+        ctx.close()
+
+
+def test_a_50_mb_upload_is_refused_in_the_page(browser, mpc_lab, tmp_path):  # noqa: F811
+    lab = mpc_lab
+    big = tmp_path / "big-weights.json"
+    with open(big, "wb") as fh:
+        fh.write(b"{")
+        fh.truncate(50 * 1024 * 1024)
+    before = lab.scenario
+    ctx, page = open_lab(browser, lab)
+    try:
+        page.get_by_role("tab", name="Files").click()
+        button = page.get_by_role("button", name="Upload weights or scenario")
+        with page.expect_file_chooser(timeout=10_000) as fc:
+            button.click()
+        fc.value.set_files(str(big))
+        page.get_by_text(re.compile(r"big-weights\.json: 52\.4 MB is too large")).first.wait_for(timeout=30_000)
+        assert lab.scenario == before
+        wait_until(lambda: button.is_enabled(), timeout=10, what="upload button usable again")
+        shot(page, "24-upload-too-large", settle=0.5)
+        # and a normal upload still works afterwards
+        name, text = lab.scenario_yaml()
+        small = tmp_path / name
+        small.write_text(text)
+        with page.expect_file_chooser(timeout=10_000) as fc:
+            button.click()
+        fc.value.set_files(str(small))
+        page.get_by_text(re.compile(r"Loaded scenario 'short'")).first.wait_for(timeout=15_000)
+    finally:
+        ctx.close()
+    assert not lab.server.gui._current_file_upload_states

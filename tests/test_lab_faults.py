@@ -1,0 +1,475 @@
+"""Bad input, load and faults through the lab's GUI (issue 6, items 2, 3, 5).
+
+Clients here are raw websockets speaking viser's protocol (what a browser tab
+sends: GUI updates, button clicks, file uploads), so each case goes through
+the same server code path as the page. Every case checks that the server keeps
+running and that the scenario and the trained weights survive.
+"""
+from __future__ import annotations
+
+import builtins
+import json
+import math
+import os
+import signal
+import subprocess
+import threading
+import time
+import uuid
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+import zstandard
+from viser import _messages
+
+from test_app import _private_data_dir  # noqa: F401  (autouse)
+from test_app import CLI, ROOT, _free_port, port_free, short_scenario
+
+from pdhp_lab.app import files
+from pdhp_lab.app.lab import Lab
+
+
+# ----------------------------------------------------------------- a raw client
+class RawClient:
+    """A websocket viser client that decodes what it receives and keeps the
+    latest props of every GUI component (by uuid), like a page would."""
+
+    def __init__(self, url: str, close_on: str | None = None):
+        from websockets.sync.client import connect
+
+        self.ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        self.props: dict[str, dict] = {}
+        self.n_bytes = 0
+        self.n_updates = 0
+        self.closed = threading.Event()
+        self.close_on = close_on          # drop the connection on receiving this message type
+        self.seen: set[str] = set()
+        self._lock = threading.Lock()
+        self._zd = zstandard.ZstdDecompressor()
+        cam = _messages.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 30.0), fov=0.9, near=0.01, far=1000.0,
+            image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
+        self.send(cam)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def send(self, msg) -> None:
+        self.ws.send(msgspec.msgpack.encode(msg.as_serializable_dict()))
+
+    def _read(self) -> None:
+        try:
+            while True:
+                raw = self.ws.recv()
+                self.n_bytes += len(raw)
+                n_inner = int.from_bytes(raw[:8], "little")
+                n_comp = int.from_bytes(raw[8:16], "little")
+                inner = msgspec.msgpack.decode(self._zd.decompress(raw[16:16 + n_comp], max_output_size=n_inner))
+                with self._lock:
+                    for m in inner["messages"]:
+                        self.seen.add(m.get("type"))
+                        if m.get("type") == self.close_on:
+                            self.ws.socket.close()          # gone without a goodbye
+                            raise ConnectionError(self.close_on)
+                        u = m.get("uuid")
+                        if not isinstance(u, str):
+                            continue
+                        d = self.props.setdefault(u, {})
+                        if isinstance(m.get("props"), dict):
+                            d.update(m["props"])
+                        if isinstance(m.get("updates"), dict):
+                            d.update(m["updates"])
+                            self.n_updates += 1
+        except Exception:
+            self.closed.set()
+
+    def prop(self, handle, name: str):
+        with self._lock:
+            return self.props.get(handle._impl.uuid, {}).get(name)
+
+    def set_value(self, handle, value) -> None:
+        """What a page sends when the user types into / picks in a widget."""
+        self.send(_messages.GuiUpdateMessage(handle._impl.uuid, {"value": value}))
+
+    def click(self, handle) -> None:
+        self.send(_messages.GuiUpdateMessage(handle._impl.uuid, {"value": True}))
+
+    def upload(self, handle, name: str, content: bytes, declared: int | None = None,
+               chunk: int = 512 * 1024) -> None:
+        """The browser's upload protocol: announce, then the parts."""
+        tid = str(uuid.uuid4())
+        parts = [content[i:i + chunk] for i in range(0, len(content), chunk)]
+        self.send(_messages.FileTransferStartUpload(
+            source_component_uuid=handle._impl.uuid, transfer_uuid=tid, filename=name,
+            mime_type="application/octet-stream", part_count=len(parts),
+            size_bytes=len(content) if declared is None else declared))
+        for i, p in enumerate(parts):
+            self.send(_messages.FileTransferPart(source_component_uuid=handle._impl.uuid,
+                                                 transfer_uuid=tid, part_index=i, content=p))
+
+    def close(self) -> None:
+        try:
+            self.ws.close()
+        except Exception:
+            pass
+
+
+def wait_until(cond, timeout=15.0, what="condition"):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def lab(tmp_path, monkeypatch):
+    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "data"))
+    lb = Lab(port=0, scenario=short_scenario(), pace="as fast as possible", autosave=True)
+    port = lb.port
+    yield lb
+    lb.close()
+    assert port_free(port)
+
+
+@pytest.fixture
+def client(lab):
+    c = RawClient(lab.url.replace("http://", "ws://"))
+    wait_until(lambda: len(lab.server.get_clients()) >= 1, what="client connected")
+    yield c
+    c.close()
+
+
+@pytest.fixture
+def trained(lab):
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    return lab.result
+
+
+def assert_alive(lab: Lab) -> None:
+    """The server still answers HTTP and the lab still takes commands."""
+    import urllib.request
+
+    with urllib.request.urlopen(lab.url + "/", timeout=10) as r:
+        assert r.status == 200
+    assert lab.flush(timeout=10)
+
+
+# ----------------------------------------------------------------- out-of-range values
+@pytest.mark.parametrize("field,value", [
+    ("gamma", 5.0), ("gamma", -1.0), ("kappa_o", -3.0), ("r_d", 1e308), ("alpha_a", math.nan),
+    ("max_iter_phase1", 10**9), ("delta_o", math.inf),
+])
+def test_out_of_range_values_typed_into_the_gui_are_refused(lab, client, trained, field, value):
+    before = lab.scenario
+    h = lab.gui._param_widgets[field]
+    shown = h.value
+    client.set_value(h, value)
+    wait_until(lambda: "refused" in lab.message.lower() or lab.scenario != before or h.value != value,
+               what="a reaction to the typed value")
+    lab.flush()
+    lab.flush()
+    p = lab.scenario.params
+    v = getattr(p, field)
+    assert math.isfinite(v) and v == getattr(before.params, field), f"{field} took {v}"
+    assert h.value == shown, "the widget is put back to the scenario's value"
+    assert "⚠️" in lab.gui.gui_message.content and lab.gui.gui_message.visible
+    assert lab.result is trained and lab.scenario == before
+    assert_alive(lab)
+
+
+def test_diagonal_and_vector_inputs_refuse_bad_values(lab, client):
+    before = lab.scenario
+    scal, entries = lab.gui._diag_widgets["Q1"]
+    client.set_value(entries[0], -1.0)
+    client.set_value(lab.gui.gui_rpos, (math.nan, 0.0))
+    client.set_value(lab.gui.gui_nseeds, 0)
+    wait_until(lambda: lab.message != "", what="refusal")
+    lab.flush()
+    lab.flush()
+    assert lab.scenario == before
+    assert lab.n_seeds == 1 and lab.gui.gui_nseeds.value == 1
+    assert_alive(lab)
+
+
+def test_a_hostile_dropdown_value_is_refused(lab, client):
+    """A client may send any string for a dropdown: no preset path, no method outside the list."""
+    before = lab.scenario
+    for h, v, says in ((lab.gui.gui_preset, "../../../etc/passwd", "unknown preset"),
+                       (lab.gui.gui_preset, "/etc/hostname", "unknown preset"),
+                       (lab.gui.gui_method, "rm -rf", "method must be one of"),
+                       (lab.gui.gui_pace, "warp speed", "pace must be one of")):
+        lab._set_message("")
+        client.set_value(h, v)
+        wait_until(lambda: says in lab.message, what=f"refusal of {v!r}")
+    lab.flush()
+    lab.flush()
+    assert lab.scenario == before and lab.method == "pdhp"
+    assert lab.gui.gui_method.value == "P-DHP"
+    assert_alive(lab)
+
+
+# ----------------------------------------------------------------- the scene
+def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):
+    class Ev:
+        client = None
+        ray_origin = (lab.scenario.robot.x, lab.scenario.robot.y - 5.0, 5.0)
+        ray_direction = tuple(np.array([0.0, 5.0, -5.0]) / math.sqrt(50.0))
+
+    before = lab.scenario
+    lab.set_mode("Add obstacle")
+    lab._on_scene_click(Ev())                 # a click right on the robot
+    assert lab.scenario == before
+    assert "overlaps the robot's start" in lab.message
+    lab.flush()
+    assert "overlaps the robot's start" in lab.gui.gui_message.content
+    # typed into the selected obstacle's x / y
+    lab.select_obstacle(0)
+    lab.gui.gui_ox.value = before.robot.x
+    lab.gui.gui_oy.value = before.robot.y
+    lab.flush()
+    lab.flush()
+    assert lab.scenario.obstacles == before.obstacles or \
+        all(math.hypot(o.x - before.robot.x, o.y - before.robot.y) > o.radius + before.robot.radius
+            for o in lab.scenario.obstacles)
+    # and the robot moved onto an obstacle
+    lab.gui.gui_rpos.value = (before.obstacles[0].x, before.obstacles[0].y)
+    lab.flush()
+    lab.flush()
+    assert (lab.scenario.robot.x, lab.scenario.robot.y) == (before.robot.x, before.robot.y)
+    assert lab.gui.gui_rpos.value == (round(before.robot.x, 3), round(before.robot.y, 3))
+    assert_alive(lab)
+
+
+@pytest.mark.parametrize("clicks", [[(5.0, 5.0)], [(5.0, 5.0), (5.05, 5.05)], [(5.0, 5.0), (5.0, 5.0), (5.1, 5.0)]])
+def test_a_drawn_path_with_one_waypoint_or_zero_length_is_refused(lab, clicks):
+    before = lab.scenario
+    lab.set_mode("Draw path")
+    for x, y in clicks:
+        lab.draw_add(x, y)
+    lab.gui._call(type("Ev", (), {"client": None})(), lab.draw_finish)      # the Finish button
+    assert lab.scenario == before
+    assert "at least 2 waypoints" in lab.message or "length" in lab.message.lower()
+    assert lab.mode == "Draw path", "the drawing stays open so that the user can add points"
+    assert_alive(lab)
+
+
+def test_a_very_short_drawn_path_gets_a_clear_message(lab):
+    before = lab.scenario
+    lab.set_mode("Draw path")
+    lab.draw_add(5.0, 5.0)
+    lab.draw_add(5.3, 5.0)
+    lab.gui._call(type("Ev", (), {"client": None})(), lab.draw_finish)
+    # either refused with a message, or accepted as a valid scenario: never a crash
+    if lab.scenario == before:
+        assert lab.message
+    else:
+        assert lab.scenario.path.type == "spline" and lab.scenario.steps >= 1
+    assert_alive(lab)
+
+
+# ----------------------------------------------------------------- uploads
+HOSTILE_YAML = {
+    "syntax.yaml": b"path: {type: line\nrobot: [",
+    "python-tag.yaml": b"!!python/object/apply:os.system ['touch /tmp/pwned-by-pdhp']\n",
+    "nan.yaml": b"path: {type: line, start: [0, 0], heading_deg: 0, length_m: .nan}\n",
+    "huge.yaml": b"path: {type: line, start: [0, 0], heading_deg: 0, length_m: 1e300}\n",
+    "deep.yaml": b"a: " + b"[" * 5000 + b"]" * 5000 + b"\n",
+    "billion.yaml": b"a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+                    b"c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]\n"
+                    b"e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]\nf: [*e, *e, *e, *e, *e, *e, *e, *e, *e]\n",
+    "binary.yaml": bytes(range(256)) * 8,
+    "obstacle-on-start.yaml": b"path: {type: line, start: [0, 0], heading_deg: 0, length_m: 16}\n"
+                              b"robot: {x: 0, y: -1, radius: 1}\nobstacles: [{x: 0, y: -1, radius: 1}]\n",
+}
+
+
+def _bad_weights(good: str) -> dict[str, bytes]:
+    doc = json.loads(good)
+    wrong_version = dict(doc, version=99)
+    wrong_shape = json.loads(good)
+    wrong_shape["weights"]["W_a"] = [[1.0, 2.0]]
+    nonfinite = good.replace(str(doc["weights"]["W_a"][0][0]), "NaN", 1)
+    return {
+        "truncated.json": good[: len(good) // 2].encode(),
+        "wrong-version.json": json.dumps(wrong_version).encode(),
+        "wrong-shape.json": json.dumps(wrong_shape).encode(),
+        "nonfinite.json": nonfinite.encode(),
+        "not-json.json": b"\x89PNG\r\n\x1a\n" + bytes(200),
+        "list.json": b"[1, 2, 3]",
+    }
+
+
+def test_hostile_and_malformed_uploads_through_the_gui(lab, client, trained):
+    _, good = lab.export_weights()
+    before = lab.scenario
+    cases = dict(HOSTILE_YAML, **_bad_weights(good))
+    for name, content in cases.items():
+        lab._set_message("")
+        lab.gui._set(lab.gui.gui_files_msg, "content", "")
+        client.upload(lab.gui.gui_upload, name, content)
+        wait_until(lambda: "Could not load" in lab.gui.gui_files_msg.content, timeout=20,
+                   what=f"a message about {name}")
+        text = lab.gui.gui_files_msg.content
+        assert name in text, text
+        assert "Traceback" not in text and len(text) < 2000, text
+        assert lab.scenario == before, f"{name} changed the scenario"
+        assert lab.result is trained, f"{name} replaced the trained weights"
+    assert not os.path.exists("/tmp/pwned-by-pdhp")
+    # the trained weights are still exportable and the server still usable
+    assert json.loads(lab.export_weights()[1])["weights"] == json.loads(good)["weights"]
+    assert_alive(lab)
+
+
+def test_a_50_mb_upload_is_refused_by_size_without_buffering_it(lab, client, trained):
+    before = lab.scenario
+    buffered = []
+    states = lab.server.gui._current_file_upload_states
+    big = b"{" + b" " * (50 * 1024 * 1024 - 2) + b"}"
+    t = threading.Thread(target=lambda: client.upload(lab.gui.gui_upload, "big.json", big))
+    t.start()
+    while t.is_alive():
+        buffered.append(sum(len(p) for s in list(states.values()) for p in list(s["parts"].values())))
+        time.sleep(0.01)
+    t.join()
+    wait_until(lambda: "too large" in lab.gui.gui_files_msg.content, what="size refusal")
+    assert "big.json" in lab.gui.gui_files_msg.content and "10 MB" in lab.gui.gui_files_msg.content
+    assert max(buffered, default=0) == 0, "parts of the refused upload were buffered"
+    assert not states
+    assert lab.scenario == before and lab.result is trained
+    # a size lie (declared small, sent big) is dropped by viser; the lab's own check
+    # refuses anything larger than the limit that still arrives
+    with pytest.raises(ValueError, match="too large"):
+        lab.load_file("big.json", big)
+    assert lab.result is trained
+    assert_alive(lab)
+
+
+def test_no_path_sent_by_a_client_is_opened(lab, client, monkeypatch, tmp_path):
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("path: {type: arc, start: [0, 0], heading_deg: 0, radius: 9, angle_deg: 90}\n")
+    opened = []
+    real_open = builtins.open
+
+    def spy(file, *a, **k):
+        opened.append(str(file))
+        return real_open(file, *a, **k)
+
+    monkeypatch.setattr(builtins, "open", spy)
+    before = lab.scenario
+    for name in (str(secret), "../../" + secret.name, "file://" + str(secret), "C:\\x\\..\\secret.yaml"):
+        lab.gui._set(lab.gui.gui_files_msg, "content", "")
+        client.upload(lab.gui.gui_upload, name, b"not: [a scenario")
+        wait_until(lambda: "Could not load" in lab.gui.gui_files_msg.content, what="refusal")
+        assert "/" not in lab.gui.gui_files_msg.content.split("`")[1], "only the base name is shown"
+    client.set_value(lab.gui.gui_preset, str(secret))
+    time.sleep(0.3)
+    lab.flush()
+    monkeypatch.undo()
+    assert not [f for f in opened if secret.name in f], opened
+    assert lab.scenario == before
+    assert files.display_name("/etc/passwd") == "passwd"
+    assert files.display_name("..\\..\\x`<b>.json") == "xb.json"
+
+
+# ----------------------------------------------------------------- load and faults
+def test_five_clients_while_training_see_the_stream_and_consistent_controls(lab):
+    url = lab.url.replace("http://", "ws://")
+    lab.set_params(max_iter_phase1=12, max_iter_phase2=12, eps1=0.0, eps2=0.0)
+    lab.set_pace("10 iterations/s")
+    clients = [RawClient(url) for _ in range(5)]
+    try:
+        wait_until(lambda: len(lab.server.get_clients()) == 5, what="five clients")
+        g = lab.gui
+        wait_until(lambda: all(c.prop(g.gui_train, "disabled") is False for c in clients), what="initial state")
+        clients[0].click(g.gui_train)
+        wait_until(lambda: lab.state == "training", what="training started by client 0")
+        # everyone sees the run: Train disabled, Stop enabled, the status advancing
+        wait_until(lambda: all(c.prop(g.gui_train, "disabled") is True and c.prop(g.gui_stop, "disabled") is False
+                               for c in clients), what="controls consistent while training")
+        n0 = [c.n_updates for c in clients]
+        assert lab.wait_iterations(5, timeout=30) >= 5
+        wait_until(lambda: all(c.n_updates > n + 5 for c, n in zip(clients, n0)), what="all see the stream")
+        # concurrent commands from different tabs: Train again (refused), Pause, Stop
+        clients[1].click(g.gui_train)
+        clients[2].click(g.gui_pause)
+        wait_until(lambda: lab.state == "paused", what="paused by client 2")
+        wait_until(lambda: all(c.prop(g.gui_pause, "label") == "Resume" for c in clients), what="Resume everywhere")
+        clients[3].click(g.gui_stop)
+        clients[4].click(g.gui_stop)
+        wait_until(lambda: lab.state == "stopped", timeout=20, what="stopped by client 3/4")
+        lab.flush()
+        status = g.gui_status.content
+        wait_until(lambda: all(c.prop(g.gui_status, "_markdown") == status for c in clients),
+                   what="the same status line in every tab")
+        assert status.startswith("**Stopped · Phase")
+        for h in (g.gui_train, g.gui_pause, g.gui_stop, g.gui_export):
+            vals = {c.prop(h, "disabled") for c in clients}
+            assert vals == {h.disabled}, (h.label, vals)
+        assert all(not c.closed.is_set() for c in clients)
+    finally:
+        for c in clients:
+            c.close()
+    wait_until(lambda: not lab.server.get_clients(), what="clients gone")
+    assert_alive(lab)
+
+
+def test_a_client_disconnecting_mid_download(lab, trained):
+    url = lab.url.replace("http://", "ws://")
+    other = RawClient(url)
+    try:
+        # the snapshot (~0.8 MB) goes in 256 KiB parts: the client drops the
+        # connection when the first part arrives, i.e. mid-download
+        c = RawClient(url, close_on="FileTransferPart")
+        wait_until(lambda: len(lab.server.get_clients()) >= 2, what="clients")
+        c.click(lab.gui.gui_snapshot)
+        wait_until(c.closed.is_set, timeout=30, what="the client dropped mid-download")
+        assert "FileTransferStartDownload" in c.seen
+        for button in (lab.gui.gui_export, lab.gui.gui_save):    # and just before the download
+            c = RawClient(url)
+            wait_until(lambda: len(lab.server.get_clients()) >= 2, what="clients")
+            c.click(button)
+            c.ws.socket.close()
+            c.close()
+        wait_until(lambda: len(lab.server.get_clients()) == 1, timeout=20, what="dead clients dropped")
+        # the other client and the lab carry on
+        n = other.n_updates
+        lab.set_params(alpha_a=0.25)
+        wait_until(lambda: other.n_updates > n, what="the remaining client still served")
+        assert lab.result is trained
+        name, text = lab.export_weights()
+        assert json.loads(text)["method"] == "pdhp"
+    finally:
+        other.close()
+    assert_alive(lab)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT])
+def test_serve_stops_cleanly_on_sigint_and_frees_the_port(tmp_path, sig):
+    port = _free_port()
+    env = dict(os.environ, PDHP_LAB_DATA=str(tmp_path / "data"))
+    proc = subprocess.Popen(CLI + ["serve", "--port", str(port), "--preset", "no-obstacle"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        line = ""
+        t_end = time.monotonic() + 30
+        while "lab running at" not in line and time.monotonic() < t_end:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert f"http://127.0.0.1:{port}" in line
+        c = RawClient(f"ws://127.0.0.1:{port}")       # a connected client does not hold it up
+        time.sleep(0.3)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=15) == 0
+        rest = proc.stdout.read()
+        assert "Traceback" not in rest and "KeyboardInterrupt" not in rest, rest
+        c.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert port_free(port)
