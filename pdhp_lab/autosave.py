@@ -13,6 +13,7 @@ never raises: a damaged autosave is reported and ignored.
 from __future__ import annotations
 
 import os
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -37,7 +38,7 @@ def _atomic_write(name: str, text: str) -> Path:
     d = data_dir()
     d.mkdir(parents=True, exist_ok=True)
     path = d / name
-    tmp = d / f".{name}.{os.getpid()}.tmp"
+    tmp = d / f".{name}.{os.getpid()}.{threading.get_ident()}.tmp"   # unique per writer thread
     with open(tmp, "w", encoding="utf-8") as fh:
         fh.write(text)
         fh.flush()

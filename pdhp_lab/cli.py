@@ -54,7 +54,11 @@ def cmd_check(args) -> int:
 def cmd_serve(args) -> int:
     from .app import serve
 
-    return serve(host=args.host, port=args.port, preset=args.preset, open_browser=False)
+    if args.host in ("0.0.0.0", "::", ""):
+        print("pdhp-lab serve: warning: binding all interfaces; the lab has no authentication, "
+              "anyone who can reach this machine can use it", file=sys.stderr)
+    return serve(host=args.host, port=args.port, preset=args.preset, open_browser=False,
+                 autosave=not args.no_autosave)
 
 
 def cmd_train(args) -> int:
@@ -99,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
     p.add_argument("--preset", default="single-obstacle", metavar="NAME|PATH",
                    help="scenario to open (default single-obstacle)")
+    p.add_argument("--no-autosave", action="store_true",
+                   help="do not save the scenario and weights to the per-user data folder "
+                        "($PDHP_LAB_DATA, else ~/.local/share/pdhp-lab) nor offer to restore them")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("presets", help="list the preset scenarios",

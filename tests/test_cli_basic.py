@@ -180,3 +180,17 @@ def test_core_modules_import_neither_viser_nor_yaml():
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == "[]", (m, r.stdout)
+
+
+def test_serve_warns_on_all_interfaces_and_passes_no_autosave(monkeypatch, capsys):
+    import pdhp_lab.app as app
+    from pdhp_lab import cli
+
+    seen = {}
+    monkeypatch.setattr(app, "serve", lambda **kw: seen.update(kw) or 0)
+    assert cli.main(["serve", "--host", "0.0.0.0", "--port", "0", "--no-autosave"]) == 0
+    assert "no authentication" in capsys.readouterr().err
+    assert seen["host"] == "0.0.0.0" and seen["autosave"] is False
+    assert cli.main(["serve", "--port", "0"]) == 0
+    assert "no authentication" not in capsys.readouterr().err
+    assert seen["host"] == "127.0.0.1" and seen["autosave"] is True
