@@ -139,6 +139,17 @@ class PassResult:
     diverged: np.ndarray                # (N,) bool
 
 
+def _jac_template(N: int, dh: float, literal: bool) -> np.ndarray:
+    """grad f (N, 5, 5) with its state-independent entries set; the loops fill the rest."""
+    J = np.zeros((N, 5, 5))
+    J[:, np.arange(5), np.arange(5)] = 1.0
+    J[:, 0, 3] = dh
+    J[:, 2, 4] = dh
+    if literal:
+        J[:, 1, 3] = -dh
+    return J
+
+
 def _discounted_sum(r: np.ndarray, gamma: float) -> np.ndarray:
     """J_r = sum_k J(k) with J(k) = r(k) + gamma J(k+1), r (K, N) -> (N,)."""
     acc = np.zeros(r.shape[1:])
@@ -484,12 +495,7 @@ class Learner:
         DU = np.empty((K, N, 2))
         e = np.broadcast_to(self.e0, (N, 5)).copy()
         E[0] = e
-        J = np.zeros((N, 5, 5))
-        J[:, np.arange(5), np.arange(5)] = 1.0
-        J[:, 0, 3] = dh
-        J[:, 2, 4] = dh
-        if lit:
-            J[:, 1, 3] = -dh
+        J = _jac_template(N, dh, lit)
         tanh = self.h
         Gq = np.zeros((N, n, 2, 2))
         Hq = np.zeros((N, n, 2, 2))
@@ -641,12 +647,7 @@ class Learner:
         Bsum = np.zeros((K, N)) if cs else None
         e = np.broadcast_to(self.e0, (N, 5)).copy()
         E[0] = e
-        J = np.zeros((N, 5, 5))
-        J[:, np.arange(5), np.arange(5)] = 1.0
-        J[:, 0, 3] = dh
-        J[:, 2, 4] = dh
-        if lit:
-            J[:, 1, 3] = -dh
+        J = _jac_template(N, dh, lit)
         tanh = self.h
         with np.errstate(all="ignore"):
             h = tanh(e)[:, None, :]                                # (N, 1, 5)
