@@ -44,6 +44,7 @@ This module imports numpy only.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional, Sequence
 
@@ -828,8 +829,71 @@ class PDHPPolicy:
         self._ffur = self.ff * self.lead.u_r
         self._umax = None if self.variant.u_max is None else np.asarray(self.variant.u_max)
         self._umin = None if self._umax is None else -self._umax
+        # one robot (deployment): a scalar code path, ~4x fewer interpreter steps than
+        # numpy's per-call overhead on (1, n) arrays; same formulas as fast_policy_c
+        V = self.variant
+        self._scalar = (n == 1 and V.activation == "tanh" and not self.learn_online
+                        and V.switch_off in ("step", "none") and V.u_max_mode in ("total", "field"))
+        if self._scalar:
+            self._s_Wa = self.W_a[0].tolist()
+            self._s_ur = self._ffur.tolist()
+            self._s_G = [0.0] * nn
+            if self.eta0 is not None:
+                f = self.f
+                irho, kap, dmin, dl, s1, s2 = (a.tolist() for a in f._pc_policy)
+                self._s_obs = list(zip(f.q_o[:, 0].tolist(), f.q_o[:, 1].tolist(), irho, kap, dmin, dl, s1, s2,
+                                       np.real(f._eb).tolist() if f.rotate else [1.0] * nn,
+                                       np.imag(f._eb).tolist() if f.rotate else [0.0] * nn,
+                                       eta[0].reshape(nn, 4).tolist() if nn else []))
+                self._s_rd = float(self.sc.params.r_d)
+                self._s_ch = float(f._cos_half)
+            self._s_umax = None if self._umax is None else self._umax.tolist()
+
+    def _call_scalar(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """__call__ for one robot in plain Python floats (the deployed robot's hot path)."""
+        tanh = math.tanh
+        h0, h1, h2, h3, h4 = (tanh(x) for x in e[0].tolist())
+        W = self._s_Wa
+        ur = self._s_ur[k]
+        u0 = h0 * W[0][0] + h1 * W[1][0] + h2 * W[2][0] + h3 * W[3][0] + h4 * W[4][0] + ur[0]
+        u1 = h0 * W[0][1] + h1 * W[1][1] + h2 * W[2][1] + h3 * W[3][1] + h4 * W[4][1] + ur[1]
+        if self.eta0 is not None:
+            x, y, th = p[0, 0].item(), p[0, 1].item(), p[0, 2].item()
+            c, s = math.cos(th), math.sin(th)
+            rd, ch, step = self._s_rd, self._s_ch, self.variant.switch_off == "step"
+            G_prev = self._s_G
+            d0 = d1 = 0.0
+            for o, (qx, qy, irho, kap, dmin, dl, s1, s2, cb, sb, et) in enumerate(self._s_obs):
+                dx, dy = x - qx, y - qy
+                fx, fy = c * dx + s * dy, c * dy - s * dx            # R(theta)^T (q - q_o)
+                d = math.hypot(dx, dy)
+                G = rd - d if d < rd else 0.0
+                rising = G > G_prev[o]
+                G_prev[o] = G
+                if (step and not rising) or -fx < ch * d:            # switched off / outside the sector
+                    continue
+                dc = d if d > dmin else dmin
+                w = 1.0 / dc - irho
+                if w < 0.0:
+                    w = 0.0
+                g = (d - dl if d < dl else 0.0) * s1 - kap * w / (dc * dc)
+                g /= d if d > 1e-12 else 1e-12
+                px, py = g * fx, g * fy
+                px, py = cb * px - sb * py, sb * px + cb * py        # towards the passing side
+                d0 += et[0] * px + et[1] * py
+                d1 += et[2] * px + et[3] * py
+            m = self._s_umax
+            if m is not None and self.variant.u_max_mode == "field":
+                d0, d1 = min(max(d0, -m[0]), m[0]), min(max(d1, -m[1]), m[1])
+            u0 += d0
+            u1 += d1
+            if m is not None and self.variant.u_max_mode == "total":
+                u0, u1 = min(max(u0, -m[0]), m[0]), min(max(u1, -m[1]), m[1])
+        return np.array([[u0, u1]])
 
     def __call__(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
+        if self._scalar:
+            return self._call_scalar(k, p, e)
         h = self.h(e)
         u = np.matmul(h[:, None, :], self.W_a)[:, 0]
         u += self._ffur[k]

@@ -197,9 +197,11 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
             np.testing.assert_allclose(d, -c * g, rtol=1e-4, atol=1e-12 * np.abs(d).max())
 
 
-@pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant()],
-                         ids=["unrotated-unbounded", "default"])
-def test_deployed_policy_35_matches_an_independent_computation(variant):
+@pytest.mark.parametrize("N", [64, 1], ids=["batched", "one-robot-scalar-path"])
+@pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant(),
+                                     Variant(switch_off="none", u_max_mode="field")],
+                         ids=["unrotated-unbounded", "default", "never-off-field-bounds"])
+def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles."""
     from pdhp_lab.fields import detected, expanded_field
@@ -213,7 +215,6 @@ def test_deployed_policy_35_matches_an_independent_computation(variant):
     W_a = rng.normal(size=(5, 2))
     eta = rng.normal(size=(n, 2, 2))
     pol = PDHPPolicy(sc, W_a, None, eta, "pdhp", variant)
-    N = 64
     pol.reset(N)
     lead = leader_of(sc)
     q_o = np.array([[o.x, o.y] for o in sc.obstacles])
@@ -221,9 +222,11 @@ def test_deployed_policy_35_matches_an_independent_computation(variant):
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
+    active = 0
     for k in (300, 301):
         p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
                              np.ones(N), np.zeros(N)])
+        p[0, :3] = (12.0, 1.0, 0.1)      # the first robot always sees obstacle 0 ahead
         if k == 301:
             p[:, :2] = p_prev[:, :2] + 0.05 * np.column_stack([np.cos(p_prev[:, 2]), np.sin(p_prev[:, 2])])
             p[:, 2] = p_prev[:, 2]
@@ -235,9 +238,17 @@ def test_deployed_policy_35_matches_an_independent_computation(variant):
         fy = -s * gB[..., 0] + c * gB[..., 1]
         cb, sb = np.cos(b), np.sin(b)
         phi = np.stack([cb * fx - sb * fy, sb * fx + cb * fy], -1)
-        on = (Bb > prev) & detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
-        want = np.tanh(e) @ W_a + lead.u_r[k] + np.einsum("oij,noj->ni", eta, phi * on[..., None])
-        if variant.u_max is not None:
+        on = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        if variant.switch_off == "step":
+            on &= Bb > prev
+        du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
+        want = np.tanh(e) @ W_a + lead.u_r[k]
+        if variant.u_max is not None and variant.u_max_mode == "field":
+            du = np.clip(du, -np.asarray(variant.u_max), np.asarray(variant.u_max))
+        want = want + du
+        if variant.u_max is not None and variant.u_max_mode == "total":
             want = np.clip(want, -np.asarray(variant.u_max), np.asarray(variant.u_max))
         np.testing.assert_allclose(u, want, rtol=1e-9, atol=1e-9)
+        active += int(on[0].any())
         prev, p_prev = Bb, p
+    assert active == 2, "the field term must be exercised at both steps"
