@@ -52,3 +52,10 @@ class _FD:
 def fd():
     """Finite-difference helpers: ``fd.jacobian(fun, x)``, ``fd.jacobian_batched(fun, X)``."""
     return _FD
+
+
+@pytest.fixture(autouse=True)
+def _private_data_dir(tmp_path, monkeypatch):
+    """Every test: autosave (and anything else using the per-user data directory)
+    goes to a temporary folder, never to the real home; subprocesses inherit it."""
+    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "pdhp-lab-data"))

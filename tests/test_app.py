@@ -53,13 +53,6 @@ def port_free(port: int) -> bool:
     return True
 
 
-@pytest.fixture(autouse=True)
-def _private_data_dir(tmp_path, monkeypatch):
-    """Autosave (and anything else using the per-user data directory) goes to a
-    temporary folder, never to the real home; subprocesses inherit it."""
-    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "pdhp-lab-data"))
-
-
 @pytest.fixture
 def lab():
     lb = Lab(port=0, scenario=short_scenario(), pace="as fast as possible")

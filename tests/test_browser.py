@@ -39,13 +39,6 @@ def browser():
         b.close()
 
 
-@pytest.fixture(autouse=True)
-def _private_data_dir(tmp_path, monkeypatch):
-    """Autosave (and anything else using the per-user data directory) goes to a
-    temporary folder, never to the real home; subprocesses inherit it."""
-    monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "pdhp-lab-data"))
-
-
 @pytest.fixture
 def lab():
     lb = Lab(port=0, preset="no-obstacle", pace="4 iterations/s")

@@ -9,7 +9,6 @@ import time
 
 import pytest
 
-from test_app import _private_data_dir  # noqa: F401  (autouse)
 from test_app import short_scenario
 from test_browser import browser, dismiss_notifications, open_lab, scene_names, shot, wait_until  # noqa: F401
 

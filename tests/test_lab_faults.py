@@ -24,7 +24,6 @@ import viser
 import zstandard
 from viser import _messages
 
-from test_app import _private_data_dir  # noqa: F401  (autouse)
 from test_app import CLI, ROOT, _free_port, port_free, short_scenario
 
 from pdhp_lab.app import files

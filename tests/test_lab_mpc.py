@@ -12,7 +12,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from test_app import _private_data_dir, port_free, scene_nodes, short_scenario  # noqa: F401
+from test_app import port_free, scene_nodes, short_scenario
 
 from pdhp_lab.app.lab import Lab, LabBusy
 
