@@ -49,8 +49,8 @@ PARAM_SPECS = {
          "half-angle of the detection sector"),
     ],
     "Iterations": [
-        ("max_iter_phase1", "iterations, phase 1", "int", 1, 500, 1, "maximum passes of phase 1"),
-        ("max_iter_phase2", "iterations, phase 2", "int", 1, 500, 1, "maximum passes of phase 2"),
+        ("max_iter_phase1", "iterations, phase 1", "int", 0, 500, 1, "maximum passes of phase 1"),
+        ("max_iter_phase2", "iterations, phase 2", "int", 0, 500, 1, "maximum passes of phase 2 (0: phase 1 only)"),
         ("eps1", "tolerance ε_1", "number", 0.0, 1.0, 0.0001, "stop phase 1 when |ΔJ_r1| ≤ ε_1 |J_r1|"),
         ("eps2", "tolerance ε_2", "number", 0.0, 1.0, 0.0001, "stop phase 2 when |ΔJ_r2| ≤ ε_2 |J_r2|"),
         ("init_scale", "initial weights ±", "number", 0.0, 10.0, 0.01, "weights ~ U(−s, s)"),
@@ -305,6 +305,7 @@ class LabGui:
                         if kind == "slider":
                             h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
                         else:
+                            v = min(max(v, lo), hi)      # a YAML file may hold any value (shown clamped)
                             h = gui.add_number(label, int(v) if kind == "int" else float(v),
                                                min=lo, max=hi, step=step, hint=hint)
                         h.on_update(lambda ev, name=name, h=h, kind=kind: self._input(

@@ -1,0 +1,82 @@
+"""Issue #6 item 3 through the lab's Python API: 100 rapid Train/Stop/Reset cycles
+(no deadlock, no leaked threads) and 500 training iterations with bounded memory
+(the scene keeps the last N trajectories)."""
+from __future__ import annotations
+
+import gc
+import threading
+import time
+import tracemalloc
+
+from test_app import port_free, scene_nodes, short_scenario
+
+from pdhp_lab.app.lab import Lab
+
+
+def test_hundred_rapid_train_stop_reset_cycles():
+    lb = Lab(port=0, scenario=short_scenario(it1=200, it2=200), pace="as fast as possible")
+    port = lb.port
+    try:
+        base = threading.active_count()
+        for i in range(100):
+            lb.train()
+            if i % 4 == 1:
+                lb.pause()
+            if i % 4 == 2:
+                lb.pause()
+                lb.resume()
+            st = lb.stop(timeout=10.0)
+            assert st in ("stopped", "done", "error"), f"cycle {i}: state {st}"
+            lb.reset()
+            assert lb.state == "idle", f"cycle {i}: state after Reset {lb.state}"
+        lb.flush()
+        gc.collect()
+        time.sleep(0.3)
+        assert threading.active_count() <= base + 1, "trainer threads leaked"
+        lb.train()                                   # still usable afterwards
+        assert lb.wait(timeout=120) == "done" or lb.stop() in ("stopped", "done")
+    finally:
+        lb.close()
+    assert port_free(port)
+
+
+def test_five_hundred_iterations_keep_memory_and_scene_bounded():
+    sc = short_scenario(obstacles=(), it1=500, it2=0, length=2.0).with_params(eps1=0.0)
+    lb = Lab(port=0, scenario=sc, pace="as fast as possible")
+    try:
+        lb.set_keep(10)
+        tracemalloc.start()
+        lb.train()
+        mid = None
+        t_end = time.monotonic() + 300
+        while lb.state in ("training", "paused") and time.monotonic() < t_end:
+            time.sleep(0.05)
+            if mid is None and lb.iterations_done >= 100:
+                lb.flush()
+                mid = tracemalloc.get_traced_memory()[0]
+        assert lb.wait(timeout=60) == "done"
+        assert lb.iterations_done == 500
+        lb.flush()
+        gc.collect()
+        end = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        assert mid is not None
+        assert end - mid < 5_000_000, f"memory grew by {end - mid} bytes from iteration 100 to 500"
+        kept = [n for n in scene_nodes(lb) if n.startswith("/train/trajectories/")]
+        assert len(kept) <= 10 + 2, f"{len(kept)} trajectory nodes kept for 'keep 10'"
+    finally:
+        lb.close()
+
+
+def test_scenario_values_outside_the_gui_ranges_open_without_error():
+    """A valid YAML may hold values beyond a widget's range (e.g. 1000 passes, 0 passes):
+    the lab opens it, shows the value clamped, and keeps the scenario's own value."""
+    sc = short_scenario().with_params(max_iter_phase1=1000, max_iter_phase2=0, kappa_bar_o=1e6 * 0.5)
+    lb = Lab(port=0, scenario=sc, pace="as fast as possible")
+    try:
+        assert lb.scenario.params.max_iter_phase1 == 1000
+        assert lb.scenario.params.max_iter_phase2 == 0
+        lb.load_scenario(sc.with_params(max_iter_phase1=2000))
+        assert lb.scenario.params.max_iter_phase1 == 2000
+    finally:
+        lb.close()
