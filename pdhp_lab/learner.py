@@ -151,6 +151,30 @@ def _jac_template(N: int, dh: float, literal: bool) -> np.ndarray:
     return J
 
 
+def _model_step(e, u, vr: float, omr: float, ur, dh: float, literal: bool, J: np.ndarray) -> np.ndarray:
+    """e(k+1) of the error model (6) for e (N, 5), u (N, 2), sharing the trigonometry with
+    grad f, whose state-dependent entries are written into J (from ``_jac_template``).
+    The same formulas as ``model.error_step`` / ``model.jac_f`` (checked by the FD tests)."""
+    ex, ey, eth, ev, eom = e.T
+    c, s = np.cos(eth), np.sin(eth)
+    om = omr - eom
+    rate = np.empty((len(e), 5))
+    rate[:, 0] = om * ey + ev + (vr * c - vr)
+    rate[:, 1] = vr * s - om * ex
+    if literal:
+        rate[:, 1] += vr - ev
+    rate[:, 2] = eom
+    rate[:, 3:] = ur - u
+    dom = dh * om
+    J[:, 0, 1] = dom
+    J[:, 1, 0] = -dom
+    J[:, 0, 2] = (-dh * vr) * s
+    J[:, 1, 2] = (dh * vr) * c
+    J[:, 0, 4] = -dh * ey
+    J[:, 1, 4] = dh * ex
+    return e + dh * rate
+
+
 def _discounted_sum(r: np.ndarray, gamma: float) -> np.ndarray:
     """J_r = sum_k J(k) with J(k) = r(k) + gamma J(k+1), r (K, N) -> (N,)."""
     acc = np.zeros(r.shape[1:])
@@ -547,24 +571,7 @@ class Learner:
                         du = minimum(maximum(du, lo), umax)                          # bounded avoidance input
                 u = u_bar + du
                 DU[k] = du
-                ex, ey, eth, ev, eom = e.T
-                c, s = np.cos(eth), np.sin(eth)
-                om = omr - eom
-                rate = np.empty((N, 5))
-                rate[:, 0] = om * ey + ev + (vr * c - vr)
-                rate[:, 1] = vr * s - om * ex
-                if lit:
-                    rate[:, 1] += vr - ev
-                rate[:, 2] = eom
-                rate[:, 3:] = ur - u
-                e1 = e + dh * rate
-                dom = dh * om
-                J[:, 0, 1] = dom
-                J[:, 1, 0] = -dom
-                J[:, 0, 2] = (-dh * vr) * s
-                J[:, 1, 2] = (dh * vr) * c
-                J[:, 0, 4] = -dh * ey
-                J[:, 1, 4] = dh * ex
+                e1 = _model_step(e, u, vr, omr, ur, dh, lit, J)
                 h1 = tanh(e1)[:, None, :]
                 Bb1, phi1, gtx1, gty1 = feats(e1, k + 1)
                 on1 = None
@@ -662,25 +669,7 @@ class Learner:
                     u_bar += ur
                 u = u_bar
                 U[k] = u[:, 0]
-                # error model (6) and its Jacobian, sharing the trig
-                ex, ey, eth, ev, eom = e.T
-                c, s = np.cos(eth), np.sin(eth)
-                om = omr - eom
-                rate = np.empty((N, 5))
-                rate[:, 0] = om * ey + ev + (vr * c - vr)
-                rate[:, 1] = vr * s - om * ex
-                if lit:
-                    rate[:, 1] += vr - ev
-                rate[:, 2] = eom
-                rate[:, 3:] = ur - u[:, 0]
-                e1 = e + dh * rate
-                dom = dh * om
-                J[:, 0, 1] = dom
-                J[:, 1, 0] = -dom
-                J[:, 0, 2] = (-dh * vr) * s
-                J[:, 1, 2] = (dh * vr) * c
-                J[:, 0, 4] = -dh * ey
-                J[:, 1, 4] = dh * ex
+                e1 = _model_step(e, u[:, 0], vr, omr, ur, dh, lit, J)
                 h1 = tanh(e1)[:, None, :]
                 lam1 = np.matmul(h1, W_c)                          # (N, 1, 5)  lam(k+1)
                 lam = np.matmul(h, W_c)
@@ -688,6 +677,7 @@ class Learner:
                 lam_d *= gam
                 lam_d += q1 * e[:, None, :]
                 if cs:
+                    ex, ey, eth = e[:, 0], e[:, 1], e[:, 2]
                     th = thr_all[k] - eth
                     ct, st = np.cos(th), np.sin(th)
                     qx = qr_all[k, 0] - (ct * ex - st * ey)
