@@ -34,11 +34,16 @@ for j, s in enumerate([3, 7, 11]):
         if not same:
             print("MISMATCH", s, key, np.abs(getattr(A, key)[0] - getattr(B, key)[j]).max())
     ok &= A.J_r1[0] == B.J_r1[j] and A.J_r2[0] == B.J_r2[j]
+    # the deployed rollout of one robot takes PDHPPolicy's scalar path, a batch the numpy
+    # path: equal to rounding, not bit for bit (docs/algorithm.md, "Speed")
     ra, rb = simulate(sc, A.policy(), 1), simulate(sc, B.policy(), 3)
-    same = np.array_equal(ra.p[:, 0], rb.p[:, j])
+    same = np.allclose(ra.p[:, 0], rb.p[:, j], rtol=0, atol=1e-9)
     ok &= same
     if not same:
         print("rollout MISMATCH", s, np.abs(ra.p[:, 0] - rb.p[:, j]).max())
+    # one robot alone, twice: bit for bit
+    ok &= np.array_equal(ra.p, simulate(sc, A.policy(), 1).p)
 C = train([3, 7, 11])
 ok &= all(np.array_equal(getattr(B, k), getattr(C, k)) for k in ("W_a", "W_c", "eta", "rho"))
-print(name, method, "independent + deterministic:", bool(ok))
+print(name, method, "independent + deterministic (weights and J_r bit for bit; batched vs single rollout "
+      "to 1e-9):", bool(ok))
