@@ -490,19 +490,27 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def start_serve(port: int, env=None) -> subprocess.Popen:
+    """``pdhp-lab serve`` on ``port`` (no-obstacle preset); returns once it printed its URL."""
+    proc = subprocess.Popen(CLI + ["serve", "--port", str(port), "--preset", "no-obstacle"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    line = ""
+    t_end = time.monotonic() + 30
+    while "lab running at" not in line and time.monotonic() < t_end:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+    if f"http://127.0.0.1:{port}" not in line:
+        proc.kill()
+        proc.wait()
+        raise AssertionError(f"serve did not print its URL; last line: {line!r}")
+    return proc
+
+
 def test_serve_prints_url_and_stops_cleanly_on_sigterm():
     port = _free_port()
-    proc = subprocess.Popen(CLI + ["serve", "--port", str(port),
-                             "--preset", "no-obstacle"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = start_serve(port)
     try:
-        line = ""
-        t_end = time.monotonic() + 30
-        while "lab running at" not in line and time.monotonic() < t_end:
-            line = proc.stdout.readline()
-            if not line and proc.poll() is not None:
-                break
-        assert f"http://127.0.0.1:{port}" in line
         import urllib.request
 
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:

@@ -12,7 +12,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import threading
 import time
 import uuid
@@ -24,7 +23,7 @@ import viser
 import zstandard
 from viser import _messages
 
-from test_app import CLI, ROOT, _free_port, port_free, short_scenario
+from test_app import _free_port, port_free, short_scenario, start_serve
 
 from pdhp_lab.app import files
 from pdhp_lab.app.lab import Lab
@@ -450,16 +449,8 @@ def test_a_client_disconnecting_mid_download(lab, trained):
 def test_serve_stops_cleanly_on_sigint_and_frees_the_port(tmp_path, sig):
     port = _free_port()
     env = dict(os.environ, PDHP_LAB_DATA=str(tmp_path / "data"))
-    proc = subprocess.Popen(CLI + ["serve", "--port", str(port), "--preset", "no-obstacle"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    proc = start_serve(port, env)
     try:
-        line = ""
-        t_end = time.monotonic() + 30
-        while "lab running at" not in line and time.monotonic() < t_end:
-            line = proc.stdout.readline()
-            if not line and proc.poll() is not None:
-                break
-        assert f"http://127.0.0.1:{port}" in line
         c = RawClient(f"ws://127.0.0.1:{port}")       # a connected client does not hold it up
         time.sleep(0.3)
         proc.send_signal(sig)
