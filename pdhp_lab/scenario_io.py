@@ -21,7 +21,7 @@ from .fields import DELTA_FRACTION, overlapping_pairs
 from .paths import PATH_TYPES
 
 __all__ = [
-    "ScenarioError", "load_scenario", "loads_scenario", "parse_scenario",
+    "ScenarioError", "read_bounded", "load_scenario", "loads_scenario", "parse_scenario",
     "scenario_to_dict", "dumps_scenario", "save_scenario", "preset_names",
     "preset_path", "resolve_scenario", "scenario_warnings", "default_scenario",
     "MAX_FILE_BYTES",
@@ -319,22 +319,35 @@ def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
         raise ScenarioError(f"{source}: nesting too deep") from None
 
 
-def load_scenario(path: str | os.PathLike) -> Scenario:
+def read_bounded(path: str | os.PathLike, max_bytes: int, error: type[ValueError], *,
+                 too_large: str, missing: str, directory: str) -> bytes:
+    """The bytes of a user's file, or one ``error`` naming the file: over ``max_bytes``
+    (checked before reading), missing, a directory, unreadable. Message templates take
+    ``{p}`` (the path), ``{size}`` and ``{max}``."""
     p = FsPath(path)
     try:
         size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ScenarioError(f"{p}: file is {size} bytes; a scenario is at most {MAX_FILE_BYTES}")
-        raw = p.read_bytes()
+        if size > max_bytes:
+            raise error(too_large.format(p=p, size=size, max=max_bytes))
+        return p.read_bytes()
     except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such file (and not a preset name: {', '.join(preset_names())})") from None
+        raise error(missing.format(p=p)) from None
     except IsADirectoryError:
-        raise ScenarioError(f"{p}: is a directory, not a scenario file") from None
+        raise error(directory.format(p=p)) from None
     except PermissionError:
-        raise ScenarioError(f"{p}: permission denied") from None
+        raise error(f"{p}: permission denied") from None
     except OSError as exc:   # name too long, I/O error, ...
-        raise ScenarioError(f"{str(p)[:200]}: cannot read ({exc.strerror or exc})") from None
-    return loads_scenario(raw, str(p))
+        raise error(f"{str(p)[:200]}: cannot read ({exc.strerror or exc})") from None
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    raw = read_bounded(
+        path, MAX_FILE_BYTES, ScenarioError,
+        too_large="{p}: file is {size} bytes; a scenario is at most {max}",
+        missing="{p}: no such file (and not a preset name: "
+                + ", ".join(preset_names()).replace("{", "{{").replace("}", "}}") + ")",
+        directory="{p}: is a directory, not a scenario file")
+    return loads_scenario(raw, str(FsPath(path)))
 
 
 def data_dir(name: str) -> FsPath:

@@ -34,7 +34,7 @@ import numpy as np
 from . import __version__
 from .config import Scenario
 from .learner import PDHPPolicy, Variant
-from .scenario_io import ScenarioError, parse_scenario, scenario_to_dict
+from .scenario_io import ScenarioError, parse_scenario, read_bounded, scenario_to_dict
 
 __all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "weights_to_json",
            "save_weights", "load_weights", "load_weights_file", "policy_from_weights"]
@@ -169,18 +169,10 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
 
 
 def load_weights_file(path: str | os.PathLike) -> dict:
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_BYTES:
-            raise WeightsError(f"{p}: {size} bytes is too large for a weights file (max {MAX_BYTES})")
-        return load_weights(p.read_bytes(), str(p))
-    except FileNotFoundError:
-        raise WeightsError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise WeightsError(f"{p}: is a directory") from None
-    except PermissionError:
-        raise WeightsError(f"{p}: permission denied") from None
+    raw = read_bounded(path, MAX_BYTES, WeightsError,
+                       too_large="{p}: {size} bytes is too large for a weights file (max {max})",
+                       missing="{p}: no such file", directory="{p}: is a directory")
+    return load_weights(raw, str(Path(path)))
 
 
 def policy_from_weights(w: dict, sc: Scenario | None = None) -> PDHPPolicy:

@@ -229,3 +229,11 @@ def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
     again = load_weights(weights_to_json(loaded), "b")     # arrays and *_obj handled
     assert again["variant_obj"] == res.variant
     assert np.array_equal(again["weights"]["eta"], loaded["weights"]["eta"])
+
+
+def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):
+    """A path the OS refuses (name too long) is a clear message, like a scenario path."""
+    long_name = str(tmp_path / ("w" * 300 + ".json"))
+    assert cli.main(["eval", "single-obstacle", "--weights", long_name, "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read" in err and "Traceback" not in err
