@@ -2,11 +2,25 @@
 
     python benchmarks/bench_lab.py [--quick] [--preset single-obstacle]
 
+Each measurement runs in two headless-Chromium configurations (this machine
+has no GPU, so WebGL is SwiftShader's software rasteriser in both):
+
+  gpu-compositing       the page is composited the way a desktop browser with
+                        a GPU does it (ANGLE on SwiftShader): rendering a 3D
+                        frame runs in the GPU process, beside the page
+  software-compositing  --disable-gpu (what the browser tests use): the WebGL
+                        canvas is read back into a software bitmap for every
+                        frame, and the page's main thread waits for each
+                        software-rendered frame (75-150 ms here), the worst case
+
+The targets are judged on gpu-compositing, the ordinary browser; the
+software-compositing figures are reported beside them.
+
 Targets:
   latency_ms       a finished iteration reaches the browser within 100 ms of
                    the trainer's event (event time in the trainer callback ->
                    the status line showing that iteration in the page's DOM,
-                   both on this machine's wall clock)
+                   both on this machine's wall clock), at the default pace
   throughput       training with one browser connected >= 80 % of headless
                    (iterations per second, pace "as fast as possible";
                    headless = the bare Trainer in a thread, no server; runs
@@ -34,6 +48,11 @@ import numpy as np
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+BROWSER_MODES = {
+    "gpu-compositing": [a for a in ARGS if a != "--disable-gpu"]
+    + ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+    "software-compositing": ARGS,
+}
 
 OBSERVER_JS = r"""
 () => {
@@ -136,14 +155,105 @@ def mpc_in_lab(lab, sc, n_steps: int) -> dict:
             "ok": bool(rtt) and max(rtt) < 0.5 and stop_s < 1.0}
 
 
+def _open(browser, lab):
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    page = ctx.new_page()
+    page.goto(lab.url)
+    page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
+    return ctx, page
+
+
+def page_load(browser, lab, reps: int) -> dict:
+    loads = []
+    for _ in range(reps + 1):
+        t0 = time.perf_counter()
+        ctx, _page = _open(browser, lab)
+        loads.append(time.perf_counter() - t0)
+        ctx.close()
+    return {"runs": [round(v, 3) for v in loads], "median": round(statistics.median(loads), 3),
+            "max": round(max(loads), 3), "target_max": 3.0, "ok": statistics.median(loads) <= 3.0}
+
+
+def latency(browser, lab, preset: str, it: int) -> dict:
+    """Trainer event -> status line in the DOM, per pace (the default pace first)."""
+    from pdhp_lab.app.lab import DEFAULT_PACE
+
+    ctx, page = _open(browser, lab)
+    time.sleep(1.0)
+    lat = {}
+    for pace in dict.fromkeys((DEFAULT_PACE, "4 iterations/s", "as fast as possible")):
+        page.evaluate(OBSERVER_JS)
+        lab.load_scenario(scenario(preset, it, it))
+        lab.set_pace(pace)
+        lab.train()
+        lab.wait(timeout=600)
+        time.sleep(0.5)
+        seen = page.evaluate("window.__seen")
+        ms, py = [], []
+        sent = {}
+        for key, t_r in lab.render_times:
+            sent.setdefault(tuple(key), t_r)
+        for (ph, i), t_ev in lab.event_times.items():
+            t_b = seen.get(f"{ph}:{i}")
+            if t_b is not None:
+                ms.append(t_b - t_ev * 1000.0)
+            if (ph, i) in sent:
+                py.append((sent[(ph, i)] - t_ev) * 1000.0)
+        lat[pace] = {"n_events": len(lab.event_times), "n_seen": len(ms),
+                     "median_ms": round(statistics.median(ms), 1) if ms else None,
+                     "p90_ms": round(_pct(ms, 90), 1) if ms else None,
+                     "max_ms": round(max(ms), 1) if ms else None,
+                     "server_side_median_ms": round(statistics.median(py), 1) if py else None,
+                     "server_side_max_ms": round(max(py), 1) if py else None}
+        lab.reset()
+    ctx.close()
+    d = lat[DEFAULT_PACE]
+    return {"by_pace": lat, "default_pace": DEFAULT_PACE, "target_ms": 100.0,
+            "ok": d["p90_ms"] is not None and d["p90_ms"] <= 100.0,
+            "note": "at 'as fast as possible' several iterations may share one "
+                    "frame (the view draws at most 10 times/s); the last one "
+                    "of each frame is shown, earlier ones are never displayed"}
+
+
+def throughput(browser, lab, sc, reps: int) -> dict:
+    """Interleave headless, lab + browser, lab alone (iterations per second)."""
+    h, wb, nb = [], [], []
+    for _ in range(reps):
+        h.append(headless_rate(sc))
+        ctx, _page = _open(browser, lab)
+        time.sleep(1.0)
+        wb.append(lab_rate(lab, sc))
+        lab.reset()
+        ctx.close()
+        time.sleep(0.5)
+        nb.append(lab_rate(lab, sc))
+        lab.reset()
+    hm, wm, nm = statistics.median(h), statistics.median(wb), statistics.median(nb)
+    return {
+        "iterations_per_run": sc.params.max_iter_phase1 + sc.params.max_iter_phase2,
+        "headless_it_per_s": [round(v, 2) for v in h],
+        "lab_one_browser_it_per_s": [round(v, 2) for v in wb],
+        "lab_no_browser_it_per_s": [round(v, 2) for v in nb],
+        "ratio_browser_vs_headless": round(wm / hm, 3),
+        "ratio_lab_no_browser_vs_headless": round(nm / hm, 3),
+        "target_ratio": 0.8, "ok": wm / hm >= 0.8,
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the smallest run that exercises every section (for the test suite; its numbers mean little)")
     ap.add_argument("--preset", default="single-obstacle")
     ap.add_argument("--mpc-preset", default="three-obstacles")
+    ap.add_argument("--mode", choices=("both", *BROWSER_MODES), default="both",
+                    help="browser configuration(s) to measure")
     args = ap.parse_args()
-    reps = 2 if args.quick else 3
-    it = 6 if args.quick else 10
+    reps = 1 if args.smoke else 2 if args.quick else 5
+    it = 3 if args.smoke else 8 if args.quick else 15           # passes per phase in the latency runs
+    it_thr = 3 if args.smoke else 15 if args.quick else 30      # passes per phase in the throughput runs
+    modes = list(BROWSER_MODES) if args.mode == "both" else [args.mode]
 
     from contextlib import redirect_stdout
     from io import StringIO
@@ -153,112 +263,41 @@ def main() -> int:
     from pdhp_lab.app.lab import Lab
 
     out: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                             "load_avg_1min": os.getloadavg()[0]}}
-    sc = scenario(args.preset, it, it)
+                             "load_avg_1min": os.getloadavg()[0]},
+                 "page_load_s": {}, "latency_ms": {}, "throughput": {}}
+    sc = scenario(args.preset, it_thr, it_thr)
     with redirect_stdout(StringIO()):
         lab = Lab(port=0, scenario=sc)
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-            # -- page load to interactive -------------------------------------------
-            loads = []
-            for _ in range(reps + 1):
-                ctx = browser.new_context(viewport={"width": 1400, "height": 900})
-                page = ctx.new_page()
-                t0 = time.perf_counter()
-                page.goto(lab.url)
-                page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
-                loads.append(time.perf_counter() - t0)
-                ctx.close()
-            out["page_load_s"] = {"runs": [round(v, 3) for v in loads], "median": round(statistics.median(loads), 3),
-                                  "max": round(max(loads), 3), "target_max": 3.0,
-                                  "ok": statistics.median(loads) <= 3.0}
+            for mode in modes:
+                browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                            args=BROWSER_MODES[mode])
+                out["page_load_s"][mode] = page_load(browser, lab, reps)
+                out["latency_ms"][mode] = latency(browser, lab, args.preset, it)
+                out["throughput"][mode] = throughput(browser, lab, sc, reps)
+                if mode == modes[0]:
+                    # -- an MPC run in the lab, with a browser open ------------------
+                    from pdhp_lab.scenario_io import resolve_scenario
 
-            # -- latency at the default (watchable) pace and as fast as possible -----
-            ctx = browser.new_context(viewport={"width": 1400, "height": 900})
-            page = ctx.new_page()
-            page.goto(lab.url)
-            page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
-            time.sleep(1.0)
-            lat = {}
-            for pace in ("4 iterations/s", "as fast as possible"):
-                page.evaluate(OBSERVER_JS)
-                lab.load_scenario(scenario(args.preset, it, it))
-                lab.set_pace(pace)
-                lab.train()
-                lab.wait(timeout=600)
-                time.sleep(0.5)
-                seen = page.evaluate("window.__seen")
-                ms, py = [], []
-                sent = {}
-                for key, t_r in lab.render_times:
-                    sent.setdefault(tuple(key), t_r)
-                for (ph, i), t_ev in lab.event_times.items():
-                    t_b = seen.get(f"{ph}:{i}")
-                    if t_b is not None:
-                        ms.append(t_b - t_ev * 1000.0)
-                    if (ph, i) in sent:
-                        py.append((sent[(ph, i)] - t_ev) * 1000.0)
-                lat[pace] = {"n_events": len(lab.event_times), "n_seen": len(ms),
-                             "median_ms": round(statistics.median(ms), 1) if ms else None,
-                             "p90_ms": round(_pct(ms, 90), 1) if ms else None,
-                             "max_ms": round(max(ms), 1) if ms else None,
-                             "server_side_median_ms": round(statistics.median(py), 1) if py else None,
-                             "server_side_max_ms": round(max(py), 1) if py else None}
-                lab.reset()
-            d = lat["4 iterations/s"]
-            out["latency_ms"] = {"by_pace": lat, "target_ms": 100.0,
-                                 "ok": d["p90_ms"] is not None and d["p90_ms"] <= 100.0,
-                                 "note": "at 'as fast as possible' several iterations may share one "
-                                         "frame (the view draws at most 20 times/s); the last one "
-                                         "of each frame is shown, earlier ones are never displayed"}
-
-            # -- throughput: interleave headless, lab + browser, lab alone --------------
-            ctx.close()
-            h, wb, nb = [], [], []
-            for _ in range(reps):
-                h.append(headless_rate(sc))
-                ctx = browser.new_context(viewport={"width": 1400, "height": 900})
-                page = ctx.new_page()
-                page.goto(lab.url)
-                page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
-                time.sleep(1.0)
-                wb.append(lab_rate(lab, sc))
-                lab.reset()
-                ctx.close()
-                time.sleep(0.5)
-                nb.append(lab_rate(lab, sc))
-                lab.reset()
-            hm, wm, nm = statistics.median(h), statistics.median(wb), statistics.median(nb)
-            out["throughput"] = {
-                "iterations_per_run": 2 * it,
-                "headless_it_per_s": [round(v, 2) for v in h],
-                "lab_one_browser_it_per_s": [round(v, 2) for v in wb],
-                "lab_no_browser_it_per_s": [round(v, 2) for v in nb],
-                "ratio_browser_vs_headless": round(wm / hm, 3),
-                "ratio_lab_no_browser_vs_headless": round(nm / hm, 3),
-                "target_ratio": 0.8, "ok": wm / hm >= 0.8,
-            }
-            # -- an MPC run in the lab, with a browser open -------------------------------
-            from pdhp_lab.scenario_io import resolve_scenario
-
-            msc = resolve_scenario(args.mpc_preset)
-            n_steps = 200 if args.quick else 600
-            ctx = browser.new_context(viewport={"width": 1400, "height": 900})
-            page = ctx.new_page()
-            page.goto(lab.url)
-            page.get_by_role("button", name="Train").wait_for(state="visible", timeout=60_000)
-            m = mpc_in_lab(lab, msc, n_steps)
-            m["headless_steps_per_s"] = round(_mpc_steps_headless(msc, n_steps), 1)
-            m["ratio_lab_vs_headless"] = round(m["lab_steps_per_s"] / m["headless_steps_per_s"], 3)
-            m["preset"] = args.mpc_preset
-            out["mpc_in_lab"] = m
-            ctx.close()
-            browser.close()
+                    msc = resolve_scenario(args.mpc_preset)
+                    n_steps = 20 if args.smoke else 200 if args.quick else 600
+                    ctx, _page = _open(browser, lab)
+                    m = mpc_in_lab(lab, msc, n_steps)
+                    m["headless_steps_per_s"] = round(_mpc_steps_headless(msc, n_steps), 1)
+                    m["ratio_lab_vs_headless"] = round(m["lab_steps_per_s"] / m["headless_steps_per_s"], 3)
+                    m["preset"] = args.mpc_preset
+                    m["browser_mode"] = mode
+                    out["mpc_in_lab"] = m
+                    ctx.close()
+                browser.close()
     finally:
         with redirect_stdout(StringIO()):
             lab.close()
     out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
+    judged = "gpu-compositing" if "gpu-compositing" in modes else modes[0]
+    out["targets"] = {"judged_on": judged,
+                      **{k: out[k][judged]["ok"] for k in ("page_load_s", "latency_ms", "throughput")}}
     print(json.dumps(out, indent=1))
     return 0
 

@@ -1,5 +1,6 @@
-"""Learner checks: seed independence (seed k of a batch == seed k alone, bit for bit),
-determinism, and the deployed rollout of a batch vs one seed.
+"""Learner checks: seed independence (seed k of a batch == seed k alone on the same
+batched numpy path, bit for bit; on the one-seed scalar path to 1e-9), determinism, and
+the deployed rollout of a batch vs one seed.
 
 usage: python benchmarks/learner_checks.py [PRESET] [METHOD]
 """
@@ -16,8 +17,8 @@ method = sys.argv[2] if len(sys.argv) > 2 else "pdhp"
 sc = resolve_scenario(name).with_params(max_iter_phase1=6, max_iter_phase2=6)
 
 
-def train(seeds):
-    L = Learner(sc, method, seeds=seeds)
+def train(seeds, fast=False):
+    L = Learner(sc, method, seeds=seeds, fast=fast)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass
@@ -34,6 +35,14 @@ for j, s in enumerate([3, 7, 11]):
         if not same:
             print("MISMATCH", s, key, np.abs(getattr(A, key)[0] - getattr(B, key)[j]).max())
     ok &= A.J_r1[0] == B.J_r1[j] and A.J_r2[0] == B.J_r2[j]
+    # the same seed alone on the scalar training path (the default for one seed): to rounding
+    S = train([s], fast=None)
+    for key in ("W_a", "W_c", "eta", "rho"):
+        x, y = getattr(S, key)[0], getattr(B, key)[j]
+        close = np.allclose(x, y, rtol=1e-9, atol=1e-12)
+        ok &= close
+        if not close:
+            print("scalar MISMATCH", s, key, np.abs(x - y).max())
     # the deployed rollout of one robot takes PDHPPolicy's scalar path, a batch the numpy
     # path: equal to rounding, not bit for bit (docs/algorithm.md, "Speed")
     ra, rb = simulate(sc, A.policy(), 1), simulate(sc, B.policy(), 3)
@@ -45,5 +54,5 @@ for j, s in enumerate([3, 7, 11]):
     ok &= np.array_equal(ra.p, simulate(sc, A.policy(), 1).p)
 C = train([3, 7, 11])
 ok &= all(np.array_equal(getattr(B, k), getattr(C, k)) for k in ("W_a", "W_c", "eta", "rho"))
-print(name, method, "independent + deterministic (weights and J_r bit for bit; batched vs single rollout "
-      "to 1e-9):", bool(ok))
+print(name, method, "independent + deterministic (weights and J_r bit for bit on the batched path, scalar "
+      "one-seed training and batched vs single rollout to 1e-9):", bool(ok))

@@ -2,7 +2,12 @@
 
   policy_step_us      median us of one deployed-policy step (35), 3 obstacles, one robot
   train_one_seed_s    one seed, both phases, single-obstacle, a fixed 30 + 30 passes
+                      (one seed runs the scalar training path, learner._scalar)
+  train_one_seed_batched_path_s   the same on the batched numpy path (Learner(fast=False))
   train_100_seeds_s   the same with 100 seeds batched
+  train_100_over_1    100 seeds / one seed (the scalar path): the per-seed cost of a batch
+  train_100_over_1_same_path      100 seeds / one seed, both on the batched path: what
+                      batching saves over running the seeds one by one on that code
   mpc_lc_step_ms / mpc_dc_step_ms   median solve time per MPC step on three-obstacles
 
 Timings are wall-clock on a shared machine: read them as orders of magnitude.
@@ -39,11 +44,11 @@ def policy_step_us(repeats: int = 2000) -> float:
     return float(np.median(times) * 1e6)
 
 
-def train_seconds(n_seeds: int, passes: int = 30) -> float:
+def train_seconds(n_seeds: int, passes: int = 30, fast=None) -> float:
     sc = resolve_scenario("single-obstacle")
     sc = sc.with_params(max_iter_phase1=passes, max_iter_phase2=passes, eps1=0.0, eps2=0.0)
     t0 = time.perf_counter()
-    L = Learner(sc, "pdhp", seeds=range(n_seeds))
+    L = Learner(sc, "pdhp", seeds=range(n_seeds), fast=fast)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass
@@ -59,8 +64,10 @@ def run_bench(quick: bool = False) -> dict:
     passes = 5 if quick else 30
     out["train_passes_per_phase"] = passes
     out["train_one_seed_s"] = train_seconds(1, passes)
+    out["train_one_seed_batched_path_s"] = train_seconds(1, passes, fast=False)
     out["train_100_seeds_s"] = train_seconds(100, passes)
     out["train_100_over_1"] = out["train_100_seeds_s"] / out["train_one_seed_s"]
+    out["train_100_over_1_same_path"] = out["train_100_seeds_s"] / out["train_one_seed_batched_path_s"]
     try:
         from .mpc import bench_mpc
 

@@ -39,6 +39,10 @@ CS-based RL (Section 4.1.2): phase 1's structure on the world with
 obstacles, mu B_o added to the stage cost (its costate term
 mu (dq/de)^T grad B_o in the critic target), no field term in the policy.
 
+One seed (N = 1) runs the same passes in plain Python floats (``_scalar``, ``Learner(fast=...)``),
+equal to the batched passes to rounding; the batched numpy code is used for N > 1, for the few
+Variant values ``_scalar.unsupported`` names, and with ``fast=False``.
+
 docs/algorithm.md and docs/learner-findings.md record every reading and its measured evidence.
 This module imports numpy only.
 """
@@ -50,6 +54,7 @@ from typing import Callable, Iterator, Optional, Sequence
 
 import numpy as np
 
+from . import _scalar
 from .config import Scenario
 from .evaluate import leader_of, obstacle_arrays, rollout_metrics, simulate
 from .fields import barrier_field, detected, effective_delta_o, expanded_field
@@ -176,7 +181,16 @@ def _model_step(e, u, vr: float, omr: float, ur, dh: float, literal: bool, J: np
 
 
 def _discounted_sum(r: np.ndarray, gamma: float) -> np.ndarray:
-    """J_r = sum_k J(k) with J(k) = r(k) + gamma J(k+1), r (K, N) -> (N,)."""
+    """J_r = sum_k J(k) with J(k) = r(k) + gamma J(k+1), r (K, N) -> (N,).
+
+    One seed: the same recursion in Python floats (the same IEEE operations, so the
+    same bits, without numpy's per-call overhead on (1,) arrays)."""
+    if r.ndim == 2 and r.shape[1] == 1:
+        acc = total = 0.0
+        for x in reversed(r[:, 0].tolist()):
+            acc = x + gamma * acc
+            total += acc
+        return np.array([total])
     acc = np.zeros(r.shape[1:])
     total = np.zeros(r.shape[1:])
     for k in range(r.shape[0] - 1, -1, -1):
@@ -389,10 +403,16 @@ class _Fields:
 
 
 class Learner:
-    """Trains N seeds at once; driven pass by pass by ``Trainer`` or ``train()``."""
+    """Trains N seeds at once; driven pass by pass by ``Trainer`` or ``train()``.
+
+    ``fast``: None (default) runs one seed on the scalar path of ``_scalar``
+    (plain Python floats, equal to the batched path to rounding) when it supports
+    the variant (``_scalar.unsupported``), False always the batched numpy path,
+    True requires the scalar path (ValueError if N != 1 or the variant is not supported).
+    """
 
     def __init__(self, sc: Scenario, method: str = "pdhp", seeds: Sequence[int] = (0,),
-                 variant: Variant = Variant()):
+                 variant: Variant = Variant(), fast: Optional[bool] = None):
         if method not in ("pdhp", "cs-rl"):
             raise ValueError(f"method must be 'pdhp' or 'cs-rl', got {method!r}")
         self.sc = sc
@@ -426,6 +446,10 @@ class Learner:
         self.Q1d, self.R1d = np.diag(Q1), np.diag(R1)
         self.Q2d, self.R2d = np.diag(Q2), np.diag(R2)
         self.G = jac_g(sc.dh)
+        why = "it trains one seed only" if self.N != 1 else _scalar.unsupported(method, variant, self.f.n)
+        if fast and why:
+            raise ValueError(f"fast=True: the scalar training path cannot run this learner: {why}")
+        self.scalar = fast is not False and why is None     # passes run in _scalar (one seed)
 
     # -- schedule ---------------------------------------------------------------
     def phases(self) -> list[int]:
@@ -468,6 +492,8 @@ class Learner:
     # -- one pass ---------------------------------------------------------------
     def _nominal(self) -> np.ndarray:
         """e_bar(k) under the frozen phase-1 policy, no obstacles: (K+1, N, 5)."""
+        if self.scalar:
+            return _scalar.nominal(self)
         L, dh = self.lead, self.sc.dh
         e = np.broadcast_to(self.e0, (self.N, 5)).copy()
         out = np.empty((self.K + 1, self.N, 5))
@@ -485,8 +511,40 @@ class Learner:
             return self._pass1(active, poll)
         return self._pass2(active, poll)
 
+    def _finish1(self, E: np.ndarray, U: np.ndarray, Bsum: Optional[np.ndarray], active: np.ndarray) -> PassResult:
+        """End of a phase-1 pass: J_r1 from E (K+1, N, 5) and u (K, N, 2) with r_1 = |e|^2_Q1 + |u - u_r|^2_R1
+        (+ mu sum_o B_o (K, N) for CS-based RL), then the divergence check."""
+        L, K = self.lead, self.K
+        with np.errstate(all="ignore"):
+            du = U - L.u_r[:K, None, :]
+            r = np.einsum("kni,i,kni->kn", E[:-1], self.Q1d, E[:-1]) + np.einsum("kni,i,kni->kn", du, self.R1d, du)
+            if Bsum is not None:
+                r += self.P.mu * Bsum
+            Jr = _discounted_sum(r, self.P.gamma)
+        self._check_divergence(E, active)
+        q = position_from_error(E, L.p_r[:K + 1, None, :])
+        return PassResult(J=Jr, q=q, q_nominal=None, eta=None, clearance=self._clearance(q),
+                          diverged=self.diverged.copy())
+
+    def _finish2(self, E: np.ndarray, DU: np.ndarray, active: np.ndarray) -> PassResult:
+        """End of a phase-2 pass: J_r2 from E (K+1, N, 5) and the field input du (K, N, 2) with
+        r_2 = n (|e - e_bar|^2_Q2 + |du|^2_R2) + mu sum_o B_o(q), then the divergence check."""
+        L, K, Ed = self.lead, self.K, self.e_nominal
+        with np.errstate(all="ignore"):
+            dev = E[:-1] - Ed[:K]
+            q = position_from_error(E, L.p_r[:K + 1, None, :])
+            BS = self.f.tight(q[:-1])[0].sum(-1)                                     # (K, N) sum_o B_o(k)
+            r = self.f.n * (np.einsum("kni,i,kni->kn", dev, self.Q2d, dev)
+                            + np.einsum("kni,i,kni->kn", DU, self.R2d, DU)) + self.P.mu * BS
+            Jr = _discounted_sum(r, self.P.gamma)
+        self._check_divergence(E, active)
+        return PassResult(J=Jr, q=q, q_nominal=position_from_error(Ed, L.p_r[:K + 1, None, :]),
+                          eta=self.eta.copy(), clearance=self._clearance(q), diverged=self.diverged.copy())
+
     def _pass2(self, active: np.ndarray, poll) -> PassResult:
         """Phase 2: eqs. (28)-(35) with W_a, W_c frozen, specialised for few numpy calls per step."""
+        if self.scalar:
+            return _scalar.pass2(self, active, poll)
         L, dh, P, V = self.lead, self.sc.dh, self.P, self.variant
         gam = P.gamma
         N, K, n = self.N, self.K, self.f.n
@@ -617,22 +675,16 @@ class Learner:
                 e, h = e1, h1
                 Bb, phi, gtx, gty, psi = Bb1, phi1, gtx1, gty1, psi1
                 E[k + 1] = e
-            dev = E[:-1] - Ed[:K]
-            q = position_from_error(E, L.p_r[:K + 1, None, :])
-            BS = f.tight(q[:-1])[0].sum(-1)                                          # (K, N) sum_o B_o(k)
-            r = n * (np.einsum("kni,i,kni->kn", dev, self.Q2d, dev) + np.einsum("kni,i,kni->kn", DU, self.R2d, DU)) \
-                + P.mu * BS
-            Jr = _discounted_sum(r, gam)
             if actor == "pass":
                 ridge = 1.0 + 1e-2 * np.trace(Hq, axis1=-2, axis2=-1)
                 A = Hq + ridge[..., None, None] * np.eye(2)
                 eta -= P.beta_a * np.swapaxes(np.linalg.solve(A, np.swapaxes(Gq, -1, -2)), -1, -2)
-        self._check_divergence(E, active)
-        return PassResult(J=Jr, q=q, q_nominal=position_from_error(Ed, L.p_r[:K + 1, None, :]),
-                          eta=self.eta.copy(), clearance=self._clearance(q), diverged=self.diverged.copy())
+        return self._finish2(E, DU, active)
 
     def _pass1(self, active: np.ndarray, poll) -> PassResult:
         """Phase 1 (and CS-based RL): eqs. (22)-(27), specialised for few numpy calls per step."""
+        if self.scalar:
+            return _scalar.pass1(self, active, poll)
         L, dh, P, V = self.lead, self.sc.dh, self.P, self.variant
         gam = P.gamma
         N, K, n = self.N, self.K, self.f.n
@@ -701,15 +753,7 @@ class Learner:
                 W_a -= (ca * hT) * u_bar
                 e, h = e1, h1
                 E[k + 1] = e
-            du = U - ur_all[:K, None, :]
-            r = np.einsum("kni,i,kni->kn", E[:-1], self.Q1d, E[:-1]) + np.einsum("kni,i,kni->kn", du, self.R1d, du)
-            if cs:
-                r += P.mu * Bsum
-            Jr = _discounted_sum(r, gam)
-        self._check_divergence(E, active)
-        q = position_from_error(E, L.p_r[:K + 1, None, :])
-        return PassResult(J=Jr, q=q, q_nominal=None, eta=None, clearance=self._clearance(q),
-                          diverged=self.diverged.copy())
+        return self._finish1(E, U, Bsum, active)
 
     def _check_divergence(self, E: np.ndarray, active: np.ndarray) -> None:
         bad = ~np.all(np.isfinite(E) & (np.abs(E) < E_MAX), axis=(0, 2))

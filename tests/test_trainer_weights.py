@@ -120,13 +120,30 @@ def test_determinism_same_seed_same_weights():
 
 def test_seed_k_of_a_batch_equals_seed_k_alone():
     batch = Learner(small(), seeds=[0, 1, 2])
-    alone = Learner(small(), seeds=[1])
+    alone = Learner(small(), seeds=[1], fast=False)     # the batched numpy path for one seed
     for L in (batch, alone):
         for ph in L.phases():
             for _ in L.iterate(ph):
                 pass
     assert batch.weights(1) == alone.weights(0)
     assert batch.J_r1[1] == alone.J_r1[0] and batch.J_r2[1] == alone.J_r2[0]
+
+
+def test_seed_k_alone_on_the_scalar_path_equals_seed_k_of_a_batch_to_rounding():
+    """One seed alone takes the scalar path by default (learner._scalar): equal to rounding."""
+    batch = Learner(small(), seeds=[0, 1, 2])
+    alone = Learner(small(), seeds=[1])
+    assert alone.scalar and not batch.scalar
+    for L in (batch, alone):
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+    for key, w in alone.weights(0).items():
+        np.testing.assert_allclose(w, batch.weights(1)[key], rtol=1e-9, atol=1e-12, err_msg=key)
+    assert len(alone.J_r1[0]) == len(batch.J_r1[1]) and len(alone.J_r2[0]) == len(batch.J_r2[1])
+    np.testing.assert_allclose(alone.J_r1[0], batch.J_r1[1], rtol=1e-9)
+    np.testing.assert_allclose(alone.J_r2[0], batch.J_r2[1], rtol=1e-9)
+    assert bool(alone.diverged[0]) == bool(batch.diverged[1])
 
 
 def test_divergence_is_detected_per_seed_and_others_go_on():

@@ -178,6 +178,7 @@ class Lab:
         self._stop_flag = threading.Event()
         self._run_scenario: Optional[Scenario] = None
         self._traj: list[tuple[int, np.ndarray]] = []
+        self._simple_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # pass -> (q, simplified q)
         self._nominal: Optional[np.ndarray] = None
         self._hist = RunHistory()
         self._progress = (1, 0, self._scenario.params.max_iter_phase1, 0.0)
@@ -467,7 +468,7 @@ class Lab:
             for client in self.server.get_clients().values():
                 self._frame_client(client, sc)
         if "traj" in dirty:
-            draw.draw_trajectories(scene, traj, total, self.keep, stale)
+            draw.draw_trajectories(scene, self._simplified(traj), total, self.keep, stale)
             draw.draw_nominal(scene, None if stale else nominal)
             draw.draw_mpc_run(scene, mpc_q, run_method, stale)
         if "compare" in dirty:
@@ -509,6 +510,24 @@ class Lab:
                     preview = np.asarray(draft)
             draw.draw_draft(scene, draft if mode == MODES[2] else [], preview)
         self.gui.refresh(dirty, part="rest")
+
+    def _simplified(self, traj: list) -> list:
+        """The passes (index, q) with q simplified for drawing (``scene.simplify``), each
+        pass once: at "as fast as possible" most passes are never drawn, so the
+        simplification is done here, lazily, not in the trainer's event callback."""
+        cache = self._simple_cache
+        out = []
+        for i, q in traj:
+            hit = cache.get(i)
+            if hit is None or hit[0] is not q:          # (a new run reuses the indices)
+                hit = (q, draw.simplify(q))
+                cache[i] = hit
+            out.append((i, hit[1]))
+        if len(cache) > 2 * max(self.keep, 50):
+            live = {i for i, _ in traj}
+            for i in [k for k in list(cache) if k not in live]:
+                cache.pop(i, None)
+        return out
 
     @staticmethod
     def _configure_rendering(server) -> None:
@@ -907,7 +926,8 @@ class Lab:
             if isinstance(ev, IterationEvent):
                 self.event_times[(ev.phase, ev.iteration)] = t_event
                 self._n_iter_done += 1
-                q0 = draw.downsample(np.asarray(ev.q)[:, 0, :], MAX_TRAJ_POINTS)
+                # uniform thinning only: the view simplifies the passes it draws (_simplified)
+                q0 = draw.downsample(np.asarray(ev.q)[:, 0, :], MAX_TRAJ_POINTS, tol=0.0)
                 self._traj.append((self._n_iter_done - 1, q0))
                 del self._traj[:-max(self.keep, 50)]
                 if ev.q_nominal is not None:
@@ -1213,7 +1233,7 @@ class Lab:
             draw.draw_path(s, sc)
             draw.draw_obstacles(s, sc, None, locked=True)
             draw.draw_robot(s, sc)
-            draw.draw_trajectories(s, traj, total, self.keep, stale)
+            draw.draw_trajectories(s, self._simplified(traj), total, self.keep, stale)
             draw.draw_mpc_run(s, mpc_q, run_method, stale)
             draw.draw_compare(s, compare)
             if res is not None and res.rollout is not None and len(res.metrics) > 1:

@@ -33,7 +33,7 @@ from ..config import Scenario
 __all__ = ["COLORS", "draw_static", "draw_obstacles", "draw_robot", "draw_path",
            "trajectory_segments", "draw_trajectories", "draw_nominal", "draw_bundle",
            "draw_replay_robot", "draw_draft", "camera_pose", "iteration_color",
-           "legend_html", "polyline_segments", "downsample", "METHOD_COLORS",
+           "legend_html", "polyline_segments", "downsample", "simplify", "METHOD_COLORS",
            "draw_mpc_run", "draw_compare", "stale_color"]
 
 # Colours (RGB 0-255): readable on the light default background.
@@ -78,13 +78,53 @@ def iteration_color(frac: float) -> np.ndarray:
     return (1 - t) * _RAMP[i] + t * _RAMP[i + 1]
 
 
-def downsample(q: np.ndarray, max_points: int = 300) -> np.ndarray:
-    """Every k-th point of a polyline (n, 2), keeping the last one."""
+SIMPLIFY_TOL_M = 0.02   # drawn polylines may deviate this much from the data [m] (sub-pixel at
+                        # the default framing); every drawn segment costs the browser render time
+
+
+def simplify(q: np.ndarray, tol: float = SIMPLIFY_TOL_M) -> np.ndarray:
+    """Ramer-Douglas-Peucker: the fewest points of polyline q (n, 2) such that
+    every dropped point is within ``tol`` [m] of the kept polyline. Keeps the
+    first and last point; non-finite points are kept as they are."""
     q = np.asarray(q, dtype=float)
-    if len(q) <= max_points:
+    n = len(q)
+    if n <= 2 or not np.isfinite(q).all():
         return q
-    idx = np.linspace(0, len(q) - 1, max_points).round().astype(int)
-    return q[idx]
+    keep = np.zeros(n, dtype=bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = q[i], q[j]
+        d = b - a
+        L = math.hypot(d[0], d[1])
+        w = q[i + 1:j] - a
+        if L > 1e-12:
+            dist = np.abs(d[0] * w[:, 1] - d[1] * w[:, 0]) / L      # distance to the chord's line
+            t = (w @ d) / (L * L)
+            out = (t < 0) | (t > 1)                                 # beyond an end: distance to it
+            if out.any():
+                dist[out] = np.minimum(np.hypot(*w[out].T), np.hypot(*(q[i + 1:j][out] - b).T))
+        else:
+            dist = np.hypot(w[:, 0], w[:, 1])
+        k = int(np.argmax(dist))
+        if dist[k] > tol:
+            m = i + 1 + k
+            keep[m] = True
+            stack.append((i, m))
+            stack.append((m, j))
+    return q[keep]
+
+
+def downsample(q: np.ndarray, max_points: int = 300, tol: float = SIMPLIFY_TOL_M) -> np.ndarray:
+    """A polyline (n, 2) for drawing: every k-th point (keeping the last) down to
+    ``max_points``, then ``simplify`` to ``tol`` [m] (0: no simplification)."""
+    q = np.asarray(q, dtype=float)
+    if len(q) > max_points:
+        q = q[np.linspace(0, len(q) - 1, max_points).round().astype(int)]
+    return simplify(q, tol) if tol > 0 else q
 
 
 def polyline_segments(q: np.ndarray, z: float = Z_LINE) -> np.ndarray:
@@ -114,7 +154,7 @@ def draw_static(scene, sc: Scenario) -> None:
 
 def draw_path(scene, sc: Scenario) -> None:
     pts = sc.path.polyline(max(50, min(800, int(sc.path.length * 4))))
-    scene.add_line_segments("/path/line", polyline_segments(pts), COLORS["path"],
+    scene.add_line_segments("/path/line", polyline_segments(simplify(pts, 0.01)), COLORS["path"],
                             thickness=3.0, thickness_units="screen")
     for name, p, col in (("start", pts[0], COLORS["start"]), ("end", pts[-1], COLORS["end"])):
         scene.add_cylinder(f"/path/{name}", radius=0.35, height=0.06, color=col,
