@@ -6,15 +6,19 @@ Each measurement runs in two headless-Chromium configurations (this machine
 has no GPU, so WebGL is SwiftShader's software rasteriser in both):
 
   gpu-compositing       the page is composited the way a desktop browser with
-                        a GPU does it (ANGLE on SwiftShader): rendering a 3D
-                        frame runs in the GPU process, beside the page
+                        a GPU does it (ANGLE on SwiftShader): a 3D frame renders
+                        in the GPU process, beside the page, but every
+                        compositor frame (each page update) is also drawn by
+                        SwiftShader, ~0.2 s of CPU per update here: the worst
+                        case for throughput
   software-compositing  --disable-gpu (what the browser tests use): the WebGL
                         canvas is read back into a software bitmap for every
                         frame, and the page's main thread waits for each
-                        software-rendered frame (75-150 ms here), the worst case
+                        software-rendered frame (70-150 ms here): the worst
+                        case for latency
 
-The targets are judged on gpu-compositing, the ordinary browser; the
-software-compositing figures are reported beside them.
+Both emulate a GPU's work on this machine's two cores, which the trainer
+shares; "targets" says which are met in which configuration.
 
 Targets:
   latency_ms       a finished iteration reaches the browser within 100 ms of
@@ -99,7 +103,10 @@ def headless_rate(sc) -> float:
 
 
 def lab_rate(lab, sc) -> float:
-    lab.load_scenario(sc)
+    if lab.scenario != sc:
+        lab.load_scenario(sc)
+        lab.flush()
+        time.sleep(1.5)               # the browser renders the new scene: not training time
     lab.set_pace("as fast as possible")
     t0 = time.perf_counter()
     lab.train()
@@ -211,26 +218,28 @@ def latency(browser, lab, preset: str, it: int) -> dict:
     return {"by_pace": lat, "default_pace": DEFAULT_PACE, "target_ms": 100.0,
             "ok": d["p90_ms"] is not None and d["p90_ms"] <= 100.0,
             "note": "at 'as fast as possible' several iterations may share one "
-                    "frame (the view draws at most 10 times/s); the last one "
+                    "frame (the view draws at most 4 times/s); the last one "
                     "of each frame is shown, earlier ones are never displayed"}
 
 
 def throughput(browser, lab, sc, reps: int) -> dict:
     """Interleave headless, lab + browser, lab alone (iterations per second)."""
     h, wb, nb = [], [], []
+    lab.load_scenario(sc)
     for _ in range(reps):
         h.append(headless_rate(sc))
         ctx, _page = _open(browser, lab)
-        time.sleep(1.0)
+        time.sleep(1.5)               # the page's first render and fade-in
         wb.append(lab_rate(lab, sc))
         lab.reset()
         ctx.close()
         time.sleep(0.5)
         nb.append(lab_rate(lab, sc))
         lab.reset()
+        time.sleep(0.3)
     hm, wm, nm = statistics.median(h), statistics.median(wb), statistics.median(nb)
     return {
-        "iterations_per_run": sc.params.max_iter_phase1 + sc.params.max_iter_phase2,
+        "preset": sc.name, "iterations_per_run": sc.params.max_iter_phase1 + sc.params.max_iter_phase2,
         "headless_it_per_s": [round(v, 2) for v in h],
         "lab_one_browser_it_per_s": [round(v, 2) for v in wb],
         "lab_no_browser_it_per_s": [round(v, 2) for v in nb],
@@ -247,6 +256,9 @@ def main() -> int:
                     help="the smallest run that exercises every section (for the test suite; its numbers mean little)")
     ap.add_argument("--preset", default="single-obstacle")
     ap.add_argument("--mpc-preset", default="three-obstacles")
+    ap.add_argument("--throughput-preset", default="three-obstacles",
+                    help="the throughput runs' scenario (three obstacles: ~1.5 s per run; one obstacle "
+                         "trains 60 passes in ~0.6 s, too short to time on a noisy machine)")
     ap.add_argument("--mode", choices=("both", *BROWSER_MODES), default="both",
                     help="browser configuration(s) to measure")
     args = ap.parse_args()
@@ -265,7 +277,7 @@ def main() -> int:
     out: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                              "load_avg_1min": os.getloadavg()[0]},
                  "page_load_s": {}, "latency_ms": {}, "throughput": {}}
-    sc = scenario(args.preset, it_thr, it_thr)
+    sc = scenario(args.throughput_preset, it_thr, it_thr)
     with redirect_stdout(StringIO()):
         lab = Lab(port=0, scenario=sc)
     try:
@@ -275,7 +287,7 @@ def main() -> int:
                                             args=BROWSER_MODES[mode])
                 out["page_load_s"][mode] = page_load(browser, lab, reps)
                 out["latency_ms"][mode] = latency(browser, lab, args.preset, it)
-                out["throughput"][mode] = throughput(browser, lab, sc, reps)
+                out["throughput"][mode] = throughput(browser, lab, sc, 1 if args.smoke else 2 * reps - 1)
                 if mode == modes[0]:
                     # -- an MPC run in the lab, with a browser open ------------------
                     from pdhp_lab.scenario_io import resolve_scenario
@@ -295,9 +307,8 @@ def main() -> int:
         with redirect_stdout(StringIO()):
             lab.close()
     out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
-    judged = "gpu-compositing" if "gpu-compositing" in modes else modes[0]
-    out["targets"] = {"judged_on": judged,
-                      **{k: out[k][judged]["ok"] for k in ("page_load_s", "latency_ms", "throughput")}}
+    out["targets"] = {m: {k: out[k][m]["ok"] for k in ("page_load_s", "latency_ms", "throughput")}
+                      for m in modes}
     print(json.dumps(out, indent=1))
     return 0
 

@@ -31,5 +31,5 @@ def test_bench_lab_smoke_run_prints_every_section():
         thr = out["throughput"][mode]
         assert thr["headless_it_per_s"][0] > 0 and thr["lab_one_browser_it_per_s"][0] > 0
     assert out["mpc_in_lab"]["steps"] >= 20
-    assert out["targets"]["judged_on"] == "gpu-compositing"
-    assert set(out["targets"]) >= {"page_load_s", "latency_ms", "throughput"}
+    for mode in ("gpu-compositing", "software-compositing"):
+        assert set(out["targets"][mode]) == {"page_load_s", "latency_ms", "throughput"}

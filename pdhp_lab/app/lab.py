@@ -70,7 +70,8 @@ __all__ = ["Lab", "LabBusy", "State", "PACES", "MODES", "METHOD_LABELS", "Kept"]
 State = Literal["idle", "training", "paused", "done", "stopped", "error"]
 BUSY: tuple[str, ...] = ("training", "paused")
 MIN_FRAME_S = 0.05            # the view thread draws at most 20 times a second (status, progress)
-MIN_FRAME_FAST_S = 0.1        # 10 times a second at "as fast as possible"
+MIN_FRAME_FAST_S = 0.25       # 4 times a second at "as fast as possible": each page update costs a
+                              # browser without a GPU ~0.2 s of CPU (docs/lab-performance.md)
 SCENE_MIN_S = 0.2             # trajectories and plots at most 5 times a second while training,
 SCENE_MIN_FAST_S = 2.0        # and every 2 s at "as fast as possible": each 3D update makes the
                               # browser render continuously for 0.25 s, which costs ~0.35 s of CPU
@@ -216,6 +217,7 @@ class Lab:
         self._requested = 0
         self._rendered = 0
         self._obstacle_handles: list = []
+        self._drawn: dict[str, tuple] = {}                 # part -> what its nodes show (_already_drawn)
         self._replay_node = None      # (key, frame handle) of the drawn replay robot
         self._framed: dict[int, float] = {}   # client id -> aspect ratio it was framed for
 
@@ -454,12 +456,17 @@ class Lab:
             mode = self._mode
             mpc_q, run_method = self._mpc_q, self._run_method
             compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay]
-        if "scenario" in dirty:
+        # every edit marks the scenario dirty; a parameter change leaves these drawings as they are
+        if "scenario" in dirty and not self._already_drawn(
+                "scenario", (sc.path, sc.robot, sc.obstacles, sc.params.r_d, sc.params.detect_half_angle_deg)):
             draw.draw_static(scene, sc)
             draw.draw_path(scene, sc)
             draw.draw_robot(scene, sc)
+        if "scenario" in dirty:
             dirty.add("obstacles")
-        if "obstacles" in dirty:
+        # (Train, Stop and Reset mark the obstacles dirty; locking only changes a selected one)
+        if "obstacles" in dirty and not self._already_drawn(
+                "obstacles", (sc.obstacles, sc.robot.radius, sc.params.r_d, selected, busy and selected is not None)):
             self._obstacle_handles = draw.draw_obstacles(
                 scene, sc, selected, locked=busy, on_click=self._on_obstacle_click,
                 on_drag=self._on_obstacle_drag)
@@ -468,12 +475,14 @@ class Lab:
             for client in self.server.get_clients().values():
                 self._frame_client(client, sc)
         if "traj" in dirty:
-            draw.draw_trajectories(scene, self._simplified(traj), total, self.keep, stale)
-            draw.draw_nominal(scene, None if stale else nominal)
-            draw.draw_mpc_run(scene, mpc_q, run_method, stale)
+            key = (total, self.keep, stale, run_method, nominal, mpc_q, *(x for p in traj for x in p))
+            if not self._already_drawn("traj", key):
+                draw.draw_trajectories(scene, self._simplified(traj), total, self.keep, stale)
+                draw.draw_nominal(scene, None if stale else nominal)
+                draw.draw_mpc_run(scene, mpc_q, run_method, stale)
         if "compare" in dirty:
             draw.draw_compare(scene, compare)
-        if "bundle" in dirty:
+        if "bundle" in dirty and not self._already_drawn("bundle", (res, stale)):
             if res is not None and res.rollout is not None and len(res.metrics) > 1:
                 succ = [bool(m.get("success")) for m in res.metrics]
                 qs = np.asarray(res.rollout.p)[..., :2]
@@ -484,9 +493,11 @@ class Lab:
                 draw.draw_bundle(scene, None, None)
         if "replay" in dirty or "scenario" in dirty:
             if replay_p is None:
-                draw.draw_replay_robot(scene, sc, None)
+                if not self._already_drawn("replay", (None,)):
+                    draw.draw_replay_robot(scene, sc, None)
                 self._replay_node = None
             else:
+                self._drawn.pop("replay", None)
                 k = int(min(len(replay_p) - 1, max(0, round(replay_t / dt))))
                 key = (id(replay_p), sc.robot.radius, sc.params.r_d, sc.params.detect_half_angle_deg)
                 node = self._replay_node
@@ -501,7 +512,8 @@ class Lab:
                         thickness=3.0, thickness_units="screen")
                 else:
                     scene.remove_by_name("/replay/trace")
-        if "draft" in dirty or "scenario" in dirty:
+        if ("draft" in dirty or "scenario" in dirty) and not self._already_drawn(
+                "draft", (mode == MODES[2], *draft)):
             preview = None
             if mode == MODES[2] and len(draft) >= 2:
                 try:
@@ -510,6 +522,22 @@ class Lab:
                     preview = np.asarray(draft)
             draw.draw_draft(scene, draft if mode == MODES[2] else [], preview)
         self.gui.refresh(dirty, part="rest")
+
+    def _already_drawn(self, part: str, key: tuple) -> bool:
+        """(view thread) True if ``part`` already shows ``key``; else remember ``key`` as drawn.
+
+        Keys hold the drawn objects themselves (arrays, results), compared by identity
+        (they are replaced, never mutated), other values by ==. An unchanged part is not
+        re-sent: every 3D update makes the browser render for a while, CPU the trainer
+        then lacks."""
+        old = self._drawn.get(part)
+        same = old is not None and len(old) == len(key) and all(
+            a is b or (not isinstance(a, (np.ndarray, Evaluation)) and not isinstance(b, (np.ndarray, Evaluation))
+                       and a == b)
+            for a, b in zip(old, key))
+        if not same:
+            self._drawn[part] = key
+        return same
 
     def _simplified(self, traj: list) -> list:
         """The passes (index, q) with q simplified for drawing (``scene.simplify``), each

@@ -1,0 +1,81 @@
+"""The lab re-sends a 3D drawing only when what it shows changed (Lab._already_drawn).
+
+Every 3D update makes the browser render for 250 ms, which a software-rendered
+browser pays in CPU the trainer then lacks (docs/lab-performance.md).
+"""
+from __future__ import annotations
+
+import pytest
+
+import pdhp_lab.app.lab as labmod
+from pdhp_lab.app import scene as draw
+from pdhp_lab.app.lab import Lab
+
+from test_app import short_scenario
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    calls = {"obstacles": 0, "static": 0, "traj": 0}
+
+    def wrap(name, key):
+        f = getattr(draw, name)
+
+        def g(*a, **k):
+            calls[key] += 1
+            return f(*a, **k)
+        monkeypatch.setattr(labmod.draw, name, g)
+    wrap("draw_obstacles", "obstacles")
+    wrap("draw_static", "static")
+    wrap("draw_trajectories", "traj")
+    lab = Lab(port=0, scenario=short_scenario(), pace="as fast as possible")
+    lab.flush()
+    yield lab, calls
+    lab.close()
+
+
+def test_train_and_reset_do_not_resend_unchanged_obstacles(counted):
+    lab, calls = counted
+    assert calls["obstacles"] == 1 and calls["static"] == 1
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    lab.flush()
+    lab.reset()
+    lab.flush()
+    assert calls["obstacles"] == 1            # nothing selected: locking changes nothing drawn
+    assert calls["traj"] >= 2                 # the passes were drawn, then removed by Reset
+    n = calls["traj"]
+    lab.reset()
+    lab.flush()
+    assert calls["traj"] == n                 # already empty: not re-sent
+
+
+def test_a_selected_obstacle_is_redrawn_locked_and_an_edit_redraws(counted):
+    lab, calls = counted
+    lab.select_obstacle(0)
+    lab.flush()
+    k = calls["obstacles"]
+    lab.set_pace("2 iterations/s")
+    lab.train()
+    lab.wait_iterations(1, timeout=30)
+    lab.flush()
+    assert calls["obstacles"] == k + 1        # its gizmo is locked while training
+    lab.stop()
+    lab.flush()
+    assert calls["obstacles"] == k + 2        # and unlocked again
+    lab.move_obstacle(0, 9.0, 0.5)
+    lab.flush()
+    assert calls["obstacles"] == k + 3
+
+
+def test_a_parameter_change_does_not_redraw_the_ground_path_and_robot(counted):
+    lab, calls = counted
+    lab.set_params(alpha_a=0.3, mu=2.0)
+    lab.flush()
+    assert calls["static"] == 1
+    lab.set_params(r_d=7.5)                    # the detection sector and influence rings change
+    lab.flush()
+    assert calls["static"] == 2 and calls["obstacles"] == 2
+    lab.set_robot(theta=0.2)
+    lab.flush()
+    assert calls["static"] == 3
