@@ -958,7 +958,8 @@ class Lab:
                 q0 = draw.downsample(np.asarray(ev.q)[:, 0, :], MAX_TRAJ_POINTS, tol=0.0)
                 self._traj.append((self._n_iter_done - 1, q0))
                 del self._traj[:-max(self.keep, 50)]
-                if ev.q_nominal is not None:
+                if ev.q_nominal is not None and (ev.iteration == 1 or self._nominal is None):
+                    # e_bar is fixed for the whole of phase 2: simplified once, not every pass
                     self._nominal = draw.downsample(np.asarray(ev.q_nominal)[:, 0, :], 400)
                 self._hist.add(ev)
                 self._progress = (ev.phase, ev.iteration, ev.max_iterations, ev.elapsed_s)
