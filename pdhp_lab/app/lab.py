@@ -250,7 +250,10 @@ class Lab:
 
     @property
     def state(self) -> State:
-        return self._state
+        # under the lock: the trainer's event handler changes the state and what goes with it
+        # (result, replay, the autosave of the weights) in one locked block
+        with self._lock:
+            return self._state
 
     @property
     def scenario(self) -> Scenario:
@@ -1135,9 +1138,9 @@ class Lab:
     def wait(self, states=("done", "stopped", "error"), timeout: float = 60.0) -> State:
         """Block until the state is one of ``states`` (tests, scripts)."""
         t_end = time.monotonic() + timeout
-        while self._state not in states and time.monotonic() < t_end:
+        while self.state not in states and time.monotonic() < t_end:
             time.sleep(0.01)
-        return self._state
+        return self.state
 
     def wait_iterations(self, n: int, timeout: float = 60.0) -> int:
         t_end = time.monotonic() + timeout
