@@ -248,6 +248,16 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     for i, j in overlapping_pairs(q, sc.params.r_d):
         out.append(f"obstacles[{i}] and obstacles[{j}]: influence regions (r_d = {sc.params.r_d:g} m) "
                    "overlap; the paper assumes they do not")
+    # the sharpest turn of the path: a drawn path that doubles back has a cusp (curvature -> inf)
+    L = sc.path.length
+    s_k = np.linspace(0.0, L, max(2, min(200_000, int(L / 0.02) + 1)))        # every 2 cm
+    pts, _, kappa = sc.path.sample(s_k)
+    k = int(np.argmax(np.abs(kappa)))
+    if abs(kappa[k]) * sc.robot.radius > 1.0:
+        out.append(f"path: turns with a radius of {1.0 / abs(kappa[k]):.2g} m at ({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) "
+                   f"(s = {s_k[k]:.1f} m), tighter than the robot's radius r = {sc.robot.radius:g} m "
+                   f"(a drawn path that doubles back has a cusp there); the leader turns at "
+                   f"{abs(sc.v_r * kappa[k]):.3g} rad/s there and the robot may not follow")
     if sc.obstacles:
         s, _, dist = sc.path.closest(np.asarray(q))
         for i, (si, di) in enumerate(zip(np.atleast_1d(s), np.atleast_1d(dist))):

@@ -423,3 +423,20 @@ def test_delta_o_beyond_a_small_obstacle_is_capped_with_a_warning():
     vals = [barrier_field(np.array([o.x + d, o.y]), q_o, [o.radius], sc.robot.radius, 5.5, 2.5)[0][0]
             for d in (0.1, 0.5, d_eff, 0.9 * (o.radius + sc.robot.radius))]
     assert all(a > b > 0 for a, b in zip(vals, vals[1:]))
+
+
+def test_a_path_that_doubles_back_warns_with_where():
+    d = _with(path={"type": "spline", "waypoints": [[0, 0], [10, 0], [5, 0.5]]}, obstacles=[])
+    ws = scenario_warnings(parse_scenario(d, "w.yaml"))
+    hits = [w for w in ws if w.startswith("path: turns with a radius")]
+    assert len(hits) == 1 and "(10.1, -0.1)" in hits[0] and "doubles back" in hits[0], ws
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_presets_have_no_sharp_turn_warning(name):
+    assert not any(w.startswith("path:") for w in scenario_warnings(resolve_scenario(name)))
+
+
+def test_a_u_turn_wider_than_the_robot_does_not_warn():
+    d = _with(path={"type": "spline", "waypoints": [[0, 0], [10, 0], [10.5, 3], [0, 3]]}, obstacles=[])
+    assert not any(w.startswith("path:") for w in scenario_warnings(parse_scenario(d, "w.yaml")))
