@@ -465,13 +465,13 @@ def pass2(L, active: np.ndarray, poll):
 
 def nominal(L) -> np.ndarray:
     """e_bar(k) (K+1, 1, 5) under the frozen phase-1 policy, no obstacles, as ``Learner._nominal``
-    (``model.error_step``: e(k+1) = f(e(k)) + g(u(k)), eq. (6)); nan from a non-finite state on."""
+    (the error model (6) of ``_model_step``); nan from a non-finite state on."""
     lead, dh, V = L.lead, float(L.sc.dh), L.variant
     K = L.K
     lit, ff = V.literal_error_model, bool(V.feedforward_ur)
     vr_l, omr_l, ur_l = lead.p_r[:, 3].tolist(), lead.p_r[:, 4].tolist(), lead.u_r.tolist()
     (a00, a01), (a10, a11), (a20, a21), (a30, a31), (a40, a41) = L.W_a[0].tolist()
-    cos, sin, tanh = math.cos, math.sin, math.tanh
+    tanh = math.tanh
     e0, e1, e2, e3, e4 = L.e0.tolist()
     Es = [(e0, e1, e2, e3, e4)]
     try:
@@ -484,12 +484,7 @@ def nominal(L) -> np.ndarray:
             if ff:
                 u0 += ur0
                 u1 += ur1
-            v, om = vr - e3, omr - e4                # robot speed [m/s], turn rate [rad/s]
-            dy = -om * e0 + vr * sin(e2)
-            if lit:
-                dy += v
-            e0, e1, e2, e3, e4 = (e0 + dh * (om * e1 - v + vr * cos(e2)), e1 + dh * dy, e2 + dh * (omr - om),
-                                  e3 + dh * ur0 + -dh * u0, e4 + dh * ur1 + -dh * u1)
+            e0, e1, e2, e3, e4 = _model_step(e0, e1, e2, e3, e4, u0, u1, vr, omr, ur0, ur1, dh, lit)[:5]
             Es.append((e0, e1, e2, e3, e4))
     except _ARITH:
         pass
