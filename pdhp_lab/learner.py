@@ -521,9 +521,10 @@ class Learner:
             if Bsum is not None:
                 r += self.P.mu * Bsum
             Jr = _discounted_sum(r, self.P.gamma)
+            q = position_from_error(E, L.p_r[:K + 1, None, :])   # a diverged seed's NaNs stay quiet
+            clearance = self._clearance(q)
         self._check_divergence(E, active)
-        q = position_from_error(E, L.p_r[:K + 1, None, :])
-        return PassResult(J=Jr, q=q, q_nominal=None, eta=None, clearance=self._clearance(q),
+        return PassResult(J=Jr, q=q, q_nominal=None, eta=None, clearance=clearance,
                           diverged=self.diverged.copy())
 
     def _finish2(self, E: np.ndarray, DU: np.ndarray, active: np.ndarray) -> PassResult:
@@ -537,9 +538,11 @@ class Learner:
             r = self.f.n * (np.einsum("kni,i,kni->kn", dev, self.Q2d, dev)
                             + np.einsum("kni,i,kni->kn", DU, self.R2d, DU)) + self.P.mu * BS
             Jr = _discounted_sum(r, self.P.gamma)
+            q_nominal = position_from_error(Ed, L.p_r[:K + 1, None, :])
+            clearance = self._clearance(q)
         self._check_divergence(E, active)
-        return PassResult(J=Jr, q=q, q_nominal=position_from_error(Ed, L.p_r[:K + 1, None, :]),
-                          eta=self.eta.copy(), clearance=self._clearance(q), diverged=self.diverged.copy())
+        return PassResult(J=Jr, q=q, q_nominal=q_nominal, eta=self.eta.copy(), clearance=clearance,
+                          diverged=self.diverged.copy())
 
     def _pass2(self, active: np.ndarray, poll) -> PassResult:
         """Phase 2: eqs. (28)-(35) with W_a, W_c frozen, specialised for few numpy calls per step."""

@@ -55,6 +55,7 @@ def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
     n = len(seeds)
     ok = sum(1 for s in seeds if s["success"])
     clear = [s["min_clearance_m"] for s in seeds if s.get("min_clearance_m") is not None]
+    live = [s for s in seeds if not s["diverged"]]    # a diverged seed's rollout says nothing of the method
     return {
         "scenario": sc.name,
         "method": method,
@@ -64,8 +65,9 @@ def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
         "collisions": sum(1 for s in seeds if s["collided"]),
         "diverged": sum(1 for s in seeds if s["diverged"]),
         "min_clearance_m_min": min(clear) if clear else None,
-        "path_length_m_mean": float(np.mean([s["path_length_m"] for s in seeds])) if n else None,
-        "J_e_mean": float(np.mean([s["J_e"] for s in seeds])) if n else None,
+        # means over the seeds that did not diverge (None if every seed diverged)
+        "path_length_m_mean": float(np.mean([s["path_length_m"] for s in live])) if live else None,
+        "J_e_mean": float(np.mean([s["J_e"] for s in live])) if live else None,
     }
 
 
@@ -96,9 +98,12 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
     def on_event(ev):
         if isinstance(ev, IterationEvent) and progress:
             done = sum(maxes[p] for p in phases if p < ev.phase) + ev.iteration
-            J = np.nanmean(np.where(np.isfinite(ev.J), ev.J, np.nan)) if len(ev.J) else float("nan")
+            live = np.isfinite(ev.J) & ~np.asarray(ev.diverged, dtype=bool)
+            J = f"mean J_r{ev.phase} {float(ev.J[live].mean()):.4g}" if live.any() else "every seed diverged"
+            n_div = int(np.count_nonzero(ev.diverged))
+            div = f" · {n_div} diverged" if n_div and live.any() else ""
             progress.update(done / total, f"phase {ev.phase} · iteration {ev.iteration}/{ev.max_iterations}"
-                            f" · mean J_r{ev.phase} {J:.4g} · {ev.elapsed_s:.1f} s")
+                            f" · {J}{div} · {ev.elapsed_s:.1f} s")
         elif isinstance(ev, ErrorEvent):
             box["error"] = ev.message
         elif isinstance(ev, DoneEvent):

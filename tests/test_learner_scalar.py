@@ -13,6 +13,10 @@ from pdhp_lab.trainer import Trainer
 
 from test_trainer_weights import small
 
+# a diverging seed is reported in the results, not as numpy RuntimeWarnings on the console
+QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
+
+
 RTOL, ATOL = 1e-9, 1e-12     # measured: max relative difference 3e-11 over these cases
 SEED = 1
 
@@ -83,6 +87,7 @@ def test_scalar_path_equals_the_batched_path(name, method, vkw):
     assert_same_training(A, pa, B, pb)
 
 
+@QUIET
 def test_diverging_literal_model_on_both_paths():
     """The printed "+ v(k)" of eq. (6) diverges in phase 1: both paths flag it in the same pass."""
     A, pa = train(preset("three-obstacles"), variant=Variant(literal_error_model=True), fast=True)
@@ -197,6 +202,7 @@ def test_an_inactive_seed_is_rolled_out_but_does_not_learn(phase):
     np.testing.assert_allclose(res[True].q, res[False].q, rtol=0, atol=1e-9)
 
 
+@QUIET
 def test_diverging_seeds_on_the_scalar_path_are_marked_and_nothing_raises():
     """As test_divergence_is_detected_per_seed_and_others_go_on, one seed at a time (scalar)."""
     sc = small(obstacle=False, iters=5).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
@@ -216,6 +222,7 @@ def test_diverging_seeds_on_the_scalar_path_are_marked_and_nothing_raises():
     assert np.all(np.isfinite(np.asarray(res.weights[0]["W_a"])))
 
 
+@QUIET
 @pytest.mark.parametrize("phase", [1, 2])
 def test_an_infinite_state_ends_the_scalar_pass_as_divergence(phase):
     """math.cos(inf) raises ValueError (numpy gives nan): the scalar pass stops there, the rest of

@@ -25,6 +25,9 @@ REQUIRED_SEED_KEYS = {
     "path_length_m", "J_e", "success",
 }
 
+# a diverging seed is reported in the results, not as numpy RuntimeWarnings on the console
+QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 
 def small(obstacle: bool = True, iters: int = 3) -> Scenario:
     """A 12 m straight path (240 steps) with one obstacle on it: quick to train."""
@@ -146,6 +149,7 @@ def test_seed_k_alone_on_the_scalar_path_equals_seed_k_of_a_batch_to_rounding():
     assert bool(alone.diverged[0]) == bool(batch.diverged[1])
 
 
+@QUIET
 def test_divergence_is_detected_per_seed_and_others_go_on():
     sc = small(obstacle=False, iters=5).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
     tr, res, events = run_collect(sc, n_seeds=6)
@@ -222,6 +226,43 @@ def test_train_and_eval_cli_write_metrics(tmp_path, capsys):
     # as one batch, eval one robot: equal up to the summation order of the batched products)
     for k in ("path_length_m", "min_clearance_m", "final_tracking_error_m", "J_e"):
         assert doc2["seeds"][0][k] == pytest.approx(doc["seeds"][0][k], rel=1e-9, abs=1e-12)
+
+
+@QUIET
+def test_train_cli_when_every_seed_diverges(tmp_path, capsys):
+    """The progress line says so (no "mean J nan"), no numpy warning reaches the console,
+    and the metrics still record each seed as diverged."""
+    f = tmp_path / "wild.yaml"
+    save_scenario(small(obstacle=False, iters=3).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0), f)
+    out = tmp_path / "run"
+    assert cli.main(["train", str(f), "--seeds", "2", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "every seed diverged" in err and "nan" not in err
+    doc = json.loads((out / "metrics.json").read_text())
+    assert [s["diverged"] for s in doc["seeds"]] == [True, True]
+    assert doc["summary"]["success_count"] == 0 and doc["summary"]["diverged"] == 2
+    assert doc["summary"]["path_length_m_mean"] is None and doc["summary"]["J_e_mean"] is None
+
+
+def test_docs_files_md_lists_every_metrics_key(tmp_path):
+    """docs/files.md documents every key train and eval write to metrics.json and a weights file."""
+    import re
+    from pathlib import Path
+
+    doc_text = (Path(__file__).resolve().parents[1] / "docs" / "files.md").read_text(encoding="utf-8")
+    documented = set(re.findall(r"`([A-Za-z_0-9]+)`", doc_text))
+    f = tmp_path / "small.yaml"
+    save_scenario(small(iters=2), f)
+    assert cli.main(["train", str(f), "--seeds", "1", "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    assert cli.main(["eval", str(f), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
+                     "--out", str(tmp_path / "e")]) == 0
+    keys = set()
+    for d in ("t", "e"):
+        doc = json.loads((tmp_path / d / "metrics.json").read_text())
+        keys |= set(doc["summary"]) | set(doc["seeds"][0])
+    w = json.loads((tmp_path / "t" / "weights" / "seed-0.json").read_text())
+    keys |= set(w) | set(w["weights"])
+    assert keys - documented == set()
 
 
 def test_eval_cli_bad_weights_exit_2(tmp_path, capsys):
