@@ -429,6 +429,28 @@ def test_divergence_is_reported(lab, monkeypatch):
     assert "/replay/robot" not in scene_nodes(lab)      # no rollout: no replay, no crash
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_every_seed_diverging_is_explained_and_drawn_without_inf(lab):
+    """The real learner with wild learning rates: a message that says what to change,
+    no inf/NaN vertex sent to the browser (viser would warn on the float32 cast)."""
+    lab.set_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
+    lab.train(n_seeds=2)
+    assert lab.wait(timeout=60) == "done"
+    lab.flush()
+    msg = lab.gui.gui_message.content
+    assert "Diverged: every seed (phase 1, iteration 1)" in msg and "learning rates" in msg
+    assert "the others continue" not in msg
+    for name in ("/train/trajectories", "/train/bundle", "/replay/trace"):
+        h = lab.server.scene._handle_from_node_name.get(name)
+        if h is not None:
+            assert np.all(np.isfinite(np.asarray(h.points)))
+    lab.set_params(alpha_c=0.1, alpha_a=0.1, init_scale=0.1)
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    lab.flush()
+    assert "Diverged" not in lab.gui.gui_message.content
+
+
 # ----------------------------------------------------------------- clients
 def _raw_client(url: str):
     """A minimal viser client: a websocket that reports a camera (viser counts a

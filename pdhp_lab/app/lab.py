@@ -958,19 +958,25 @@ class Lab:
                 self.event_times[(ev.phase, ev.iteration)] = t_event
                 self._n_iter_done += 1
                 # uniform thinning only: the view simplifies the passes it draws (_simplified)
-                q0 = draw.downsample(np.asarray(ev.q)[:, 0, :], MAX_TRAJ_POINTS, tol=0.0)
+                q0 = draw.downsample(draw.drawable(np.asarray(ev.q)[:, 0, :]), MAX_TRAJ_POINTS, tol=0.0)
                 self._traj.append((self._n_iter_done - 1, q0))
                 del self._traj[:-max(self.keep, 50)]
                 if ev.q_nominal is not None and (ev.iteration == 1 or self._nominal is None):
                     # e_bar is fixed for the whole of phase 2: simplified once, not every pass
-                    self._nominal = draw.downsample(np.asarray(ev.q_nominal)[:, 0, :], 400)
+                    self._nominal = draw.downsample(draw.drawable(np.asarray(ev.q_nominal)[:, 0, :]), 400)
                 self._hist.add(ev)
                 self._progress = (ev.phase, ev.iteration, ev.max_iterations, ev.elapsed_s)
                 if np.any(ev.diverged):
                     seeds = ev.seeds or tuple(range(len(ev.diverged)))
                     bad = [str(seeds[j]) for j in np.flatnonzero(ev.diverged)]
-                    self._diverged_note = (f"Diverged: seed {', '.join(bad)} (phase {ev.phase}, "
-                                           f"iteration {ev.iteration}); the others continue.")
+                    if len(bad) == len(seeds):
+                        who = "the seed" if len(bad) == 1 else "every seed"
+                        self._diverged_note = (f"Diverged: {who} (phase {ev.phase}, iteration {ev.iteration}). "
+                                               "Try smaller learning rates (α_a, α_c, β_a, β_c) or a smaller "
+                                               "'initial weights ±' (Parameters).")
+                    else:
+                        self._diverged_note = (f"Diverged: seed {', '.join(bad)} (phase {ev.phase}, "
+                                               f"iteration {ev.iteration}); the others continue.")
                 self._dirty.update(("traj", "gui", "plots"))
             elif isinstance(ev, StepEvent):
                 self._mpc_steps = (ev.step, ev.steps, ev.elapsed_s)

@@ -127,6 +127,18 @@ def downsample(q: np.ndarray, max_points: int = 300, tol: float = SIMPLIFY_TOL_M
     return simplify(q, tol) if tol > 0 else q
 
 
+DRAW_BOUND_M = 1e4      # points beyond this [m] (or non-finite) are not drawn
+
+
+def drawable(q: np.ndarray, bound: float = DRAW_BOUND_M) -> np.ndarray:
+    """The leading rows of q (n, 2) that are finite and within +-bound [m]: a diverged
+    pass is drawn up to where it leaves any scene, never with inf or NaN vertices."""
+    q = np.asarray(q, dtype=float)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.all(np.isfinite(q) & (np.abs(q) <= bound), axis=-1)
+    return q[:int(np.argmax(bad))] if bad.any() else q
+
+
 def polyline_segments(q: np.ndarray, z: float = Z_LINE) -> np.ndarray:
     """(n, 2) polyline -> (n-1, 2, 3) segments at height z."""
     q = np.asarray(q, dtype=float)
@@ -265,6 +277,8 @@ def trajectory_segments(history: Sequence[tuple[int, np.ndarray]], total: int, k
     segs, cols = [], []
     n = len(hist)
     for age_rank, (it, q) in enumerate(hist):
+        if len(q) < 2:          # a pass that diverged at once: nothing to draw
+            continue
         s = polyline_segments(q, Z_LINE + 0.001 * age_rank)
         if stale:
             c = np.array(COLORS["stale"], float)
@@ -275,6 +289,8 @@ def trajectory_segments(history: Sequence[tuple[int, np.ndarray]], total: int, k
             c = (1 - fade) * base + fade * _FADE_TO
         segs.append(s)
         cols.append(np.broadcast_to(c, s.shape).copy())
+    if not segs:
+        return None, None
     return np.concatenate(segs), np.concatenate(cols).astype(np.uint8)
 
 
@@ -291,7 +307,10 @@ def draw_nominal(scene, q_nominal: np.ndarray | None):
     if q_nominal is None:
         scene.remove_by_name("/train/nominal")
         return None
-    seg = polyline_segments(downsample(q_nominal, 400), Z_LINE + 0.05)
+    seg = polyline_segments(downsample(drawable(q_nominal), 400), Z_LINE + 0.05)
+    if len(seg) < 2:
+        scene.remove_by_name("/train/nominal")
+        return None
     return scene.add_line_segments("/train/nominal", seg[::2], COLORS["nominal"], thickness=1.5,
                                    thickness_units="screen")
 
@@ -303,10 +322,15 @@ def draw_bundle(scene, qs: np.ndarray | None, success: Sequence[bool] | None):
         return None
     segs, cols = [], []
     for j in range(qs.shape[1]):
-        s = polyline_segments(downsample(qs[:, j], 200), Z_LINE + 0.08)
+        s = polyline_segments(downsample(drawable(qs[:, j]), 200), Z_LINE + 0.08)
+        if not len(s):
+            continue
         ok = True if success is None else bool(success[j])
         segs.append(s)
         cols.append(np.broadcast_to(np.array(COLORS["success" if ok else "failure"]), s.shape))
+    if not segs:
+        scene.remove_by_name("/train/bundle")
+        return None
     return scene.add_line_segments("/train/bundle", np.concatenate(segs),
                                    np.concatenate(cols).astype(np.uint8), thickness=1.2,
                                    thickness_units="screen")
