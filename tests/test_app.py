@@ -451,6 +451,23 @@ def test_every_seed_diverging_is_explained_and_drawn_without_inf(lab):
     assert "Diverged" not in lab.gui.gui_message.content
 
 
+def test_metrics_panel_with_more_seeds_than_columns_summarises_all_of_them():
+    from pdhp_lab.app.gui import LabGui
+    from pdhp_lab.app.lab import Evaluation
+
+    ms = [{"success": j != 5, "collided": j == 5, "diverged": False, "min_clearance_m": 1.0 - 0.1 * j,
+           "J_e": 2.0, "final_tracking_error_m": 0.01 * (j + 1), "path_length_m": 50.0} for j in range(6)]
+    ms[4] = {"success": False, "collided": False, "diverged": True, "min_clearance_m": -9.0, "J_e": 0.0,
+             "final_tracking_error_m": 20.0, "path_length_m": 0.0}
+    md = LabGui._metrics_md(Evaluation("training", "done", "pdhp", tuple(range(10, 16)), ms, [], None), False)
+    assert "seed 13 |" in md and "seed 14" not in md.split("\n\n")[1]       # four seed columns
+    tail = md.split("\n")[-1]
+    assert "The table shows seeds 10, 11, 12, 13 of 6" in tail
+    assert "success 4/6, collisions 1, diverged 1" in tail
+    # a diverged seed's rollout does not count in the clearance, J_e and error summaries
+    assert "min clearance 0.5 m" in tail and "worst final error 0.06 m" in tail
+
+
 # ----------------------------------------------------------------- clients
 def _raw_client(url: str):
     """A minimal viser client: a websocket that reports a camera (viser counts a

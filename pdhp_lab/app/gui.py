@@ -771,9 +771,16 @@ class LabGui:
         lines = [head, "", hdr, sep] + [f"| {name} | " + " | ".join(f(m) for m in cols) + " |"
                                         for name, f in rows]
         if len(ms) > len(cols):
-            cl = [m.get("min_clearance_m") for m in ms if m.get("min_clearance_m") is not None]
+            def over(key, fn):
+                v = [m[key] for m in ms if m.get(key) is not None and not m.get("diverged")]
+                return fn(v) if v else None
+
+            shown = ", ".join(str(res.seeds[j]) if j < len(res.seeds) else str(j) for j in range(len(cols)))
             lines.append("")
-            lines.append(f"{len(ms)} seeds: min clearance over seeds "
-                         f"{_fmt(min(cl) if cl else None, ' m')}; the scene shows all final runs "
-                         "(green success, red failure).")
+            lines.append(f"The table shows seeds {shown} of {len(ms)}. Over all {len(ms)} seeds: success "
+                         f"{ok}/{len(ms)}, collisions {sum(bool(m.get('collided')) for m in ms)}, "
+                         f"diverged {sum(bool(m.get('diverged')) for m in ms)}, min clearance "
+                         f"{_fmt(over('min_clearance_m', min), ' m')}, mean J_e {_fmt(over('J_e', np.mean))}, "
+                         f"worst final error {_fmt(over('final_tracking_error_m', max), ' m')}. The scene "
+                         "shows all final runs (green success, red failure).")
         return "\n".join(lines)
