@@ -1,8 +1,10 @@
-"""One-seed training passes in plain Python floats (``Learner(..., fast=None/True)``).
+"""Training passes in plain Python floats, seed after seed (``Learner(..., fast=None/True)``).
 
-For N = 1 the batched passes of ``learner.Learner`` spend their time in numpy's
-per-call overhead on (1, 5) arrays. ``pass1`` and ``pass2`` run the same
-equations, step for step and in the same order, on Python floats:
+For a few seeds the batched passes of ``learner.Learner`` spend their time in numpy's
+per-call overhead on (N, 5) arrays. ``pass1`` and ``pass2`` run the same
+equations, step for step and in the same order, on Python floats, one seed's
+whole pass after the other's (``learner.SCALAR_MAX_SEEDS``: the default up to which
+this is faster):
 
   phase 1 / CS-based RL  eqs. (22)-(27), (23) with mu (dq/de)^T grad B_o for CS-RL
   phase 2                eqs. (28)-(35), W_a and W_c frozen
@@ -14,9 +16,11 @@ fields are the stacked radial profiles of ``_Fields.fast_rf`` (phase 2) and
 the inner loop (J_r from E and U / DU, positions, clearance, divergence) is the
 learner's own vectorised code (``Learner._finish1`` / ``_finish2``).
 
-The weights live in local lists during a pass and are written back into
-``W_a`` (1, 5, 2), ``W_c`` (1, 5, 5), ``eta`` (1, n, 2, 2), ``rho`` (1, n, 5, 2)
-when the pass ends, also when ``poll()`` raises (stop) or the arithmetic does.
+A seed's weights live in local lists during its pass and are written back into its
+row j of ``W_a`` (N, 5, 2), ``W_c`` (N, 5, 5), ``eta`` (N, n, 2, 2), ``rho`` (N, n, 5, 2)
+when the pass ends, also when ``poll()`` raises (stop: the seeds after j keep the
+weights of the previous pass) or the arithmetic does. The seeds share nothing, so
+seed k of a batch equals seed k alone bit for bit.
 Results equal the batched path to rounding (tests/test_learner_scalar.py), not
 bit for bit: numpy's matmul sums in its own order.
 
@@ -106,8 +110,21 @@ def _model_step(e0, e1, e2, e3, e4, u0, u1, vr, omr, ur0, ur1, dh, lit):
 
 
 def pass1(L, active: np.ndarray, poll):
-    """Phase 1 (and CS-based RL) for one seed: eqs. (22)-(27), as ``Learner._pass1``;
-    returns its ``PassResult``."""
+    """Phase 1 (and CS-based RL): eqs. (22)-(27), as ``Learner._pass1``, seed after seed;
+    returns the ``PassResult`` of all seeds."""
+    rows = [_pass1_seed(L, j, bool(active[j]), poll) for j in range(L.N)]
+    E, U = _arrays([r[0] for r in rows], [r[1] for r in rows], L.K, 2)
+    Bsum = None
+    if L.method == "cs-rl" and L.f.n > 0:
+        Bsum = np.full((L.K, L.N), np.nan)
+        for j, r in enumerate(rows):
+            Bsum[:len(r[2]), j] = r[2]
+    return L._finish1(E, U, Bsum, active)
+
+
+def _pass1_seed(L, j: int, active: bool, poll):
+    """One phase-1 pass of seed j; its weights are updated in place. Returns the rows
+    it produced: e (up to K+1), u (up to K) and CS-RL's sum_o B_o (up to K)."""
     from .learner import POLL_STEPS
 
     lead, dh, P, V = L.lead, float(L.sc.dh), L.P, L.variant     # dh [s]
@@ -115,7 +132,7 @@ def pass1(L, active: np.ndarray, poll):
     gam = float(P.gamma)
     lit = V.literal_error_model
     cs = L.method == "cs-rl" and L.f.n > 0
-    a = 1.0 if active[0] else 0.0                  # an inactive seed is rolled out, its steps are 0
+    a = 1.0 if active else 0.0                     # an inactive seed is rolled out, its steps are 0
     ca, cc = (2 * P.alpha_a) * a, (2 * P.alpha_c) * a
     nlms = V.phase1_nlms
     q10, q11, q12, q13, q14 = (2.0 * L.Q1d).tolist()
@@ -126,8 +143,8 @@ def pass1(L, active: np.ndarray, poll):
     ur_l = lead.u_r.tolist()
     mu = float(P.mu)
     obs = _cs_constants(L) if cs else []
-    W_a = L.W_a[0].tolist()                        # rows i: [W_a[i, 0], W_a[i, 1]]
-    W_c = L.W_c[0].tolist()
+    W_a = L.W_a[j].tolist()                        # rows i: [W_a[i, 0], W_a[i, 1]]
+    W_c = L.W_c[j].tolist()
     Es, Us, Bs = [], [], []
     sqrt, cos, sin, tanh = math.sqrt, math.cos, math.sin, math.tanh
     step = _model_step
@@ -219,19 +236,22 @@ def pass1(L, active: np.ndarray, poll):
     except _ARITH:
         pass                                       # non-finite state: the rest of E stays nan
     finally:
-        L.W_a[0] = W_a
-        L.W_c[0] = W_c
-    E, U = _arrays(Es, Us, K, 2)
-    Bsum = None
-    if cs:
-        Bsum = np.full((K, 1), np.nan)
-        Bsum[:len(Bs), 0] = Bs
-    return L._finish1(E, U, Bsum, active)
+        L.W_a[j] = W_a
+        L.W_c[j] = W_c
+    return Es, Us, Bs
 
 
 def pass2(L, active: np.ndarray, poll):
-    """Phase 2 for one seed: eqs. (28)-(35), W_a and W_c frozen, as ``Learner._pass2``;
-    returns its ``PassResult``."""
+    """Phase 2: eqs. (28)-(35), W_a and W_c frozen, as ``Learner._pass2``, seed after seed;
+    returns the ``PassResult`` of all seeds."""
+    rows = [_pass2_seed(L, j, bool(active[j]), poll) for j in range(L.N)]
+    E, DU = _arrays([r[0] for r in rows], [r[1] for r in rows], L.K, 2)
+    return L._finish2(E, DU, active)
+
+
+def _pass2_seed(L, j: int, active: bool, poll):
+    """One phase-2 pass of seed j; its eta and rho are updated in place. Returns the rows
+    it produced: e (up to K+1) and the field input du (up to K)."""
     from .learner import POLL_STEPS
 
     lead, dh, P, V = L.lead, float(L.sc.dh), L.P, L.variant
@@ -239,7 +259,7 @@ def pass2(L, active: np.ndarray, poll):
     n = f.n
     gam = float(P.gamma)
     lit = V.literal_error_model
-    a = 1.0 if active[0] else 0.0
+    a = 1.0 if active else 0.0
     nlms_c = V.normalized_phase2
     cc = (P.beta_c if nlms_c else 2.0 * P.beta_c) * a
     nlms_a = V.actor_nlms
@@ -261,7 +281,7 @@ def pass2(L, active: np.ndarray, poll):
     mu = float(P.mu)
     vr_l, omr_l, thr_l = lead.p_r[:, 3].tolist(), lead.p_r[:, 4].tolist(), lead.p_r[:, 2].tolist()
     ur_l = lead.u_r.tolist()
-    Ed = L.e_nominal[:, 0].tolist()
+    Ed = L.e_nominal[:, j].tolist()
     AX = (lead.p_r[:, 0:1] - f.q_o[:, 0]).tolist()   # (K+1, n): q_r(k) - q_o
     AY = (lead.p_r[:, 1:2] - f.q_o[:, 1]).tolist()
     irho, kap, dmin, dl, s1, _ = (v.tolist() for v in f._profile_consts())
@@ -272,10 +292,10 @@ def pass2(L, active: np.ndarray, poll):
     prof = [(cb[o], sb[o], irho[o], kap[o], dmin[o], dl[o], s1[o],
              irho[n + o], kap[n + o], dmin[n + o], dl[n + o], s1[n + o]) for o in range(n)]
     ch, rd = float(f._cos_half), float(P.r_d)
-    (a00, a01), (a10, a11), (a20, a21), (a30, a31), (a40, a41) = L.W_a[0].tolist()
-    M0, M1, M2, M3, M4 = (P.mu_c * L.W_c[0]).tolist()
-    eta = L.eta[0].reshape(n, 4).tolist()          # eta_o = [[eta[0], eta[1]], [eta[2], eta[3]]]
-    rho = L.rho[0].reshape(n, 10).tolist()         # rho_o[i, j] = rho[2 i + j]
+    (a00, a01), (a10, a11), (a20, a21), (a30, a31), (a40, a41) = L.W_a[j].tolist()
+    M0, M1, M2, M3, M4 = (P.mu_c * L.W_c[j]).tolist()
+    eta = L.eta[j].reshape(n, 4).tolist()          # eta_o = [[eta[0], eta[1]], [eta[2], eta[3]]]
+    rho = L.rho[j].reshape(n, 10).tolist()         # rho_o[i, j] = rho[2 i + j]
     sqrt, cos, sin, tanh = math.sqrt, math.cos, math.sin, math.tanh
     step = _model_step
 
@@ -457,20 +477,24 @@ def pass2(L, active: np.ndarray, poll):
         pass                                       # non-finite state: the rest of E stays nan
     finally:
         if n:
-            L.eta[0] = np.reshape(eta, (n, 2, 2))
-            L.rho[0] = np.reshape(rho, (n, 5, 2))
-    E, DU = _arrays(Es, DUs, K, 2)
-    return L._finish2(E, DU, active)
+            L.eta[j] = np.reshape(eta, (n, 2, 2))
+            L.rho[j] = np.reshape(rho, (n, 5, 2))
+    return Es, DUs
 
 
 def nominal(L) -> np.ndarray:
-    """e_bar(k) (K+1, 1, 5) under the frozen phase-1 policy, no obstacles, as ``Learner._nominal``
+    """e_bar(k) (K+1, N, 5) under the frozen phase-1 policy, no obstacles, as ``Learner._nominal``
     (the error model (6) of ``_model_step``); nan from a non-finite state on."""
+    return _arrays([_nominal_seed(L, j) for j in range(L.N)], [], L.K, 2)[0]
+
+
+def _nominal_seed(L, j: int) -> list:
+    """The rows e_bar(0), e_bar(1), ... of seed j, up to K+1."""
     lead, dh, V = L.lead, float(L.sc.dh), L.variant
     K = L.K
     lit, ff = V.literal_error_model, bool(V.feedforward_ur)
     vr_l, omr_l, ur_l = lead.p_r[:, 3].tolist(), lead.p_r[:, 4].tolist(), lead.u_r.tolist()
-    (a00, a01), (a10, a11), (a20, a21), (a30, a31), (a40, a41) = L.W_a[0].tolist()
+    (a00, a01), (a10, a11), (a20, a21), (a30, a31), (a40, a41) = L.W_a[j].tolist()
     tanh = math.tanh
     e0, e1, e2, e3, e4 = L.e0.tolist()
     Es = [(e0, e1, e2, e3, e4)]
@@ -488,14 +512,18 @@ def nominal(L) -> np.ndarray:
             Es.append((e0, e1, e2, e3, e4))
     except _ARITH:
         pass
-    return _arrays(Es, [], K, 2)[0]
+    return Es
 
 
 def _arrays(Es: list, Us: list, K: int, m: int):
-    """E (K+1, 1, 5) and U (K, 1, m) from the rows a pass produced; rows it did not reach are nan."""
-    E = np.full((K + 1, 1, 5), np.nan)
-    E[:len(Es), 0] = Es
-    U = np.full((K, 1, m), np.nan)
-    if Us:
-        U[:len(Us), 0] = Us
+    """E (K+1, N, 5) and U (K, N, m) from the rows each seed's pass produced (Es[j], Us[j]);
+    rows a pass did not reach are nan."""
+    N = len(Es)
+    E = np.full((K + 1, N, 5), np.nan)
+    U = np.full((K, N, m), np.nan)
+    for j in range(N):
+        if Es[j]:
+            E[:len(Es[j]), j] = Es[j]
+        if j < len(Us) and Us[j]:
+            U[:len(Us[j]), j] = Us[j]
     return E, U

@@ -39,9 +39,10 @@ CS-based RL (Section 4.1.2): phase 1's structure on the world with
 obstacles, mu B_o added to the stage cost (its costate term
 mu (dq/de)^T grad B_o in the critic target), no field term in the policy.
 
-One seed (N = 1) runs the same passes in plain Python floats (``_scalar``, ``Learner(fast=...)``),
-equal to the batched passes to rounding; the batched numpy code is used for N > 1, for the few
-Variant values ``_scalar.unsupported`` names, and with ``fast=False``.
+A few seeds (N <= SCALAR_MAX_SEEDS) run the same passes in plain Python floats, seed after seed
+(``_scalar``, ``Learner(fast=...)``), equal to the batched passes to rounding; the batched numpy
+code is used for more seeds, for the few Variant values ``_scalar.unsupported`` names, and with
+``fast=False``.
 
 docs/algorithm.md and docs/learner-findings.md record every reading and its measured evidence.
 This module imports numpy only.
@@ -60,9 +61,15 @@ from .evaluate import leader_of, obstacle_arrays, rollout_metrics, simulate
 from .fields import barrier_field, detected, effective_delta_o, expanded_field
 from .model import dq_de, error_step, jac_f, jac_g, position_from_error, tracking_error
 
-__all__ = ["Learner", "PassResult", "Variant", "PDHPPolicy", "init_weights", "W_MAX", "POLL_STEPS"]
+__all__ = ["Learner", "PassResult", "Variant", "PDHPPolicy", "init_weights", "W_MAX", "POLL_STEPS",
+           "SCALAR_MAX_SEEDS"]
 
 POLL_STEPS = 100       # the trainer's pause/stop is polled every this many steps
+SCALAR_MAX_SEEDS = 6   # up to this many seeds train on the scalar path by default. Measured, single-obstacle,
+#                        30 + 30 passes: 1 / 2 / 4 / 6 / 8 seeds 0.44 / 0.89 / 1.97 / 2.55 / 3.48 s scalar,
+#                        3.5 / 3.7 / 4.8 / 3.8 / 3.7 s batched (the batched cost barely grows with N);
+#                        three-obstacles, 10 + 10 passes: 6 seeds 1.79 s scalar vs 2.03 s batched,
+#                        8 seeds 2.40 vs 2.11 s (benchmarks/seed_scaling.py, docs/algorithm.md "Speed")
 W_MAX = 1e6            # |weight| beyond this counts as divergence
 E_MAX = 1e3            # |e| beyond this counts as divergence
 
@@ -405,10 +412,11 @@ class _Fields:
 class Learner:
     """Trains N seeds at once; driven pass by pass by ``Trainer`` or ``train()``.
 
-    ``fast``: None (default) runs one seed on the scalar path of ``_scalar``
-    (plain Python floats, equal to the batched path to rounding) when it supports
-    the variant (``_scalar.unsupported``), False always the batched numpy path,
-    True requires the scalar path (ValueError if N != 1 or the variant is not supported).
+    ``fast``: None (default) trains up to ``SCALAR_MAX_SEEDS`` seeds on the scalar path of
+    ``_scalar`` (plain Python floats, seed after seed, equal to the batched path to rounding)
+    when it supports the variant (``_scalar.unsupported``), more seeds on the batched numpy
+    path; False always the batched path; True always the scalar path (ValueError if the
+    variant is not supported).
     """
 
     def __init__(self, sc: Scenario, method: str = "pdhp", seeds: Sequence[int] = (0,),
@@ -446,10 +454,11 @@ class Learner:
         self.Q1d, self.R1d = np.diag(Q1), np.diag(R1)
         self.Q2d, self.R2d = np.diag(Q2), np.diag(R2)
         self.G = jac_g(sc.dh)
-        why = "it trains one seed only" if self.N != 1 else _scalar.unsupported(method, variant, self.f.n)
+        why = _scalar.unsupported(method, variant, self.f.n)
         if fast and why:
             raise ValueError(f"fast=True: the scalar training path cannot run this learner: {why}")
-        self.scalar = fast is not False and why is None     # passes run in _scalar (one seed)
+        # passes run in _scalar, seed after seed
+        self.scalar = why is None and (fast is True or (fast is None and self.N <= SCALAR_MAX_SEEDS))
 
     # -- schedule ---------------------------------------------------------------
     def phases(self) -> list[int]:

@@ -109,15 +109,20 @@ class Trainer:
         return self._status
 
     def pause(self) -> None:
+        """Pause between steps; before ``run`` has started, make it start paused (a Pause
+        posted while the thread is still starting is not lost)."""
         with self._lock:
-            if self._status == "training":
+            if self._status in ("idle", "training"):
                 self._run_flag.clear()
-                self._status = "paused"
+                if self._status == "training":
+                    self._status = "paused"
 
     def resume(self) -> None:
         with self._lock:
             if self._status == "paused":
                 self._status = "training"
+                self._run_flag.set()
+            elif self._status == "idle":
                 self._run_flag.set()
 
     def stop(self) -> None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pdhp_lab import _scalar
-from pdhp_lab.learner import POLL_STEPS, Learner, Variant
+from pdhp_lab.learner import SCALAR_MAX_SEEDS, POLL_STEPS, Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 from pdhp_lab.trainer import Trainer
 
@@ -107,11 +107,13 @@ def test_scalar_path_is_deterministic_bit_for_bit(method):
         assert np.array_equal(ra.q, rb.q) and np.array_equal(ra.J, rb.J)
 
 
-def test_default_learner_of_one_seed_takes_the_scalar_path():
+def test_default_learner_of_a_few_seeds_takes_the_scalar_path():
     sc = small()
     assert Learner(sc, seeds=[0]).scalar
     assert Learner(sc, "cs-rl", seeds=[0]).scalar
-    assert not Learner(sc, seeds=[0, 1]).scalar
+    assert Learner(sc, seeds=range(SCALAR_MAX_SEEDS)).scalar
+    assert not Learner(sc, seeds=range(SCALAR_MAX_SEEDS + 1)).scalar
+    assert Learner(sc, seeds=range(SCALAR_MAX_SEEDS + 1), fast=True).scalar
     assert not Learner(sc, seeds=[0], fast=False).scalar
     assert not Learner(sc, seeds=[0], variant=Variant(activation="linear")).scalar   # falls back
 
@@ -126,9 +128,28 @@ def test_fast_true_with_an_unsupported_variant_names_the_field(field, value):
     assert not L.scalar and L.iters[1][0] == 1
 
 
-def test_fast_true_needs_one_seed():
-    with pytest.raises(ValueError, match="one seed"):
-        Learner(small(), seeds=[0, 1], fast=True)
+@pytest.mark.parametrize("method", ["pdhp", "cs-rl"])
+def test_several_seeds_on_the_scalar_path_equal_the_batched_path(method):
+    """Seed after seed in plain floats against one batched numpy pass; with a seed that
+    converges early in phase 1 (rolled out without learning while the others go on)."""
+    sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=20, max_iter_phase2=3)
+    seeds = [0, 5, 9]          # measured: P-DHP's phase 1 stops after 11 / 17 / 17 passes
+    res = {}
+    for fast in (True, False):
+        L = Learner(sc, method, seeds=seeds, fast=fast)
+        assert L.scalar == fast
+        out = [(ph, it, pr) for ph in L.phases() for it, pr in L.iterate(ph)]
+        res[fast] = (L, out)
+    (A, pa), (B, pb) = res[True], res[False]
+    assert [(ph, it) for ph, it, _ in pa] == [(ph, it) for ph, it, _ in pb]
+    for (_, _, ra), (_, _, rb) in zip(pa, pb):
+        np.testing.assert_allclose(ra.J, rb.J, rtol=RTOL)
+        np.testing.assert_allclose(ra.q, rb.q, rtol=RTOL, atol=1e-9)
+    for key in ("W_a", "W_c", "eta", "rho"):
+        np.testing.assert_allclose(getattr(A, key), getattr(B, key), rtol=RTOL, atol=ATOL, err_msg=key)
+    for j in range(len(seeds)):
+        assert A.iters[1][j] == B.iters[1][j] and A.iters[2][j] == B.iters[2][j]
+    assert len(set(A.iters[1].tolist())) > 1           # some seed stopped learning before the others
 
 
 def test_phase2_only_fields_do_not_matter_without_phase2():

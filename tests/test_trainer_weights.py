@@ -88,14 +88,23 @@ def test_pause_resume_stop_from_another_thread():
 
 
 def test_stop_while_paused():
-    tr = Trainer(small(iters=100).with_params(eps1=0.0))
+    events = []
+    tr = Trainer(small(iters=100).with_params(eps1=0.0), on_event=events.append)
     tr.pause()   # before start: starts paused
     th = threading.Thread(target=tr.run, daemon=True)
     th.start()
     time.sleep(0.2)
+    assert tr.status == "paused" and not [e for e in events if isinstance(e, IterationEvent)]
     tr.stop()
     th.join(5.0)
     assert not th.is_alive() and tr.status == "stopped"
+
+
+def test_resume_before_start_cancels_an_early_pause():
+    tr = Trainer(small(iters=2))
+    tr.pause()
+    tr.resume()
+    assert tr.run() is not None and tr.status == "done"
 
 
 def test_errors_never_raise_out_of_the_trainer(monkeypatch):
@@ -121,20 +130,24 @@ def test_determinism_same_seed_same_weights():
     assert a.J_r1 == b.J_r1 and a.J_r2 == b.J_r2
 
 
-def test_seed_k_of_a_batch_equals_seed_k_alone():
-    batch = Learner(small(), seeds=[0, 1, 2])
-    alone = Learner(small(), seeds=[1], fast=False)     # the batched numpy path for one seed
+@pytest.mark.parametrize("fast", [False, True], ids=["batched-path", "scalar-path"])
+def test_seed_k_of_a_batch_equals_seed_k_alone(fast):
+    """Bit for bit on each code path (across the two: to rounding, the next test)."""
+    batch = Learner(small(), seeds=[0, 1, 2], fast=fast)
+    alone = Learner(small(), seeds=[1], fast=fast)
+    assert batch.scalar == alone.scalar == fast
     for L in (batch, alone):
         for ph in L.phases():
             for _ in L.iterate(ph):
                 pass
     assert batch.weights(1) == alone.weights(0)
     assert batch.J_r1[1] == alone.J_r1[0] and batch.J_r2[1] == alone.J_r2[0]
+    assert batch.eta_hist[1] == alone.eta_hist[0]
 
 
 def test_seed_k_alone_on_the_scalar_path_equals_seed_k_of_a_batch_to_rounding():
     """One seed alone takes the scalar path by default (learner._scalar): equal to rounding."""
-    batch = Learner(small(), seeds=[0, 1, 2])
+    batch = Learner(small(), seeds=[0, 1, 2], fast=False)
     alone = Learner(small(), seeds=[1])
     assert alone.scalar and not batch.scalar
     for L in (batch, alone):
