@@ -51,6 +51,16 @@ def cmd_check(args) -> int:
     return 0
 
 
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a TCP port (0-65535)")
+    return port
+
+
 def cmd_serve(args) -> int:
     from .app import serve
 
@@ -100,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Ctrl-C stops it.")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1; 0.0.0.0 exposes the lab, which has no authentication)")
-    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--port", type=_port, default=8080, help="TCP port (default 8080; 0: any free port)")
     p.add_argument("--preset", default="single-obstacle", metavar="NAME|PATH",
                    help="scenario to open (default single-obstacle)")
     p.add_argument("--no-autosave", action="store_true",

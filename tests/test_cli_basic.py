@@ -194,3 +194,21 @@ def test_serve_warns_on_all_interfaces_and_passes_no_autosave(monkeypatch, capsy
     assert cli.main(["serve", "--port", "0"]) == 0
     assert "no authentication" not in capsys.readouterr().err
     assert seen["host"] == "127.0.0.1" and seen["autosave"] is True
+
+
+@pytest.mark.parametrize("port, says", [("99999", "99999 is not a TCP port (0-65535)"),
+                                        ("-1", "-1 is not a TCP port"), ("x", "not a port number: 'x'")])
+def test_serve_bad_port_is_a_usage_error(port, says, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["serve", "--port", port])
+    assert exc.value.code == 2
+    assert says in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("host, says", [("no.such.host.invalid", "cannot resolve the host"),
+                                        ("192.0.2.1", "192.0.2.1 is not an address of this machine")])
+def test_serve_bad_host_exits_2_with_the_reason(host, says, capsys):
+    """Before this, both were reported as a busy port (and --port 99999 as a traceback)."""
+    assert cli.main(["serve", "--host", host, "--port", "8099", "--no-autosave"]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "already in use" not in err and "Traceback" not in err

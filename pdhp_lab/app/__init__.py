@@ -22,16 +22,28 @@ def __getattr__(name):
     raise AttributeError(name)
 
 
-def _port_busy(host: str, port: int) -> bool:
-    """Is something listening there? (SO_REUSEADDR, as the server itself binds:
-    connections of a previous run lingering in TIME_WAIT do not count.)"""
+def _bind_problem(host: str, port: int) -> str | None:
+    """Why the server could not listen on host:port, or None when it can. (SO_REUSEADDR,
+    as the server itself binds: connections of a previous run lingering in TIME_WAIT do
+    not count.)"""
+    import errno
+
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host if host not in ("", "0.0.0.0") else "0.0.0.0", port))
-        except OSError:
-            return True
-    return False
+        except socket.gaierror:
+            return f"cannot resolve the host {host!r}; give an IPv4 address of this machine, e.g. 127.0.0.1"
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                return (f"port {port} on {host} is already in use; choose another with --port "
+                        "(or --port 0 for any free port)")
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return f"{host} is not an address of this machine; use 127.0.0.1 (or 0.0.0.0 for all)"
+            if exc.errno == errno.EACCES:
+                return f"no permission to listen on port {port} (ports below 1024 need root); choose another"
+            return f"cannot listen on {host}:{port}: {exc.strerror or exc}"
+    return None
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obstacle",
@@ -45,11 +57,11 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
 
     scenario = resolve_scenario(preset)        # ScenarioError: the CLI prints it
     is_preset = preset in preset_names()
-    if port and _port_busy(host, port):
+    problem = _bind_problem(host, port)
+    if problem:
         from ..cli import CliError
 
-        raise CliError(f"port {port} on {host} is already in use; choose another with --port "
-                       "(or --port 0 for any free port)")
+        raise CliError(problem)
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
