@@ -4,6 +4,8 @@
   train_one_seed_s    one seed, both phases, single-obstacle, a fixed 30 + 30 passes
                       (one seed runs the scalar training path, learner._scalar)
   train_one_seed_batched_path_s   the same on the batched numpy path (Learner(fast=False))
+  train_4_seeds_s     the same with 4 seeds (the scalar path, seed after seed: up to
+                      learner.SCALAR_MAX_SEEDS seeds train there)
   train_100_seeds_s   the same with 100 seeds batched
   train_100_over_1    100 seeds / one seed (the scalar path): the per-seed cost of a batch
   train_100_over_1_same_path      100 seeds / one seed, both on the batched path: what
@@ -65,6 +67,7 @@ def run_bench(quick: bool = False) -> dict:
     out["train_passes_per_phase"] = passes
     out["train_one_seed_s"] = train_seconds(1, passes)
     out["train_one_seed_batched_path_s"] = train_seconds(1, passes, fast=False)
+    out["train_4_seeds_s"] = train_seconds(4, passes)
     out["train_100_seeds_s"] = train_seconds(100, passes)
     out["train_100_over_1"] = out["train_100_seeds_s"] / out["train_one_seed_s"]
     out["train_100_over_1_same_path"] = out["train_100_seeds_s"] / out["train_one_seed_batched_path_s"]

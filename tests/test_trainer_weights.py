@@ -308,3 +308,14 @@ def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):
     assert cli.main(["eval", "single-obstacle", "--weights", long_name, "--out", str(tmp_path / "e")]) == 2
     err = capsys.readouterr().err
     assert "cannot read" in err and "Traceback" not in err
+
+
+def test_bench_quick_prints_one_json_object_with_the_issue_keys(capsys):
+    """`pdhp-lab bench` (issue #3 item 9); the timings themselves are not judged here."""
+    assert cli.main(["bench", "--quick"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("policy_step_us", "train_one_seed_s", "train_one_seed_batched_path_s", "train_4_seeds_s",
+                "train_100_seeds_s", "train_100_over_1", "train_100_over_1_same_path"):
+        assert isinstance(out[key], float) and out[key] > 0, key
+    assert {"python", "numpy", "cpus"} <= set(out["machine"])
+    assert "mpc_lc_step_ms" in out or "mpc_error" in out
