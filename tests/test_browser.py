@@ -153,7 +153,7 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         page.get_by_role("button", name="Train").click()
         wait_until(lambda: iteration_of(status(page)) >= 3 and status(page).startswith("Training"),
                    timeout=60, what="3 iterations in the browser")
-        assert "/train/trajectories" in scene_names(page)
+        wait_until(lambda: "/train/trajectories" in scene_names(page), timeout=10, what="trajectories drawn")
         assert page.get_by_role("button", name="Train").is_disabled()
         shot(page, "02-training")
 
@@ -207,7 +207,7 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         wait_until(lambda: lab.result is not None and lab.result.kind == "upload", timeout=30,
                    what="uploaded weights evaluated")
         page.get_by_text(re.compile(r"Evaluated .*\.json")).first.wait_for(timeout=10_000)
-        assert "/replay/robot" in scene_names(page)
+        wait_until(lambda: "/replay/robot" in scene_names(page), timeout=10, what="replay robot drawn")
         page.get_by_role("tab", name="Run").click()
         shot(page, "05-uploaded-replay", settle=1.5)
 
@@ -277,7 +277,9 @@ def test_two_tabs_share_the_lab(browser, lab):
         wait_until(lambda: lab.state == "done", timeout=60, what="run done")
         lab.flush()
         wait_until(lambda: status(p2).startswith("Done · Phase 1"), timeout=10, what="second tab updated")
-        assert "/train/trajectories" in scene_names(p2)
+        # the lab sends the status line in a batch of its own, before the scene geometry
+        wait_until(lambda: "/train/trajectories" in scene_names(p2), timeout=10,
+                   what="trajectories in the second tab")
         shot(p2, "08-second-tab-done", settle=1.0)
     finally:
         ctx1.close()
