@@ -898,13 +898,14 @@ class PDHPPolicy:
     def _call_scalar(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
         """__call__ for one robot in plain Python floats (the deployed robot's hot path)."""
         tanh = math.tanh
-        h0, h1, h2, h3, h4 = (tanh(x) for x in e[0].tolist())
+        e0, e1, e2, e3, e4 = e[0].tolist()
+        h0, h1, h2, h3, h4 = tanh(e0), tanh(e1), tanh(e2), tanh(e3), tanh(e4)
         W = self._s_Wa
         ur = self._s_ur[k]
         u0 = h0 * W[0][0] + h1 * W[1][0] + h2 * W[2][0] + h3 * W[3][0] + h4 * W[4][0] + ur[0]
         u1 = h0 * W[0][1] + h1 * W[1][1] + h2 * W[2][1] + h3 * W[3][1] + h4 * W[4][1] + ur[1]
         if self.eta0 is not None:
-            x, y, th = p[0, 0].item(), p[0, 1].item(), p[0, 2].item()
+            x, y, th = p[0].tolist()[:3]          # one conversion (three .item() calls cost 0.8 us)
             c, s = math.cos(th), math.sin(th)
             rd, ch, step = self._s_rd, self._s_ch, self.variant.switch_off == "step"
             G_prev = self._s_G
