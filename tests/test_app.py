@@ -461,6 +461,7 @@ def test_metrics_panel_with_more_seeds_than_columns_summarises_all_of_them():
              "final_tracking_error_m": 20.0, "path_length_m": 0.0}
     md = LabGui._metrics_md(Evaluation("training", "done", "pdhp", tuple(range(10, 16)), ms, [], None), False)
     assert "seed 13 |" in md and "seed 14" not in md.split("\n\n")[1]       # four seed columns
+    assert "compute / step (all 6 robots)" in md
     tail = md.split("\n")[-1]
     assert "The table shows seeds 10, 11, 12, 13 of 6" in tail
     assert "success 4/6, collisions 1, diverged 1" in tail

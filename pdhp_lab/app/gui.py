@@ -757,7 +757,9 @@ class LabGui:
             ("path length", lambda m: _fmt(m.get("path_length_m"), " m", 4)),
             ("J_e", lambda m: _fmt(m.get("J_e"))),
             ("final tracking error", lambda m: _fmt(m.get("final_tracking_error_m"), " m")),
-            ("compute / step", lambda m: _fmt_us(m.get("step_time_us_median"))),
+            # several seeds are rolled out together: one step computes every robot's input
+            ("compute / step" if len(ms) == 1 else f"compute / step (all {len(ms)} robots)",
+             lambda m: _fmt_us(m.get("step_time_us_median"))),
         ]
         if res.kind == "mpc":
             rows += [
