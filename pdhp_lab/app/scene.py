@@ -132,7 +132,9 @@ DRAW_BOUND_M = 1e4      # points beyond this [m] (or non-finite) are not drawn
 
 def drawable(q: np.ndarray, bound: float = DRAW_BOUND_M) -> np.ndarray:
     """The leading rows of q (n, 2) that are finite and within +-bound [m]: a diverged
-    pass is drawn up to where it leaves any scene, never with inf or NaN vertices."""
+    pass is drawn up to where it leaves any scene, never with inf or NaN vertices.
+    (The lab applies it once to every training pass it keeps; deployed rollouts are
+    finite already: ``evaluate.simulate`` freezes a robot that diverges.)"""
     q = np.asarray(q, dtype=float)
     with np.errstate(invalid="ignore"):
         bad = ~np.all(np.isfinite(q) & (np.abs(q) <= bound), axis=-1)
@@ -307,8 +309,8 @@ def draw_nominal(scene, q_nominal: np.ndarray | None):
     if q_nominal is None:
         scene.remove_by_name("/train/nominal")
         return None
-    seg = polyline_segments(downsample(drawable(q_nominal), 400), Z_LINE + 0.05)
-    if len(seg) < 2:
+    seg = polyline_segments(downsample(q_nominal, 400), Z_LINE + 0.05)
+    if not len(seg):            # (the lab keeps only the drawable part of e_bar: maybe one point)
         scene.remove_by_name("/train/nominal")
         return None
     return scene.add_line_segments("/train/nominal", seg[::2], COLORS["nominal"], thickness=1.5,
@@ -322,15 +324,10 @@ def draw_bundle(scene, qs: np.ndarray | None, success: Sequence[bool] | None):
         return None
     segs, cols = [], []
     for j in range(qs.shape[1]):
-        s = polyline_segments(downsample(drawable(qs[:, j]), 200), Z_LINE + 0.08)
-        if not len(s):
-            continue
+        s = polyline_segments(downsample(qs[:, j], 200), Z_LINE + 0.08)
         ok = True if success is None else bool(success[j])
         segs.append(s)
         cols.append(np.broadcast_to(np.array(COLORS["success" if ok else "failure"]), s.shape))
-    if not segs:
-        scene.remove_by_name("/train/bundle")
-        return None
     return scene.add_line_segments("/train/bundle", np.concatenate(segs),
                                    np.concatenate(cols).astype(np.uint8), thickness=1.2,
                                    thickness_units="screen")
