@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -98,12 +99,12 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
     def on_event(ev):
         if isinstance(ev, IterationEvent) and progress:
             done = sum(maxes[p] for p in phases if p < ev.phase) + ev.iteration
-            live = np.isfinite(ev.J) & ~np.asarray(ev.diverged, dtype=bool)
-            J = f"mean J_r{ev.phase} {float(ev.J[live].mean()):.4g}" if live.any() else "every seed diverged"
+            J = ev.mean_J()
             n_div = int(np.count_nonzero(ev.diverged))
-            div = f" · {n_div} diverged" if n_div and live.any() else ""
+            div = f" · {n_div} diverged" if n_div else ""
+            J = f"mean J_r{ev.phase} {J:.4g}{div}" if math.isfinite(J) else "every seed diverged"
             progress.update(done / total, f"phase {ev.phase} · iteration {ev.iteration}/{ev.max_iterations}"
-                            f" · {J}{div} · {ev.elapsed_s:.1f} s")
+                            f" · {J} · {ev.elapsed_s:.1f} s")
         elif isinstance(ev, ErrorEvent):
             box["error"] = ev.message
         elif isinstance(ev, DoneEvent):

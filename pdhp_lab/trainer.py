@@ -17,6 +17,7 @@ receives immutable snapshots (copies). This module imports numpy only.
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 import traceback
@@ -47,6 +48,11 @@ class IterationEvent:
     diverged: np.ndarray              # (N,) bool
     elapsed_s: float                  # since run() started
     seeds: tuple[int, ...] = ()
+
+    def mean_J(self) -> float:
+        """J_r of this pass averaged over the seeds that have not diverged (nan if none is left)."""
+        live = np.isfinite(self.J) & ~np.asarray(self.diverged, dtype=bool)
+        return float(self.J[live].mean()) if live.any() else math.nan
 
 
 @dataclass(frozen=True)

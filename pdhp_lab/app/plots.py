@@ -25,7 +25,7 @@ class RunHistory:
     """Per-iteration scalars of one run (appended by the event callback)."""
 
     it1: list = field(default_factory=list)      # phase-1 iteration numbers
-    J1: list = field(default_factory=list)       # mean J_r1 over seeds
+    J1: list = field(default_factory=list)       # mean J_r1 over the seeds not diverged
     it2: list = field(default_factory=list)
     J2: list = field(default_factory=list)
     eta: list = field(default_factory=list)      # (4,) eta_1 entries, mean over seeds (phase 2)
@@ -34,7 +34,7 @@ class RunHistory:
     version: int = 0
 
     def add(self, ev) -> None:
-        J = float(np.nanmean(np.where(np.isfinite(ev.J), ev.J, np.nan))) if np.any(np.isfinite(ev.J)) else math.nan
+        J = ev.mean_J()
         if ev.phase == 1:
             self.it1.append(ev.iteration)
             self.J1.append(J)
