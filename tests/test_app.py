@@ -429,6 +429,34 @@ def test_divergence_is_reported(lab, monkeypatch):
     assert "/replay/robot" not in scene_nodes(lab)      # no rollout: no replay, no crash
 
 
+class _DivergingWildLearner(_DivergingLearner):
+    """As _DivergingLearner, the diverged seed's J and clearance gone wild."""
+
+    def iterate(self, phase, poll):
+        for it, pr in super().iterate(phase, poll):
+            if pr.diverged[1]:
+                pr.J[1], pr.clearance[1] = 1e12, -np.inf
+            yield it, pr
+
+
+def test_several_seeds_note_and_curves_over_the_seeds_not_diverged(lab, monkeypatch):
+    import pdhp_lab.learner as learner_mod
+
+    lab.flush()
+    assert not lab.gui.gui_seeds_note.visible                      # nothing run yet
+    monkeypatch.setattr(learner_mod, "Learner", _DivergingWildLearner)
+    lab.train(n_seeds=2)
+    assert lab.wait(timeout=10) == "done"
+    lab.flush()
+    h = lab.history
+    assert h.J1 == [1.0, 1.0] and h.clearance == [3.0, 3.0]       # seed 1 left out once it diverged
+    note = lab.gui.gui_seeds_note
+    assert note.visible and "2 seeds (0–1): the scene draws the passes of seed 0" in note.content
+    lab.reset()
+    lab.flush()
+    assert not lab.gui.gui_seeds_note.visible
+
+
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_every_seed_diverging_is_explained_and_drawn_without_inf(lab):
     """The real learner with wild learning rates: a message that says what to change,

@@ -177,6 +177,7 @@ class LabGui:
             self.gui_keep = gui.add_slider("Passes kept", 1, 30, 1, lab.keep,
                                            hint="How many of the latest trajectories stay drawn")
             self.gui_keep.on_update(lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
+            self.gui_seeds_note = gui.add_markdown("", visible=False)
             with gui.add_folder("Plots"):
                 self.plots = Plots(gui)
             with gui.add_folder("Replay of the deployed policy"):
@@ -593,6 +594,10 @@ class LabGui:
         self._set(self.gui_upload, "disabled", busy)
         if dirty & {"plots", "traj"}:
             self.plots.update(snap["history"])
+        seeds = snap["run_seeds"]
+        self._set(self.gui_seeds_note, "visible", len(seeds) > 1)
+        if len(seeds) > 1:
+            self._set(self.gui_seeds_note, "content", self._seeds_note(seeds))
         # replay
         has_replay = snap["replay_T"] > 0
         self._set(self.gui_play, "disabled", not has_replay)
@@ -730,6 +735,12 @@ class LabGui:
             rows.append(f'<tr style="{"opacity:0.6" if stale else ""}">{tds}</tr>')
         return ('<table style="font-size:0.8em;border-collapse:collapse;width:100%">'
                 f'<tr style="border-bottom:1px solid #ccc">{th}</tr>{"".join(rows)}</table>')
+
+    @staticmethod
+    def _seeds_note(seeds) -> str:
+        return (f"*{len(seeds)} seeds ({seeds[0]}–{seeds[-1]}): the scene draws the passes of seed "
+                f"{seeds[0]}; the curves are means over the seeds that have not diverged (the clearance "
+                "is the minimum). When training ends, the final runs of all seeds appear as a bundle.*")
 
     @staticmethod
     def _metrics_md(res, stale: bool) -> str:

@@ -185,6 +185,7 @@ class Lab:
         self._progress = (1, 0, self._scenario.params.max_iter_phase1, 0.0)
         self._n_iter_done = 0
         self._diverged_note = ""
+        self._run_seeds: tuple[int, ...] = ()     # the seeds of the current / last training run
         self._result: Optional[Evaluation] = None
         self._replay_p: Optional[np.ndarray] = None
         self._replay_dt = self._scenario.dh
@@ -648,6 +649,7 @@ class Lab:
                 "draft": list(self._draft), "diverged": self._diverged_note,
                 "pct": self._progress_pct(), "kept": dict(self._kept), "overlay": set(self._overlay),
                 "restore": self._restore, "method": self.method, "run_method": self._run_method,
+                "run_seeds": self._run_seeds,
             }
 
     # --------------------------------------------------------------- editing
@@ -915,6 +917,7 @@ class Lab:
                 trainer = Trainer(sc, method=self.method, n_seeds=self.n_seeds,
                                   seed=sc.params.seed if seed is None else int(seed), on_event=on_event)
             self._trainer = trainer
+            self._run_seeds = tuple(getattr(trainer, "seeds", ()))
             self._progress = (1, 0, sc.params.max_iter_phase1, 0.0)
             self._state = "training"
             self._stale = False
@@ -942,6 +945,7 @@ class Lab:
         self._playing = False
         self._n_iter_done = 0
         self._diverged_note = ""
+        self._run_seeds = ()
         self.event_times = {}
         self.render_times = []
         self._progress = (1, 0, self._scenario.params.max_iter_phase1, 0.0)

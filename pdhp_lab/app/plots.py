@@ -3,8 +3,8 @@ entries (Fig. 6) and the clearance per iteration.
 
 ``RunHistory`` is plain data (filled from the trainer's events, read by the
 view thread); ``Plots`` owns the GUI handles and re-sends a series only when
-it changed. With several seeds the curves are the mean over seeds (the
-clearance curve is the minimum over seeds).
+it changed. With several seeds the curves are the mean over the seeds that
+have not diverged (the clearance curve is their minimum).
 """
 from __future__ import annotations
 
@@ -28,12 +28,14 @@ class RunHistory:
     J1: list = field(default_factory=list)       # mean J_r1 over the seeds not diverged
     it2: list = field(default_factory=list)
     J2: list = field(default_factory=list)
-    eta: list = field(default_factory=list)      # (4,) eta_1 entries, mean over seeds (phase 2)
+    eta: list = field(default_factory=list)      # (4,) eta_1 entries, mean over the seeds (phase 2)
     it_all: list = field(default_factory=list)   # global iteration index 1..
-    clearance: list = field(default_factory=list)  # min over seeds [m]
+    clearance: list = field(default_factory=list)  # min over the seeds [m]
     version: int = 0
 
     def add(self, ev) -> None:
+        """One pass; every curve is over the seeds that have not diverged."""
+        live = ~np.asarray(ev.diverged, dtype=bool)
         J = ev.mean_J()
         if ev.phase == 1:
             self.it1.append(ev.iteration)
@@ -42,10 +44,11 @@ class RunHistory:
             self.it2.append(ev.iteration)
             self.J2.append(J)
             if ev.eta is not None and np.size(ev.eta) >= 4:
-                e = np.asarray(ev.eta, float)[:, 0]          # (N, 2, 2) of obstacle 1
-                self.eta.append(e.reshape(len(e), 4).mean(axis=0))
+                e = np.asarray(ev.eta, float)[live, 0]      # (live seeds, 2, 2) of obstacle 1
+                self.eta.append(e.reshape(len(e), 4).mean(axis=0) if len(e) else np.full(4, math.nan))
         self.it_all.append(len(self.it_all) + 1)
-        c = np.asarray(ev.clearance, float)
+        c = np.asarray(ev.clearance, float)[live]
+        # (no obstacles: inf, nothing to plot)
         self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) else math.nan)
         self.version += 1
 
