@@ -55,8 +55,8 @@ class Progress:
 def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
     n = len(seeds)
     ok = sum(1 for s in seeds if s["success"])
-    clear = [s["min_clearance_m"] for s in seeds if s.get("min_clearance_m") is not None]
     live = [s for s in seeds if not s["diverged"]]    # a diverged seed's rollout says nothing of the method
+    clear = [s["min_clearance_m"] for s in live if s.get("min_clearance_m") is not None]
     return {
         "scenario": sc.name,
         "method": method,
@@ -65,8 +65,8 @@ def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
         "success_rate": ok / n if n else 0.0,
         "collisions": sum(1 for s in seeds if s["collided"]),
         "diverged": sum(1 for s in seeds if s["diverged"]),
+        # over the seeds that did not diverge (None if every seed diverged)
         "min_clearance_m_min": min(clear) if clear else None,
-        # means over the seeds that did not diverge (None if every seed diverged)
         "path_length_m_mean": float(np.mean([s["path_length_m"] for s in live])) if live else None,
         "J_e_mean": float(np.mean([s["J_e"] for s in live])) if live else None,
     }

@@ -246,7 +246,7 @@ def test_train_cli_when_every_seed_diverges(tmp_path, capsys):
     """The progress line says so (no "mean J nan"), no numpy warning reaches the console,
     and the metrics still record each seed as diverged."""
     f = tmp_path / "wild.yaml"
-    save_scenario(small(obstacle=False, iters=3).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0), f)
+    save_scenario(small(obstacle=True, iters=3).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0), f)
     out = tmp_path / "run"
     assert cli.main(["train", str(f), "--seeds", "2", "--out", str(out)]) == 0
     err = capsys.readouterr().err
@@ -255,6 +255,7 @@ def test_train_cli_when_every_seed_diverges(tmp_path, capsys):
     assert [s["diverged"] for s in doc["seeds"]] == [True, True]
     assert doc["summary"]["success_count"] == 0 and doc["summary"]["diverged"] == 2
     assert doc["summary"]["path_length_m_mean"] is None and doc["summary"]["J_e_mean"] is None
+    assert doc["summary"]["min_clearance_m_min"] is None
 
 
 def test_docs_files_md_lists_every_metrics_key(tmp_path):
