@@ -20,6 +20,9 @@ RUN python -m pip install --no-deps .
 RUN useradd --create-home --uid 10001 lab
 USER lab
 ENV PDHP_LAB_DATA=/home/lab/.local/share/pdhp-lab
+# compile the learner's kernels now, into the lab user's cache (~/.cache/pdhp-lab/numba: the
+# package folder is not writable for this user), so that the first Train does not wait for it
+RUN python -c "from pdhp_lab.learn import warm; print(f'pdhp-lab kernels compiled in {warm():.1f} s')"
 
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \

@@ -86,7 +86,7 @@ def scenario(preset: str, it1: int, it2: int):
 
 
 def headless_rate(sc) -> float:
-    from pdhp_lab.trainer import IterationEvent, Trainer
+    from pdhp_lab.learn import IterationEvent, Trainer
 
     n = [0]
 

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pdhp_lab.learner import Learner, Variant
+from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 
 
@@ -43,7 +43,7 @@ def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
         "it1_max": int(L.iters[1].max()), "it2_med": float(np.median(L.iters[2])),
         "J_e_med": float(np.median([m["J_e"] for m in ms])),
         "u_abs_max": np.round(np.abs(L.result().rollout.u).max(axis=(0, 1)), 2).tolist(),
-        "eta_change_med": float(np.median(np.abs(L.eta - L._eta_init).reshape(N, -1).max(1))) if L.f.n else 0.0,
+        "eta_change_med": float(np.median(np.abs(L.eta - L.eta_init).reshape(N, -1).max(1))) if L.n_obs else 0.0,
         "failed_seeds": [m["seed"] for m in ms if not m["success"]][:20],
         "train_s": round(time.time() - t, 1),
     }

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pdhp_lab.learner import Learner
+from pdhp_lab.learn import Learner
 from pdhp_lab.scenario_io import resolve_scenario
 
 name, _, vr = sys.argv[1].partition("@")

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from pdhp_lab.config import Obstacle, Robot, Scenario
-from pdhp_lab.learner import Learner, Variant
+from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.paths import LinePath, SplinePath
 
 

@@ -148,8 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="speed benchmarks (prints one JSON object)",
-                       description="Measure the deployed policy step, training time and MPC solve times; print JSON.")
-    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+                       description="Measure the compiled learner (training of 1 / 100 / 1000 seeds, cost per "
+                                   "seed-step, compile times), the deployed policy step and rollout, a plain "
+                                   "numpy pass for comparison and the MPC solve times; print JSON.")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions and seeds")
+    p.add_argument("--no-compile", action="store_true",
+                   help="skip the cold/cached compile timings (two fresh processes, ~20 s)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures",

@@ -13,13 +13,16 @@ simulated state. Metrics follow Section 4.1.2 and issue #3:
   J_e                 mean ||e(k)||_2 over the steps with an obstacle within r_d
   success             not diverged, no collision, all passed, final error < 0.1 m
 
+A controller that brings its own compiled closed loop (``rollout(n, lead)``, the deployed
+P-DHP policy) is rolled out by it; its metrics are then computed inside the loop
+(``Rollout.stats``, the same definitions, tested against the array-based ones).
 This module imports numpy only.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Optional, Protocol
 
 import numpy as np
 
@@ -53,10 +56,17 @@ class Rollout:
     u: np.ndarray = field(repr=False)       # (K, N, 2) controls
     step_time_s: np.ndarray = field(repr=False)   # (K,) wall time of the controller per step [s]
     diverged: np.ndarray = field(repr=False)      # (N,) bool
+    stats: Optional[np.ndarray] = field(default=None, repr=False)   # (N, 6) in-loop metrics of a compiled
+    #                                       rollout (learn.kernel R_* columns); None: from the arrays
+    q_end: Optional[np.ndarray] = field(default=None, repr=False)   # (N, 2) final positions (with stats)
 
     @property
     def q(self) -> np.ndarray:
         return self.p[..., :2]
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.diverged)
 
 
 def leader_of(sc: Scenario) -> Leader:
@@ -72,10 +82,15 @@ def obstacle_arrays(sc: Scenario):
 
 
 def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | None = None,
-             on_step=None) -> Rollout:
+             on_step=None, compiled: bool = True) -> Rollout:
     """Roll ``controller`` out on ``sc`` for n robots starting at the robot's p(0).
-    ``on_step(k)``, if given, is called every 50 steps (progress display)."""
+    ``on_step(k)``, if given, is called every 50 steps (progress display). A controller with
+    its own compiled ``rollout`` runs the whole loop at once (about a millisecond) unless
+    ``compiled=False``, which calls it step by step from this loop, as an MPC is (Table III
+    compares the two per call)."""
     lead = lead or leader_of(sc)
+    if compiled and callable(getattr(controller, "rollout", None)):
+        return controller.rollout(n, lead=lead)
     K = lead.K
     p = np.empty((K + 1, n, 5))
     e = np.empty((K + 1, n, 5))
@@ -106,32 +121,49 @@ def simulate(sc: Scenario, controller: Controller, n: int = 1, lead: Leader | No
     return Rollout(p=p, e=e, u=u, step_time_s=dt, diverged=diverged)
 
 
-def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> list[dict]:
-    """Per-robot metrics of a rollout (list of N dicts, JSON-ready)."""
-    lead = lead or leader_of(sc)
+def _stats_from_arrays(sc: Scenario, ro: Rollout) -> tuple[np.ndarray, ...]:
+    """Per robot: min clearance, path length, final position error, J_e, final position."""
     q = ro.q                                   # (K+1, N, 2)
     K1, N = q.shape[:2]
     q_o, r_o = obstacle_arrays(sc)
-    r = sc.robot.radius
-    out = []
     seg = np.linalg.norm(np.diff(q, axis=0), axis=-1).sum(axis=0)   # (N,)
     final_err = np.linalg.norm(ro.e[-1, :, :2], axis=-1)
     e_norm = np.linalg.norm(ro.e, axis=-1)    # (K+1, N)
     if len(q_o):
         dist = np.linalg.norm(q[:, :, None, :] - q_o, axis=-1)     # (K+1, N, n)
-        clear = dist - (r + r_o)
-        min_clear = clear.min(axis=(0, 2))
+        min_clear = (dist - (sc.robot.radius + r_o)).min(axis=(0, 2))
         near = (dist <= sc.params.r_d).any(axis=2)                  # (K+1, N)
-        s_obs = np.atleast_1d(sc.path.closest(q_o)[0])               # (n,)
-        s_end = np.atleast_1d(sc.path.closest(q[-1])[0])             # (N,)
-        passed = np.all(s_end[:, None] > s_obs[None, :] + 1e-6, axis=1)
     else:
         min_clear = np.full(N, np.inf)
         near = np.zeros((K1, N), dtype=bool)
+    J_e = np.array([e_norm[near[:, j], j].mean() if near[:, j].any() else 0.0 for j in range(N)])
+    return min_clear, seg, final_err, J_e, q[-1]
+
+
+def _stats_from_loop(ro: Rollout) -> tuple[np.ndarray, ...]:
+    """The same, from a compiled rollout's in-loop sums (learn.kernel R_* columns)."""
+    S = ro.stats
+    n = S[:, 5]
+    J_e = np.divide(S[:, 4], n, out=np.zeros(len(S)), where=n > 0)
+    return S[:, 1], S[:, 2], S[:, 3], J_e, ro.q_end
+
+
+def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> list[dict]:
+    """Per-robot metrics of a rollout (list of N dicts, JSON-ready)."""
+    min_clear, seg, final_err, J_e, q_end = _stats_from_loop(ro) if ro.stats is not None else \
+        _stats_from_arrays(sc, ro)
+    q_o, _ = obstacle_arrays(sc)
+    N = len(final_err)
+    if len(q_o):
+        s_obs = np.atleast_1d(sc.path.closest(q_o)[0])               # (n,)
+        s_end = np.atleast_1d(sc.path.closest(q_end)[0])             # (N,)
+        passed = np.all(s_end[:, None] > s_obs[None, :] + 1e-6, axis=1)
+    else:
         passed = np.ones(N, dtype=bool)
+    step_us = float(np.median(ro.step_time_s) * 1e6) if len(ro.step_time_s) else 0.0
+    out = []
     for j in range(N):
         collided = bool(min_clear[j] < 0.0)
-        J_e = float(e_norm[near[:, j], j].mean()) if near[:, j].any() else 0.0
         div = bool(ro.diverged[j])
         out.append({
             "diverged": div,
@@ -140,8 +172,8 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
             "passed_all_obstacles": bool(passed[j]),
             "final_tracking_error_m": float(final_err[j]),
             "path_length_m": float(seg[j]),
-            "J_e": J_e,
-            "step_time_us_median": float(np.median(ro.step_time_s) * 1e6) if len(ro.step_time_s) else 0.0,
+            "J_e": float(J_e[j]),
+            "step_time_us_median": step_us,
             "success": bool((not div) and (not collided) and passed[j] and final_err[j] < SUCCESS_TOL_M),
         })
     return out

@@ -26,7 +26,7 @@ import numpy as np
 
 from .config import Scenario
 from .evaluate import obstacle_arrays, rollout_metrics, simulate
-from .learner import Learner, PDHPPolicy
+from .learn import Learner, PDHPPolicy
 from .scenario_io import resolve_scenario
 
 __all__ = ["reproduce", "reproduce_command", "PAPER"]
@@ -62,8 +62,8 @@ def _train(sc: Scenario, method: str, seeds, capture: bool = False):
 
 def _policy_timing(sc: Scenario, W_a, eta, repeats: int = 1) -> dict:
     """Median per-step time [ms] of the deployed policy's two parts, on a full rollout."""
-    full = simulate(sc, PDHPPolicy(sc, W_a, None, eta, "pdhp"), n=1)
-    pf = simulate(sc, PDHPPolicy(sc, W_a, None, None, "pdhp"), n=1)
+    full = simulate(sc, PDHPPolicy(sc, W_a, None, eta, "pdhp"), n=1, compiled=False)
+    pf = simulate(sc, PDHPPolicy(sc, W_a, None, None, "pdhp"), n=1, compiled=False)
     t_full = float(np.median(full.step_time_s) * 1e3)
     t_pf = float(np.median(pf.step_time_s) * 1e3)
     return {"path_following": t_pf, "collision_avoidance": max(t_full - t_pf, 0.0), "total": t_full}

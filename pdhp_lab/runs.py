@@ -88,8 +88,7 @@ def write_metrics(out: Path, sc: Scenario, method: str, seeds: list[dict], extra
 def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None = None,
           progress: Progress | None = None):
     """Train in this thread with a progress display; returns the TrainResult."""
-    from .trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
-    from .learner import Learner
+    from .learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
 
     box = {}
     phases = [1] if (method == "cs-rl" or not sc.obstacles) else [1, 2]
@@ -110,7 +109,8 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
         elif isinstance(ev, DoneEvent):
             box["result"] = ev.result
 
-    Trainer(sc, method=method, n_seeds=n_seeds, seed=seed, on_event=on_event).run()
+    # no pass trajectories are drawn here: keep one seed's (bounded memory with many seeds)
+    Trainer(sc, method=method, n_seeds=n_seeds, seed=seed, on_event=on_event, keep=1).run()
     if progress:
         progress.update(1.0, "evaluating the deployed policy", force=True)
         progress.close()

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import __version__
 from .config import Scenario
-from .learner import PDHPPolicy, Variant
+from .learn import PDHPPolicy, Variant
 from .scenario_io import ScenarioError, parse_scenario, read_bounded, scenario_to_dict
 
 __all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "weights_to_json",
@@ -140,12 +140,19 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
     except ScenarioError as exc:
         raise WeightsError(str(exc)) from None
     vd = w.get("variant", {})
+    if isinstance(vd, dict) and "actor_update" in vd:
+        # files of pdhp-lab 0.1 record actor_update, which was always "online" in training
+        # (the per-pass least-squares step "pass" was removed with the compiled learner)
+        if vd["actor_update"] != "online":
+            raise WeightsError(f"{source}: variant.actor_update: {vd['actor_update']!r} is no longer supported "
+                               "(only the online sub-actor step of eq. (34) is)")
+        vd = {k: v for k, v in vd.items() if k != "actor_update"}
     names = {f.name for f in fields(Variant)}
     if not isinstance(vd, dict) or set(vd) - names:
         raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")
     try:
         variant = Variant(**{k: tuple(v) if isinstance(v, list) else v for k, v in vd.items()})
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise WeightsError(f"{source}: variant: {exc}") from None
     W = w.get("weights")
     if not isinstance(W, dict):

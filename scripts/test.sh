@@ -2,10 +2,12 @@
 # Install everything the tests need and run the whole suite (slow tests included).
 # Idempotent: a second run installs nothing new. Meant for Debian, as root (CI, the
 # dev machine); elsewhere install Chromium yourself and run the last two steps.
+#
+# Python: the active virtual environment if there is one, else .venv in the checkout,
+# created with ${PYTHON:-python3} (so Debian's externally managed python3, PEP 668,
+# works as well as pyenv's). Extra arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-
-PY="${PYTHON:-python}"
 
 # Headless Chromium for the browser tests (Playwright drives the system build).
 if [ ! -x /usr/bin/chromium ]; then
@@ -19,7 +21,19 @@ if [ ! -x /usr/bin/chromium ]; then
     fi
 fi
 
-echo "test.sh: pip install -e '.[test]'"
+if [ -n "${VIRTUAL_ENV:-}" ]; then
+    VENV="$VIRTUAL_ENV"
+else
+    VENV="$PWD/.venv"
+    if [ ! -x "$VENV/bin/python" ]; then
+        echo "test.sh: creating $VENV with ${PYTHON:-python3}"
+        "${PYTHON:-python3}" -m venv "$VENV"
+    fi
+fi
+export PATH="$VENV/bin:$PATH"
+PY="$VENV/bin/python"
+
+echo "test.sh: pip install -e '.[test]' into $VENV"
 "$PY" -m pip install --quiet --disable-pip-version-check -e '.[test]'
 
 echo "test.sh: python -m pytest"

@@ -23,7 +23,7 @@ from pdhp_lab.app.files import WeightsFileError
 from pdhp_lab.app.lab import MODES, Lab, LabBusy
 from pdhp_lab.config import Params
 from pdhp_lab.scenario_io import ScenarioError, loads_scenario, parse_scenario
-from pdhp_lab.trainer import TrainResult
+from pdhp_lab.learn import TrainResult
 
 ROOT = Path(__file__).resolve().parents[1]
 # the CLI as the console script runs it (``python -m pdhp_lab.cli`` would load cli twice)
@@ -376,7 +376,7 @@ class _BrokenLearner:
 class _DivergingLearner:
     """Two passes, seed 1 diverges in the second."""
 
-    def __init__(self, sc, method="pdhp", seeds=(0,)):
+    def __init__(self, sc, method="pdhp", seeds=(0,), keep=None):
         self.sc, self.method, self.seeds = sc, method, tuple(seeds)
         self.variant = None      # (the Trainer records the learner variant in the result)
 
@@ -387,7 +387,7 @@ class _DivergingLearner:
         return 2
 
     def iterate(self, phase, poll):
-        from pdhp_lab.learner import PassResult
+        from pdhp_lab.learn import PassResult
 
         N, K = len(self.seeds), 10
         for it in (1, 2):
@@ -404,7 +404,7 @@ class _DivergingLearner:
 
 
 def test_training_error_is_shown_and_server_stays_usable(lab, monkeypatch):
-    import pdhp_lab.learner as learner_mod
+    import pdhp_lab.learn.trainer as learner_mod
 
     monkeypatch.setattr(learner_mod, "Learner", _BrokenLearner)
     lab.train()
@@ -419,7 +419,7 @@ def test_training_error_is_shown_and_server_stays_usable(lab, monkeypatch):
 
 
 def test_divergence_is_reported(lab, monkeypatch):
-    import pdhp_lab.learner as learner_mod
+    import pdhp_lab.learn.trainer as learner_mod
 
     monkeypatch.setattr(learner_mod, "Learner", _DivergingLearner)
     lab.train(n_seeds=2)
@@ -440,7 +440,7 @@ class _DivergingWildLearner(_DivergingLearner):
 
 
 def test_several_seeds_note_and_curves_over_the_seeds_not_diverged(lab, monkeypatch):
-    import pdhp_lab.learner as learner_mod
+    import pdhp_lab.learn.trainer as learner_mod
 
     lab.flush()
     assert not lab.gui.gui_seeds_note.visible                      # nothing run yet

@@ -10,10 +10,9 @@ import pytest
 
 from pdhp_lab import autosave, cli
 from pdhp_lab.config import Obstacle, Robot, Scenario
-from pdhp_lab.learner import Learner
+from pdhp_lab.learn import DoneEvent, Learner, Trainer
 from pdhp_lab.paths import LinePath
 from pdhp_lab.scenario_io import resolve_scenario
-from pdhp_lab.trainer import DoneEvent, Trainer
 from pdhp_lab.weights import load_weights, make_weights, weights_to_json
 
 

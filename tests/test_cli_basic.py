@@ -2,14 +2,17 @@
 that the numerical core imports neither the UI (viser) nor YAML."""
 from __future__ import annotations
 
+import ast
 import importlib.util
 import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+import pdhp_lab
 from pdhp_lab import cli
 from pdhp_lab.scenario_io import preset_names, resolve_scenario, save_scenario
 
@@ -153,33 +156,59 @@ def test_console_script_installed():
 # ---------------------------------------------------------------------------
 # architecture: the numerical core imports neither viser nor yaml
 
-CORE = ["model", "paths", "fields", "config", "evaluate", "learner", "trainer"]
+CORE = ["model", "paths", "fields", "config", "evaluate", "learn", "learn.variant", "learn.kernel",
+        "learn.setup", "learn.learner", "learn.policy", "learn.trainer"]
+# what the core may import besides the standard library and itself (numba: the compiled learner)
+CORE_DEPENDENCIES = {"numpy", "numba"}
 
 
-def test_core_modules_import_neither_viser_nor_yaml():
-    present = [m for m in CORE if importlib.util.find_spec(f"pdhp_lab.{m}") is not None]
-    assert {"model", "paths", "fields", "config"} <= set(present)
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+def test_core_modules_import_only_the_standard_library_numpy_and_numba():
+    """Read from the source: every import of a core module (also inside functions)."""
+    root = Path(pdhp_lab.__file__).parent
+    for m in CORE:
+        path = root / (m.replace(".", "/") + ".py")
+        if not path.exists():
+            path = root / m.replace(".", "/") / "__init__.py"
+        assert path.exists(), m
+        third = {i for i in _imports(path) if i not in sys.stdlib_module_names and i != "pdhp_lab"}
+        assert third <= CORE_DEPENDENCIES, (m, third - CORE_DEPENDENCIES)
+
+
+def test_core_modules_work_with_viser_yaml_matplotlib_and_casadi_unimportable():
+    """In a fresh interpreter where importing viser, yaml, matplotlib or casadi fails, every core
+    module imports and a short training with its deployed rollout runs. (numba itself tries to
+    import yaml for its own config file and copes without it, so sys.modules cannot be the test.)"""
     code = (
-        "import json, sys\n"
-        f"mods = {present!r}\n"
-        "out = {}\n"
-        "for m in mods:\n"
+        "import sys\n"
+        "for name in ('viser', 'yaml', 'matplotlib', 'casadi'):\n"
+        "    sys.modules[name] = None\n"
+        f"for m in {CORE!r}:\n"
         "    __import__('pdhp_lab.' + m)\n"
-        "    out[m] = sorted(k for k in ('viser', 'yaml', 'matplotlib', 'casadi') if k in sys.modules)\n"
-        "print(json.dumps(out))\n"
+        "from pdhp_lab.config import Obstacle, Scenario\n"
+        "from pdhp_lab.paths import LinePath\n"
+        "from pdhp_lab.learn import Learner\n"
+        "sc = Scenario(path=LinePath(length_m=2.0), obstacles=(Obstacle(1.5, 0.0, 0.2),)).with_params("
+        "max_iter_phase1=1, max_iter_phase2=1)\n"
+        "L = Learner(sc, seeds=[0])\n"
+        "for ph in L.phases():\n"
+        "    for _ in L.iterate(ph):\n"
+        "        pass\n"
+        "print(len(L.result().metrics))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    loaded = json.loads(r.stdout)
-    for m in present:
-        assert "viser" not in loaded[m] and "yaml" not in loaded[m], (m, loaded[m])
-    # and each on its own, in a fresh interpreter
-    for m in present:
-        r = subprocess.run([sys.executable, "-c",
-                            f"import sys, pdhp_lab.{m}; print(sorted(k for k in ('viser', 'yaml') if k in sys.modules))"],
-                           capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stderr
-        assert r.stdout.strip() == "[]", (m, r.stdout)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "1"
 
 
 def test_serve_warns_on_all_interfaces_and_passes_no_autosave(monkeypatch, capsys):

@@ -115,9 +115,10 @@ def test_dockerfile_install_steps_in_a_fresh_venv_then_serve(tmp_path):
             time.sleep(0.5)
         assert ok, f"HEALTHCHECK never passed; server output:\n{proc.stdout.read() if proc.poll() is not None else ''}"
     finally:
-        proc.terminate()
+        proc.terminate()          # docker stop sends SIGTERM: the lab shuts down cleanly
         try:
-            proc.wait(15)
+            code = proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
-    assert proc.returncode is not None
+            code = "killed after 15 s"
+    assert code == 0, f"the server did not exit cleanly on SIGTERM: {code}"

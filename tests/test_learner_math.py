@@ -9,7 +9,7 @@ import pytest
 
 from pdhp_lab.config import Obstacle, Robot, Scenario
 from pdhp_lab.evaluate import leader_of
-from pdhp_lab.learner import Learner, Variant
+from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 from pdhp_lab.paths import LinePath
 
@@ -205,7 +205,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles."""
     from pdhp_lab.fields import detected, expanded_field
-    from pdhp_lab.learner import PDHPPolicy, _side_signs
+    from pdhp_lab.learn import PDHPPolicy, side_signs
     from pdhp_lab.scenario_io import resolve_scenario
 
     sc = resolve_scenario("three-obstacles")
@@ -218,7 +218,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     pol.reset(N)
     lead = leader_of(sc)
     q_o = np.array([[o.x, o.y] for o in sc.obstacles])
-    sides = _side_signs(sc, q_o, np.array([o.radius for o in sc.obstacles]), sc.robot.radius)
+    sides = side_signs(sc, q_o)
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))

@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pdhp_lab.learner import Learner
+from pdhp_lab.learn import Learner
 from pdhp_lab.scenario_io import resolve_scenario
 
 CASES = [("single-obstacle", None, 100), ("three-obstacles", 1.0, 100), ("three-obstacles", 1.3, 100),

@@ -12,10 +12,10 @@ import pytest
 from pdhp_lab import cli
 from pdhp_lab.config import Obstacle, Robot, Scenario
 from pdhp_lab.evaluate import simulate
-from pdhp_lab.learner import Learner
+from pdhp_lab.learn import DoneEvent, ErrorEvent, IterationEvent, Learner, Trainer
 from pdhp_lab.paths import LinePath
 from pdhp_lab.scenario_io import save_scenario
-from pdhp_lab.trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
+from scenarios import small
 from pdhp_lab.weights import (WeightsError, load_weights, make_weights, policy_from_weights,
                               weights_to_json)
 
@@ -27,15 +27,6 @@ REQUIRED_SEED_KEYS = {
 
 # a diverging seed is reported in the results, not as numpy RuntimeWarnings on the console
 QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
-
-
-def small(obstacle: bool = True, iters: int = 3) -> Scenario:
-    """A 12 m straight path (240 steps) with one obstacle on it: quick to train."""
-    obs = (Obstacle(x=6.0, y=0.0, radius=0.5),) if obstacle else ()
-    sc = Scenario(name="small", path=LinePath(length_m=12.0), robot=Robot(radius=0.5, y=-0.5),
-                  obstacles=obs)
-    return sc.with_params(max_iter_phase1=iters, max_iter_phase2=iters, r_d=3.0, delta_bar_o=2.5,
-                          delta_o=0.8)
 
 
 def run_collect(sc, **kw):
@@ -108,12 +99,10 @@ def test_resume_before_start_cancels_an_early_pause():
 
 
 def test_errors_never_raise_out_of_the_trainer(monkeypatch):
-    import pdhp_lab.learner as lrn
-
     def boom(*a, **k):
         raise FloatingPointError("synthetic failure")
 
-    monkeypatch.setattr(lrn.Learner, "iterate", boom)
+    monkeypatch.setattr(Learner, "iterate", boom)
     tr, res, events = run_collect(small())
     assert res is None and tr.status == "error"
     assert isinstance(events[-1], ErrorEvent) and "synthetic failure" in events[-1].message
@@ -128,38 +117,6 @@ def test_determinism_same_seed_same_weights():
                 pass
     assert a.weights(0) == b.weights(0)
     assert a.J_r1 == b.J_r1 and a.J_r2 == b.J_r2
-
-
-@pytest.mark.parametrize("fast", [False, True], ids=["batched-path", "scalar-path"])
-def test_seed_k_of_a_batch_equals_seed_k_alone(fast):
-    """Bit for bit on each code path (across the two: to rounding, the next test)."""
-    batch = Learner(small(), seeds=[0, 1, 2], fast=fast)
-    alone = Learner(small(), seeds=[1], fast=fast)
-    assert batch.scalar == alone.scalar == fast
-    for L in (batch, alone):
-        for ph in L.phases():
-            for _ in L.iterate(ph):
-                pass
-    assert batch.weights(1) == alone.weights(0)
-    assert batch.J_r1[1] == alone.J_r1[0] and batch.J_r2[1] == alone.J_r2[0]
-    assert batch.eta_hist[1] == alone.eta_hist[0]
-
-
-def test_seed_k_alone_on_the_scalar_path_equals_seed_k_of_a_batch_to_rounding():
-    """One seed alone takes the scalar path by default (learner._scalar): equal to rounding."""
-    batch = Learner(small(), seeds=[0, 1, 2], fast=False)
-    alone = Learner(small(), seeds=[1])
-    assert alone.scalar and not batch.scalar
-    for L in (batch, alone):
-        for ph in L.phases():
-            for _ in L.iterate(ph):
-                pass
-    for key, w in alone.weights(0).items():
-        np.testing.assert_allclose(w, batch.weights(1)[key], rtol=1e-9, atol=1e-12, err_msg=key)
-    assert len(alone.J_r1[0]) == len(batch.J_r1[1]) and len(alone.J_r2[0]) == len(batch.J_r2[1])
-    np.testing.assert_allclose(alone.J_r1[0], batch.J_r1[1], rtol=1e-9)
-    np.testing.assert_allclose(alone.J_r2[0], batch.J_r2[1], rtol=1e-9)
-    assert bool(alone.diverged[0]) == bool(batch.diverged[1])
 
 
 @QUIET
@@ -291,7 +248,7 @@ def test_eval_cli_bad_weights_exit_2(tmp_path, capsys):
 
 
 def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
-    from pdhp_lab.learner import Variant
+    from pdhp_lab.learn import Variant
 
     sc = small()
     tr, res, _ = run_collect(sc)
@@ -312,11 +269,22 @@ def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):
 
 
 def test_bench_quick_prints_one_json_object_with_the_issue_keys(capsys):
-    """`pdhp-lab bench` (issue #3 item 9); the timings themselves are not judged here."""
-    assert cli.main(["bench", "--quick"]) == 0
+    """`pdhp-lab bench` (the targets of the issue "One compiled learner"); the timings themselves
+    are not judged here (benchmarks are, on a quiet machine)."""
+    assert cli.main(["bench", "--quick", "--no-compile"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("policy_step_us", "train_one_seed_s", "train_one_seed_batched_path_s", "train_4_seeds_s",
-                "train_100_seeds_s", "train_100_over_1", "train_100_over_1_same_path"):
+    for key in ("policy_step_us", "rollout_1000_steps_ms", "train_one_seed_s", "train_100_seeds_s",
+                "phase1_seed_step_us", "phase2_seed_step_us", "numpy_phase1_pass_s", "kernel_phase1_pass_s",
+                "kernel_speedup_over_numpy", "mpc_lc_step_ms", "mpc_dc_step_ms", "mpc_over_policy_step"):
         assert isinstance(out[key], float) and out[key] > 0, key
-    assert {"python", "numpy", "cpus"} <= set(out["machine"])
-    assert "mpc_lc_step_ms" in out or "mpc_error" in out
+    assert out["numpy_vs_kernel_J_rel_diff"] < 1e-9       # the baseline computes the same pass
+    assert {"python", "numpy", "numba", "cpus"} <= set(out["machine"])
+    assert set(out["targets_met"]) <= set(out["targets"]) and "train_one_seed_s" in out["targets_met"]
+
+
+@pytest.mark.slow
+def test_bench_measures_the_cold_and_the_cached_compile():
+    from pdhp_lab.bench import compile_seconds
+
+    t = compile_seconds()
+    assert 0 < t["compile_cached_s"] < t["compile_cold_s"]

@@ -62,6 +62,9 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
         from ..cli import CliError
 
         raise CliError(problem)
+    from ..learn import warm_in_background
+
+    warm_in_background()      # compile (first start) or load the learner's kernels while the page opens
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():

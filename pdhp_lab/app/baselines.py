@@ -29,7 +29,7 @@ from typing import Callable, Literal, Optional
 import numpy as np
 
 from ..config import Scenario
-from ..trainer import ErrorEvent
+from ..learn import ErrorEvent
 
 __all__ = ["MpcRun", "StepEvent", "MpcDoneEvent", "MPC_METHODS"]
 

@@ -59,7 +59,8 @@ from ..evaluate import rollout_metrics, simulate
 from ..paths import ArcPath, LinePath, SinePath, SplinePath
 from ..scenario_io import (ScenarioError, dumps_scenario, loads_scenario, parse_scenario,
                            preset_names, resolve_scenario, scenario_to_dict)
-from ..trainer import DoneEvent, ErrorEvent, IterationEvent, Trainer
+from .. import learn
+from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
 from . import files
 from . import scene as draw
 from .baselines import MPC_METHODS, MpcDoneEvent, MpcRun, StepEvent
@@ -343,6 +344,8 @@ class Lab:
                     k, K = 0, self._scenario.steps
                 m = self.method if st == "idle" else self._run_method
                 s = f"{head} · {METHOD_LABELS[m]} · step {k}/{K}"
+            elif st == "training" and it == 0 and self._run_method not in MPC_METHODS and learn.warming():
+                s = f"{head} · compiling the learner (first start only)…"
             else:
                 s = f"{head} · Phase {ph} · iteration {it}/{mx}"
             if st != "idle" and el:

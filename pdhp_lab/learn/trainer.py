@@ -10,9 +10,10 @@
   IterationEvent  after every pass (iteration) of phase 1 or phase 2
   DoneEvent       once at the end (status "done" or "stopped"), with the result
 
-pause/resume/stop are honoured between time steps: the learner polls every
-``POLL_STEPS`` steps (a few ms of work), so a command takes effect within
-~50 ms. Only the trainer thread touches learning state; ``on_event``
+pause/resume/stop are honoured between passes and, in a long pass, between the
+kernel's chunks of about ``learner.CHUNK_SEED_STEPS`` seed-steps (10-20 ms of work).
+The kernels release the GIL, so the lab's view thread stays responsive while
+they run. Only the trainer thread touches learning state; ``on_event``
 receives immutable snapshots (copies). This module imports numpy only.
 """
 from __future__ import annotations
@@ -21,12 +22,13 @@ import math
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Literal, Optional, Sequence, Union
 
 import numpy as np
 
-from .config import Scenario
+from ..config import Scenario
+from .learner import Learner, TrainResult
 
 __all__ = ["Trainer", "IterationEvent", "DoneEvent", "ErrorEvent", "TrainResult", "Status"]
 
@@ -41,8 +43,8 @@ class IterationEvent:
     iteration: int                    # 1-based within the phase
     max_iterations: int               # the phase's maximum
     J: np.ndarray                     # (N,) J_r1 or J_r2 of this pass
-    q: np.ndarray                     # (K+1, N, 2) positions driven in this pass [m]
-    q_nominal: Optional[np.ndarray]   # (K+1, N, 2) nominal trajectory e-bar (phase 2), else None
+    q: np.ndarray                     # (K+1, M, 2) positions driven in this pass by the first M seeds [m]
+    q_nominal: Optional[np.ndarray]   # (K+1, M, 2) nominal trajectory e-bar (phase 2), else None
     eta: Optional[np.ndarray]         # (N, n_obs, 2, 2) after this pass (phase 2), else None
     clearance: np.ndarray             # (N,) min ||q - q_o|| - r - r_o in this pass [m] (inf: no obstacles)
     diverged: np.ndarray              # (N,) bool
@@ -53,17 +55,6 @@ class IterationEvent:
         """J_r of this pass averaged over the seeds that have not diverged (nan if none is left)."""
         live = np.isfinite(self.J) & ~np.asarray(self.diverged, dtype=bool)
         return float(self.J[live].mean()) if live.any() else math.nan
-
-
-@dataclass(frozen=True)
-class TrainResult:
-    status: Status                    # "done" or "stopped"
-    method: str
-    seeds: tuple[int, ...]
-    metrics: list = field(default_factory=list)   # per seed dict (metrics.json "seeds" entries)
-    weights: list = field(default_factory=list)   # per seed weights dict (weights.py format)
-    rollout: object = None            # evaluate.Rollout of the deployed policy, all seeds
-    variant: object = None            # learner.Variant the run used (recorded in weights files)
 
 
 @dataclass(frozen=True)
@@ -89,7 +80,9 @@ class Trainer:
 
     def __init__(self, scenario: Scenario, method: str = "pdhp", n_seeds: int = 1,
                  seed: Optional[int] = None, on_event: Optional[Callable[[Event], None]] = None,
-                 seeds: Optional[Sequence[int]] = None, variant=None):
+                 seeds: Optional[Sequence[int]] = None, variant=None, keep: Optional[int] = None):
+        """``keep``: how many seeds' trajectories each IterationEvent and the result's rollout carry
+        (the first ``keep``; None = all), see ``Learner``."""
         if method not in ("pdhp", "cs-rl"):
             raise ValueError(f"method must be 'pdhp' or 'cs-rl', got {method!r}")
         if seeds is None:
@@ -102,6 +95,7 @@ class Trainer:
         self.seeds = tuple(int(s) for s in seeds)
         self.on_event = on_event or (lambda ev: None)
         self.variant = variant
+        self.keep = keep
         self._lock = threading.Lock()
         self._run_flag = threading.Event()   # set = running, clear = paused
         self._run_flag.set()
@@ -115,7 +109,7 @@ class Trainer:
         return self._status
 
     def pause(self) -> None:
-        """Pause between steps; before ``run`` has started, make it start paused (a Pause
+        """Pause between passes (or chunks of a long pass); before ``run`` has started, make it start paused (a Pause
         posted while the thread is still starting is not lost)."""
         with self._lock:
             if self._status in ("idle", "training"):
@@ -138,7 +132,7 @@ class Trainer:
 
     # -- trainer thread -------------------------------------------------------
     def _poll(self) -> None:
-        """Called by the learner every few steps: blocks while paused, raises on stop."""
+        """Called by the learner between passes and chunks: blocks while paused, raises on stop."""
         if self._stop.is_set():
             raise _Stopped
         if not self._run_flag.is_set():
@@ -155,8 +149,6 @@ class Trainer:
             traceback.print_exc()
 
     def run(self) -> Optional[TrainResult]:
-        from .learner import Learner
-
         t0 = time.perf_counter()
         with self._lock:
             if self._status != "idle":
@@ -166,16 +158,15 @@ class Trainer:
         status: Status = "done"
         try:
             kw = {} if self.variant is None else {"variant": self.variant}
-            learner = Learner(self.scenario, method=self.method, seeds=self.seeds, **kw)
+            learner = Learner(self.scenario, method=self.method, seeds=self.seeds, keep=self.keep, **kw)
             try:
                 for phase in learner.phases():
                     for it, pr in learner.iterate(phase, self._poll):
+                        # a pass's arrays are its own (the learner never touches them again)
                         self._emit(IterationEvent(
                             phase=phase, iteration=it, max_iterations=learner.max_iterations(phase),
-                            J=pr.J.copy(), q=pr.q.copy(),
-                            q_nominal=None if pr.q_nominal is None else pr.q_nominal.copy(),
-                            eta=None if pr.eta is None else pr.eta.copy(),
-                            clearance=pr.clearance.copy(), diverged=pr.diverged.copy(),
+                            J=pr.J, q=pr.q, q_nominal=pr.q_nominal, eta=pr.eta,
+                            clearance=pr.clearance, diverged=pr.diverged,
                             elapsed_s=time.perf_counter() - t0, seeds=self.seeds))
             except _Stopped:
                 status = "stopped"

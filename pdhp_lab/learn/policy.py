@@ -1,0 +1,98 @@
+"""The deployed policy (35) through the kernel: a step from Python and a compiled closed loop.
+
+    u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)
+
+with phi_o the robot-frame gradient of the expanded field rotated towards the passing side,
+switched off while B_bar_o does not rise (Algorithm 1 l. 27-28) and outside the detection
+sector; sat = the input bounds of D7. For CS-based RL (no field term) the actor-critic keeps
+learning online during deployment, exactly as in its training passes (Section 4.1.2).
+
+``PDHPPolicy`` is an ``evaluate.Controller`` (``reset(n)``, ``policy(k, p, e)``) and also offers
+``rollout(n)``: the whole closed loop of ``evaluate.simulate`` in one compiled call, which
+``simulate`` uses when it is handed this policy. This module imports numpy only.
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+import numpy as np
+
+from ..config import Scenario
+from ..evaluate import Rollout, leader_of
+from ..paths import Leader
+from . import kernel as K
+from .setup import LAUNCH_LOCK, consts, leader_arrays, obstacle_table
+from .variant import Variant
+
+__all__ = ["PDHPPolicy"]
+
+
+class PDHPPolicy:
+    """The deployed policy (35) for one robot or a batch (weights (M, ...) with M = 1 or n)."""
+
+    def __init__(self, sc: Scenario, W_a, W_c=None, eta=None, method: str = "pdhp",
+                 variant: Variant = Variant(), learn_online: bool = False):
+        self.sc = sc
+        self.name = method
+        self.variant = variant
+        self.lead = leader_of(sc)
+        self.n_obs = len(sc.obstacles)
+        self.obs = obstacle_table(sc, variant)
+        self.c = consts(sc, variant, method)
+        self.p_r, self.u_r = leader_arrays(self.lead)
+        self.W_a0 = np.array(W_a, dtype=float).reshape(-1, 5, 2)
+        m = len(self.W_a0)
+        self.learn_online = bool(learn_online and W_c is not None)
+        self.W_c0 = (np.zeros((m, 5, 5)) if W_c is None
+                     else np.array(W_c, dtype=float).reshape(-1, 5, 5))
+        self.use_field = eta is not None and self.n_obs > 0
+        self.eta0 = (np.array(eta, dtype=float).reshape(-1, self.n_obs, 2, 2) if self.use_field
+                     else np.zeros((m, self.n_obs, 2, 2)))
+        for name, a in (("W_c", self.W_c0), ("eta", self.eta0)):
+            if len(a) != m:
+                raise ValueError(f"W_a holds {m} weight sets but {name} holds {len(a)}")
+
+    def _per_robot(self, a: np.ndarray, n: int) -> np.ndarray:
+        if len(a) not in (1, n):
+            raise ValueError(f"policy holds {len(a)} weight sets, cannot roll out {n} robots")
+        return np.array(np.broadcast_to(a, (n,) + a.shape[1:]), order="C")
+
+    # -- evaluate.Controller ------------------------------------------------------
+    def reset(self, n: int) -> None:
+        self.W_a = self._per_robot(self.W_a0, n)
+        self.W_c = self._per_robot(self.W_c0, n)
+        self.eta = self._per_robot(self.eta0, n)
+        self.G_prev = np.zeros((n, self.n_obs))
+        self.off = np.zeros((n, self.n_obs), dtype=np.bool_)
+
+    def __call__(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """u(k) (n, 2) for the states p and errors e (n, 5) after ``reset(n)``."""
+        return K.policy_step(k, np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(e, dtype=float),
+                             self.W_a, self.W_c, self.eta, self.u_r, self.p_r, self.c, self.obs, self.use_field,
+                             self.learn_online, self.G_prev, self.off, np.empty((len(p), 2)))
+
+    # -- the compiled closed loop ------------------------------------------------
+    def rollout(self, n: int = 1, lead: Optional[Leader] = None, keep: Optional[int] = None) -> Rollout:
+        """``evaluate.simulate(sc, self, n)`` in one compiled call: n robots from the robot's p(0),
+        the first ``keep`` of them (None: all) stored in the arrays; the metrics of every robot
+        are computed in the loop (``Rollout.stats``, read by ``evaluate.rollout_metrics``)."""
+        p_r, u_r = (self.p_r, self.u_r) if lead is None or lead is self.lead else leader_arrays(lead)
+        Kp = len(p_r) - 1
+        M = n if keep is None else max(0, min(int(keep), n))
+        W_a, W_c, eta = self.W_a0, self.W_c0, self.eta0
+        if len(W_a) not in (1, n):
+            raise ValueError(f"policy holds {len(W_a)} weight sets, cannot roll out {n} robots")
+        P = np.empty((Kp + 1, M, 5))
+        E = np.empty((Kp + 1, M, 5))
+        U = np.zeros((Kp, M, 2))
+        met = np.empty((n, K.ROLL_COLS))
+        q_end = np.empty((n, 2))
+        p0 = np.asarray(self.sc.robot.p0, dtype=float)
+        with LAUNCH_LOCK:
+            t0 = time.perf_counter()
+            K.rollout(p0, p_r, u_r, self.c, self.obs, W_a, W_c, eta, self.use_field, self.learn_online,
+                      P, E, U, met, q_end)
+            dt = time.perf_counter() - t0
+        return Rollout(p=P, e=E, u=U, step_time_s=np.full(Kp, dt / max(Kp, 1)),
+                       diverged=met[:, K.R_DIVERGED] > 0, stats=met, q_end=q_end)

@@ -1,0 +1,128 @@
+"""The numpy side of the kernel: constants of a pass, the obstacle table, initial weights.
+
+Everything here runs once per learner or policy, never per step. The kernel
+(``kernel.py``) reads what these functions build. This module imports numpy only.
+"""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from ..config import Scenario
+from ..evaluate import obstacle_arrays
+from ..fields import effective_delta_o
+from . import kernel as K
+from .variant import Variant
+
+__all__ = ["consts", "obstacle_table", "side_signs", "init_weights", "leader_arrays", "LAUNCH_LOCK"]
+
+# One kernel launch at a time: numba's fallback threading layer ("workqueue", used when neither
+# OpenMP nor TBB is installed) must not be entered from two threads at once, and two parallel
+# kernels would only share the same cores anyway. The lock is released between chunks.
+LAUNCH_LOCK = threading.Lock()
+
+
+def init_weights(seed: int, n_obs: int, scale: float) -> dict:
+    """Uniform U(-scale, scale) initial weights of one seed (Section 4.1.1), from its own
+    ``numpy.random.default_rng(seed)``: seed k of a batch is seed k alone."""
+    rng = np.random.default_rng(seed)
+    return {
+        "W_a": rng.uniform(-scale, scale, (5, 2)),
+        "W_c": rng.uniform(-scale, scale, (5, 5)),
+        "eta": rng.uniform(-scale, scale, (n_obs, 2, 2)),
+        "rho": rng.uniform(-scale, scale, (n_obs, 5, 2)),
+    }
+
+
+def side_signs(sc: Scenario, q_o: np.ndarray) -> np.ndarray:
+    """Passing side per obstacle (D1): +1 left, -1 right of the path direction.
+
+    An obstacle whose centre lies left of the path (closest point) is passed on
+    the right and vice versa; a head-on obstacle (offset below 1 mm) on the left.
+    """
+    if not len(q_o):
+        return np.zeros(0)
+    s, pt, _ = sc.path.closest(q_o)
+    s = np.atleast_1d(s)
+    pt = np.atleast_2d(pt)
+    _, heading, _ = sc.path.sample(s)
+    t = np.stack([np.cos(heading), np.sin(heading)], -1)
+    off = t[:, 0] * (q_o[:, 1] - pt[:, 1]) - t[:, 1] * (q_o[:, 0] - pt[:, 0])   # > 0: obstacle left
+    return np.where(off > 1e-3, -1.0, 1.0)
+
+
+def _profile(rho, kappa, delta) -> np.ndarray:
+    """(n, 6) constants of ``kernel.radial``: 1/rho, kappa, d_min, delta, s1 = B''(delta),
+    s2 = B'(delta) of the radial profile with support rho [m] relaxed below delta (36)
+    (fields.radial_barrier: a relaxation radius outside the support leaves no field)."""
+    rho, kap, dl = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(rho, kappa, delta))
+    live = dl < rho
+    relax = (dl > 0) & live
+    x = np.where(relax, dl, 1.0)
+    w = 1.0 / x - 1.0 / rho
+    s2 = np.where(relax, -kap * w / x ** 2, 0.0)
+    s1 = np.where(relax, kap * (1.0 / x ** 4 + 2.0 * w / x ** 3), 0.0)
+    kap = np.where(live | (dl <= 0), kap, 0.0)
+    return np.stack([1.0 / rho, kap, np.where(relax, dl, 1e-12), np.where(relax, dl, 0.0), s1, s2], -1)
+
+
+def obstacle_table(sc: Scenario, variant: Variant) -> np.ndarray:
+    """The kernel's obstacle table (n, OBS_COLS): centre, r + r_o, the passing-side rotation of
+    phi_o (D1), the expanded (37), tight (11) + critic_margin (D3) and CS-RL profiles."""
+    q_o, r_o = obstacle_arrays(sc)
+    n = len(r_o)
+    P, r = sc.params, sc.robot.radius
+    margin = float(variant.critic_margin)
+    obs = np.zeros((n, K.OBS_COLS))
+    if not n:
+        return obs
+    obs[:, K.O_X], obs[:, K.O_Y] = q_o[:, 0], q_o[:, 1]
+    obs[:, K.O_RSUM] = r + r_o
+    # passing left means the obstacle must appear to the right: rotate phi_o clockwise
+    sign = side_signs(sc, q_o) if variant.side == "offset" else np.ones(n)
+    rotate = bool(variant.side_bias_deg)
+    b = -np.deg2rad(variant.side_bias_deg) * sign if rotate else np.zeros(n)
+    obs[:, K.O_CB], obs[:, K.O_SB] = np.cos(b), np.sin(b)
+    expanded = _profile(float(P.r_d), float(P.kappa_bar_o), float(P.delta_bar_o))
+    tight = _profile(r_o + r + margin, float(P.kappa_o), effective_delta_o(P.delta_o, r_o + margin, r))
+    obs[:, K.O_EXP:K.O_EXP + 6] = expanded
+    obs[:, K.O_TIGHT:K.O_TIGHT + 6] = tight
+    obs[:, K.O_CS:K.O_CS + 6] = expanded if variant.cs_field == "expanded" else tight
+    cs_rot = variant.cs_side and rotate
+    obs[:, K.O_CS_CB] = np.cos(b) if cs_rot else 1.0
+    obs[:, K.O_CS_SB] = np.sin(b) if cs_rot else 0.0
+    return obs
+
+
+def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
+    """The kernel's constants for ``method`` ("pdhp" or "cs-rl") on ``sc`` under ``variant``."""
+    P, V, dh = sc.params, variant, float(sc.dh)
+    Q1, R1, Q2, R2 = (np.asarray(v, dtype=float) for v in (P.Q1, P.R1, P.Q2, P.R2))
+    if V.actor_nlms:
+        ca2 = np.full(2, P.beta_a * V.actor_rate_scale)
+    else:                          # the literal gradient of E_a,o = |2 R2 (eta phi) - eps_d|^2, row i
+        ca2 = (2.0 * P.beta_a) * (2.0 * R2) ** 2
+    umode = 0 if V.u_max is None else (2 if V.u_max_mode == "total" else 1)
+    return K.Consts(
+        gamma=float(P.gamma), dh=dh, literal=bool(V.literal_error_model), linear=V.activation == "linear",
+        ff=bool(V.feedforward_ur), mu=float(P.mu),
+        q1=2.0 * Q1, Q1=Q1, R1=R1, kd=0.5 * P.gamma * dh / R1,
+        ca1=2.0 * P.alpha_a, cc1=2.0 * P.alpha_c, nlms1=bool(V.phase1_nlms),
+        cs=method == "cs-rl" and len(sc.obstacles) > 0,
+        mu_c=float(P.mu_c), q2=2.0 * Q2, Q2=Q2, R2=R2, kT=P.gamma * dh / (2.0 * R2),
+        cc2=float(P.beta_c if V.normalized_phase2 else 2.0 * P.beta_c), nlms_c=bool(V.normalized_phase2),
+        ca2=np.ascontiguousarray(ca2, dtype=float), nlms_a=bool(V.actor_nlms),
+        umode=umode, umax=np.zeros(2) if V.u_max is None else np.asarray(V.u_max, dtype=float),
+        gate={"step": 0, "latch": 1, "none": 2}[V.switch_off], tight_critic=V.critic_field == "tight",
+        full_target=bool(V.full_target), r_d=float(P.r_d),
+        cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))))
+
+
+def leader_arrays(lead) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's leader: p_r (K+1, 7) = [x_r, y_r, theta_r, v_r, omega_r, cos theta_r,
+    sin theta_r] and u_r (K+1, 2), writable C arrays (one kernel signature whatever flags the
+    caller's arrays carry)."""
+    th = lead.p_r[:, 2]
+    p_r = np.column_stack([lead.p_r, np.cos(th), np.sin(th)])
+    return np.ascontiguousarray(p_r, dtype=float), np.array(lead.u_r, dtype=float, order="C")

@@ -1,0 +1,101 @@
+"""Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
+
+``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
+printed equations. docs/algorithm.md (D1-D11) and docs/learner-findings.md give the measured
+effect of each field. This module imports nothing but the standard library.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+__all__ = ["Variant", "ACTIVATIONS", "SWITCH_OFF", "U_MAX_MODES"]
+
+ACTIVATIONS = ("tanh", "linear")
+SWITCH_OFF = ("step", "latch", "none")
+U_MAX_MODES = ("total", "field")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """How the learner reads the paper where the printed text is ambiguous or does not work."""
+
+    literal_error_model: bool = False
+    """Keep the printed "+ v(k)" in the e_y row of eq. (6) (NOTES 1; wrong, for comparison)."""
+
+    feedforward_ur: bool = True
+    """Actor output u = W_a^T h + u_r (NOTES 4); False: u = W_a^T h as printed in (25)."""
+
+    activation: str = "tanh"
+    """h_a = h_c element-wise: "tanh" (NOTES 5) or "linear" (the linear-quadratic check)."""
+
+    critic_field: str = "expanded"
+    """Feature psi_o of rho_o in (28): "expanded" (the policy's phi_o of B_bar_o) or "tight" (B_o)."""
+
+    side: str = "offset"
+    """Passing side (D1): "offset" (away from the obstacle's offset to the path, left when
+    head-on) or "none" (the symmetric field, literal)."""
+
+    side_bias_deg: float = 70.0
+    """Rotate phi_o by this angle [deg] towards the passing side (0 = literal)."""
+
+    switch_off: str = "step"
+    """Algorithm 1 l. 27-28: "step" (literal: off while B_bar_o does not increase), "latch"
+    (stays off until B_bar_o = 0), "none" (never off)."""
+
+    normalized_phase2: bool = True
+    """Normalised LMS step for rho_o (D6); False: the literal gradient of E_c,o."""
+
+    actor_nlms: bool = True
+    """Normalised LMS step for eta_o in control units (D6); False: the literal gradient of E_a,o."""
+
+    actor_rate_scale: float = 0.0025
+    """NLMS sub-actor rate = beta_a * this (beta_a = 0.4 -> 0.001; 1.0 = NLMS at beta_a)."""
+
+    critic_margin: float = 2.0
+    """Extra support [m] of B_o in r_2 / (29) and in CS-RL's cost (D3); 0 = literal."""
+
+    u_max: Optional[tuple] = (4.0, 8.0)
+    """(|a_v|, |a_omega|) bounds [m/s^2, rad/s^2] (D7); None = literal (unbounded)."""
+
+    u_max_mode: str = "total"
+    """What u_max bounds: "total" (the applied u in phase 2 and deployment; phase 1 and e_bar
+    stay unbounded) or "field" (sum_o eta_o phi_o only)."""
+
+    full_target: bool = False
+    """Add the policy's (du/de)^T terms to the phase-2 critic target (29) (NOTES 6, D9)."""
+
+    eta_prior: float = 8.0
+    """eta_o(0) = -eta_prior I + U(-s, s) (D4); 0 = the paper's uniform initialisation."""
+
+    cs_field: str = "tight"
+    """CS-based RL shaping cost mu B: "tight" B_o (+ critic_margin) or "expanded" B_bar_o."""
+
+    cs_side: bool = True
+    """CS-based RL: rotate grad B in its critic target towards the passing side (side,
+    side_bias_deg), the same symmetry break as P-DHP's phi_o."""
+
+    stop_patience: int = 2
+    """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
+
+    phase1_nlms: bool = True
+    """Phase 1 / CS-RL: steps (24), (27) divided by 1 + |h|^2 (D8); False: literal."""
+
+    def __post_init__(self):
+        if self.u_max is not None:
+            object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
+        for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
+                              ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
+                              ("side", ("offset", "none")), ("cs_field", ("tight", "expanded"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
+            raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
+        if int(self.stop_patience) < 1:
+            raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
+
+    @classmethod
+    def literal(cls) -> "Variant":
+        return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
+                   normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
+                   u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1)

@@ -1,0 +1,193 @@
+"""A slow, test-only reference of the learner's passes, built from ``model.py`` and ``fields.py``.
+
+Each step is written as the paper's equations in matrix form (numpy on 5-vectors), with the
+numpy reference functions of the core: ``model.error_step`` / ``jac_f`` / ``jac_g`` / ``dq_de`` /
+``pose_from_error`` and ``fields.barrier_field`` / ``expanded_field`` / ``detected``. The field
+term is switched by B_bar_o itself (Algorithm 1, lines 27-28, as printed), not by the kernel's
+equivalent G = max(r_d - d, 0). It shares no code with the kernel, so agreement between the two
+checks the kernel's transcription, not only its past (the golden files do that).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pdhp_lab.evaluate import leader_of, obstacle_arrays
+from pdhp_lab.fields import barrier_field, detected, expanded_field
+from pdhp_lab.learn.setup import init_weights, side_signs
+from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
+
+
+def rot(b):
+    return np.array([[np.cos(b), -np.sin(b)], [np.sin(b), np.cos(b)]])
+
+
+class Reference:
+    """One seed; ``W`` holds W_a (5, 2), W_c (5, 5), eta (n, 2, 2), rho (n, 5, 2)."""
+
+    def __init__(self, sc, method, variant, seed):
+        self.sc, self.method, self.V = sc, method, variant
+        self.P = sc.params
+        self.lead = leader_of(sc)
+        self.q_o, self.r_o = obstacle_arrays(sc)
+        self.n = len(self.r_o)
+        w = init_weights(seed, self.n, self.P.init_scale)
+        if variant.eta_prior and self.n:
+            w["eta"] = w["eta"] - variant.eta_prior * np.eye(2)
+        self.W = w
+        self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
+        sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
+        b = -np.deg2rad(variant.side_bias_deg) * sign
+        self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)
+        self.Q1, self.R1, self.Q2, self.R2 = self.P.matrices()
+        self.G = jac_g(sc.dh)
+
+    def h(self, e):
+        return e if self.V.activation == "linear" else np.tanh(e)
+
+    # -- fields -------------------------------------------------------------------------
+    def tight(self, q):
+        """B_o (n,) and grad B_o (n, 2) w.r.t. q, support r + r_o + margin (D3)."""
+        m = self.V.critic_margin
+        return barrier_field(q, self.q_o, self.r_o + m, self.sc.robot.radius, self.P.kappa_o, self.P.delta_o)
+
+    def expanded(self, p):
+        """B_bar_o (n,) and phi_o (n, 2): R(b_o) R(theta)^T grad B_bar_o, zero outside the sector."""
+        P = self.P
+        Bb, gB = expanded_field(p[:2], self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        Rt = rot(p[2]).T
+        seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        phi = np.array([self.R_side[o] @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
+        return Bb, phi * seen[:, None]
+
+    def cs_field(self, q):
+        P, V = self.P, self.V
+        if V.cs_field == "expanded":
+            B, gB = expanded_field(q, self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        else:
+            B, gB = self.tight(q)
+        if V.cs_side and V.side_bias_deg:
+            gB = np.array([self.R_side[o] @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
+        return B.sum(), gB.sum(0)
+
+    def bound(self, x, nominal):
+        V = self.V
+        if V.u_max is None:
+            return x
+        lim = np.asarray(V.u_max)
+        if V.u_max_mode == "total":
+            return np.clip(nominal + x, -lim, lim) - nominal
+        return np.clip(x, -lim, lim)
+
+    # -- passes ----------------------------------------------------------------------
+    def pass1(self):
+        """Phase 1 (or CS-based RL): eqs. (22)-(27); returns J_r1 and the positions q (K+1, 2)."""
+        L, P, dh, V = self.lead, self.P, self.sc.dh, self.V
+        W_a, W_c = self.W["W_a"], self.W["W_c"]
+        cs = self.method == "cs-rl" and self.n > 0
+        e = self.e0.copy()
+        rs, qs = [], [pose_from_error(e, L.p_r[0])[:2]]
+        for k in range(L.K):
+            h = self.h(e)
+            u = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)                   # (25)
+            e1 = error_step(e, u, L.p_r[k], L.u_r[k], dh, V.literal_error_model)      # (6)
+            lam1 = W_c.T @ self.h(e1)                                                 # (22) at k+1
+            lam_d = 2 * self.Q1 @ e + P.gamma * jac_f(e, L.p_r[k], dh, V.literal_error_model).T @ lam1  # (23)
+            r = e @ self.Q1 @ e + (u - L.u_r[k]) @ self.R1 @ (u - L.u_r[k])
+            if cs:
+                q = pose_from_error(e, L.p_r[k])[:2]
+                B, gB = self.cs_field(q)
+                lam_d = lam_d + P.mu * dq_de(e, L.p_r[k]).T @ gB
+                r += P.mu * B
+            u_d = -0.5 * P.gamma * np.linalg.solve(self.R1, self.G.T @ lam1) + L.u_r[k]  # (26)
+            step = 1.0 / (1.0 + h @ h) if V.phase1_nlms else 1.0
+            W_c -= 2 * P.alpha_c * step * np.outer(h, W_c.T @ h - lam_d)               # (24)
+            W_a -= 2 * P.alpha_a * step * np.outer(h, u - u_d)                         # (27)
+            rs.append(r)
+            e = e1
+            qs.append(pose_from_error(e, L.p_r[k + 1])[:2])
+        return discounted(rs, P.gamma), np.array(qs)
+
+    def nominal(self):
+        L, dh, V = self.lead, self.sc.dh, self.V
+        e = self.e0.copy()
+        out = [e]
+        for k in range(L.K):
+            u = self.W["W_a"].T @ self.h(e) + (L.u_r[k] if V.feedforward_ur else 0.0)
+            e = error_step(e, u, L.p_r[k], L.u_r[k], dh, V.literal_error_model)
+            out.append(e)
+        return np.array(out)
+
+    def pass2(self):
+        """Phase 2: eqs. (28)-(35), W_a and W_c frozen; returns J_r2 and the positions q (K+1, 2)."""
+        L, P, dh, V, n = self.lead, self.P, self.sc.dh, self.V, self.n
+        W_a, W_c, eta, rho = self.W["W_a"], self.W["W_c"], self.W["eta"], self.W["rho"]
+        E_bar = self.nominal()
+        lit = V.literal_error_model
+        beta_a = P.beta_a * V.actor_rate_scale if V.actor_nlms else P.beta_a
+
+        def gated(p, Bb_prev, off):
+            Bb, phi = self.expanded(p)
+            rising = Bb > Bb_prev                                   # Algorithm 1, l. 27-28
+            if V.switch_off == "step":
+                on = rising
+            elif V.switch_off == "none":
+                on = np.ones(n, dtype=bool)
+            else:
+                off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
+                on = rising & ~off
+            return Bb, phi * on[:, None], on, off
+
+        def psi_of(p, phi, on):
+            if V.critic_field == "expanded":
+                return phi
+            _, gB = self.tight(p[:2])
+            gr = (rot(p[2]).T @ gB.T).T                             # robot frame
+            return gr * (on[:, None] if V.switch_off != "none" else 1.0)
+
+        e = self.e0.copy()
+        p = pose_from_error(e, L.p_r[0])
+        Bb, phi, on, off = gated(p, np.zeros(n), np.zeros(n, dtype=bool))
+        psi = psi_of(p, phi, on)
+        rs, qs = [], [p[:2]]
+        for k in range(L.K):
+            h = self.h(e)
+            u_bar = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)
+            du_o = np.array([eta[o] @ phi[o] for o in range(n)])
+            du = self.bound(du_o.sum(0), u_bar)
+            u = u_bar + du                                                           # (31), (35)
+            e1 = error_step(e, u, L.p_r[k], L.u_r[k], dh, lit)
+            p1 = pose_from_error(e1, L.p_r[k + 1])
+            Bb1, phi1, on1, off = gated(p1, Bb, off)
+            psi1 = psi_of(p1, phi1, on1)
+            B, gB = self.tight(p[:2])
+            dev = e - E_bar[k]
+            rs.append(n * (dev @ self.Q2 @ dev + du @ self.R2 @ du) + P.mu * B.sum())   # (20)
+            base1 = P.mu_c * W_c.T @ self.h(e1)
+            for o in range(n):
+                lam = P.mu_c * W_c.T @ h + rho[o] @ psi[o]                          # (28) at k
+                lam1 = base1 + rho[o] @ psi1[o]                                      # (28) at k+1
+                lam_d = (2 * self.Q2 @ dev + P.mu * dq_de(e, L.p_r[k]).T @ gB[o]
+                         + P.gamma * jac_f(e, L.p_r[k], dh, lit).T @ lam1)          # (29)
+                if V.full_target:
+                    dphi = np.ones(5) if V.activation == "linear" else 1.0 - h * h
+                    lam_d = lam_d + P.gamma * dphi * (W_a @ (self.G.T @ lam1))
+                eps_d = -P.gamma * self.G.T @ lam1                                   # (32)
+                T = self.bound(np.linalg.solve(2 * self.R2, eps_d), u_bar)
+                cstep = 1.0 / (1.0 + psi[o] @ psi[o]) if V.normalized_phase2 else 2.0
+                rho[o] -= P.beta_c * cstep * np.outer(lam - lam_d, psi[o])           # (30)
+                if V.actor_nlms:
+                    eta[o] -= beta_a / (1.0 + phi[o] @ phi[o]) * np.outer(du_o[o] - T, phi[o])   # (34), D6
+                else:      # the gradient of E_a,o = |2 R2 (eta phi - T)|^2, T = eps_d / 2 R2 bounded like u
+                    eta[o] -= beta_a * 2 * np.outer((2 * self.R2) @ (2 * self.R2) @ (du_o[o] - T), phi[o])
+            e, p, Bb, phi, psi = e1, p1, Bb1, phi1, psi1
+            qs.append(p[:2])
+        return discounted(rs, P.gamma), np.array(qs)
+
+
+def discounted(r, gamma):
+    """J_r = sum_k J(k), J(k) = r(k) + gamma J(k+1) (Section 4.1.1)."""
+    J = total = 0.0
+    for x in reversed(r):
+        J = x + gamma * J
+        total += J
+    return total

@@ -1,0 +1,364 @@
+"""The compiled learner (``pdhp_lab.learn.kernel``): equal to the two training paths it replaced
+(golden files), to an independent reference built from model.py and fields.py, to itself for
+every thread count, chunking and batch; divergence, stop and inactive seeds; the compiled
+closed loop against the step-by-step one and its in-loop metrics against the array-based ones."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+import pdhp_lab.learn.learner as learner_mod
+from pdhp_lab.evaluate import rollout_metrics, simulate
+from pdhp_lab.learn import Learner, Variant
+from pdhp_lab.scenario_io import resolve_scenario
+
+from reference import Reference
+from scenarios import small
+
+QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
+GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_learner.json").read_text())
+# 1e-9 relative, as the issue asks. Quantities that are zero in exact arithmetic (a y-position of
+# the straight path, a final error of a few micrometres) get an absolute floor: 1e-12 for weights
+# and costs, 1e-9 m for positions and metrics in metres (the two old paths themselves differed by
+# up to 2e-8 relative on such near-zero positions: "old_paths_max_rel_diff" in the golden file).
+RTOL, ATOL_W, ATOL_M = 1e-9, 1e-12, 1e-9
+
+
+def _variant(fields: dict) -> Variant:
+    vf = {k: v for k, v in fields.items() if k != "actor_update"}
+    assert fields.get("actor_update", "online") == "online"
+    if vf.get("u_max") is not None:
+        vf["u_max"] = tuple(vf["u_max"])
+    return Variant(**vf)
+
+
+def _scenario(case: dict):
+    sc = resolve_scenario(case["preset"])
+    if case.get("v_r"):
+        sc = replace(sc, v_r=case["v_r"])
+    if case["passes"]:
+        sc = sc.with_params(max_iter_phase1=case["passes"], max_iter_phase2=case["passes"])
+    return sc
+
+
+def train(sc, method="pdhp", variant=Variant(), seeds=(1,), keep=None):
+    L = Learner(sc, method, seeds=seeds, variant=variant, keep=keep)
+    passes = [(ph, it, pr) for ph in L.phases() for it, pr in L.iterate(ph)]
+    return L, passes
+
+
+def test_golden_file_covers_the_cases_the_issue_names():
+    names = [c["name"] for c in GOLDEN["cases"]]
+    assert len(names) == 18 and len(set(names)) == 18
+    assert "three-obstacles@1.6-seeds-0-1-2" in names and "literal-model-diverges" in names
+    assert sum(c["method"] == "cs-rl" for c in GOLDEN["cases"]) == 5
+
+
+@pytest.mark.parametrize("case", GOLDEN["cases"], ids=[c["name"] for c in GOLDEN["cases"]])
+def test_kernel_equals_the_golden_results_of_the_old_paths(case):
+    sc = _scenario(case)
+    L, passes = train(sc, case["method"], _variant(case["variant_fields"]), case["seeds"])
+    g = case["result"]
+    assert L.diverged.tolist() == g["diverged"]
+    assert [None if d is None else list(d) for d in L.diverged_at] == g["diverged_at"]
+    assert L.iters[1].tolist() == g["iters"]["1"] and L.iters[2].tolist() == g["iters"]["2"]
+    assert [(ph, it) for ph, it, _ in passes] == [(p["phase"], p["iteration"]) for p in g["passes"]]
+    for key in ("J_r1", "J_r2", "eta_hist", "clear_hist"):
+        got, want = getattr(L, key), g[key]
+        assert [len(a) for a in got] == [len(a) for a in want], key
+        for a, b in zip(got, want):
+            np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=RTOL, atol=ATOL_W, err_msg=key)
+    for (_, _, pr), gp in zip(passes, g["passes"]):
+        assert pr.diverged.tolist() == gp["diverged"]
+        live = ~np.asarray(gp["diverged"])
+        np.testing.assert_allclose(pr.J[live], np.asarray(gp["J"])[live], rtol=RTOL)
+        clear = np.array([np.inf if c is None else c for c in gp["clearance"]])
+        np.testing.assert_allclose(pr.clearance[live], clear[live], rtol=RTOL, atol=ATOL_M)
+    if any(g["diverged"]):
+        return
+    for key in ("W_a", "W_c", "eta", "rho"):
+        np.testing.assert_allclose(getattr(L, key), np.asarray(g["weights"][key]).reshape(getattr(L, key).shape),
+                                   rtol=RTOL, atol=ATOL_W, err_msg=key)
+    res = L.result()
+    np.testing.assert_allclose(res.rollout.p[::50], g["rollout_p_every_50"], rtol=RTOL, atol=ATOL_M)
+    np.testing.assert_allclose(res.rollout.u[::50], g["rollout_u_every_50"], rtol=RTOL, atol=ATOL_M)
+    for m, gm in zip(res.metrics, g["metrics"]):
+        for k in ("success", "collided", "diverged", "passed_all_obstacles", "phase1_iterations", "phase2_iterations"):
+            assert m[k] == gm[k], k
+        for k in ("min_clearance_m", "path_length_m", "J_e", "final_tracking_error_m"):
+            if gm[k] is None:
+                assert m[k] is None
+            else:
+                np.testing.assert_allclose(m[k], gm[k], rtol=RTOL, atol=ATOL_M, err_msg=k)
+
+
+# -- the independent reference --------------------------------------------------------------
+REFERENCE_CASES = [     # (method, Variant fields, seed, mu): every case trains without divergence
+    ("pdhp", {}, 4, 1.0),
+    ("cs-rl", {}, 4, 1.0),
+    ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, 1.0),
+    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None), 3, 1.0),
+    ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, 1.0),
+    # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene
+    ("cs-rl", dict(cs_field="expanded", cs_side=False, phase1_nlms=False), 4, 0.01),
+    ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, 1.0),
+]
+
+
+@pytest.mark.parametrize("method, vkw, seed, mu", REFERENCE_CASES,
+                         ids=[m + "-" + ("-".join(f"{k}={v}" for k, v in kw.items()) or "default")
+                              for m, kw, _, _ in REFERENCE_CASES])
+def test_kernel_equals_an_independent_reference_built_from_model_and_fields(method, vkw, seed, mu):
+    """Two passes of each phase on a 12 m path with two obstacles."""
+    from pdhp_lab.config import Obstacle
+
+    sc = replace(small(iters=2), obstacles=(Obstacle(x=5.0, y=0.3, radius=0.5), Obstacle(x=9.0, y=-0.4, radius=0.4)))
+    sc = sc.with_params(mu=mu)
+    V = Variant(**vkw)
+    L = Learner(sc, method, seeds=[seed], variant=V)
+    R = Reference(sc, method, V, seed)
+    n_pass = 0
+    for ph in L.phases():
+        for _, pr in L.iterate(ph):
+            J, q = R.pass1() if ph == 1 else R.pass2()
+            assert np.isfinite(J) and not pr.diverged[0]
+            np.testing.assert_allclose(pr.J[0], J, rtol=1e-9)
+            np.testing.assert_allclose(pr.q[:, 0], q, rtol=1e-9, atol=1e-9)
+            n_pass += 1
+    assert n_pass == (2 if method == "cs-rl" else 4)
+    for key in ("W_a", "W_c", "eta", "rho"):
+        np.testing.assert_allclose(getattr(L, key)[0], R.W[key], rtol=1e-9, atol=1e-12, err_msg=key)
+    if method == "pdhp":
+        assert np.abs(L.eta[0] - L.eta_init[0]).max() > 1e-6, "phase 2 must have learned something"
+
+
+def test_the_reference_can_tell_a_wrong_kernel(monkeypatch):
+    """The comparison above is not vacuous: a kernel with the sub-critic's learning rate halved
+    (a plausible transcription slip) is caught by it."""
+    from pdhp_lab.learn import setup
+
+    real = setup.consts
+
+    def slipped(*a, **k):
+        c = real(*a, **k)
+        return c._replace(cc2=0.5 * c.cc2)
+
+    sc = small(iters=2)
+    R = Reference(sc, "pdhp", Variant(), 4)
+    monkeypatch.setattr(learner_mod, "consts", slipped)
+    L = Learner(sc, "pdhp", seeds=[4])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            (R.pass1 if ph == 1 else R.pass2)()
+    assert np.abs(L.rho[0] - R.W["rho"]).max() > 1e-6
+
+
+# -- determinism ------------------------------------------------------------------------------
+def _fingerprint(L, passes):
+    return ([pr.J.tobytes() for _, _, pr in passes] + [pr.q.tobytes() for _, _, pr in passes]
+            + [getattr(L, k).tobytes() for k in ("W_a", "W_c", "eta", "rho")])
+
+
+@pytest.mark.parametrize("method", ["pdhp", "cs-rl"])
+def test_one_thread_and_two_threads_give_identical_bits(method):
+    sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=3, max_iter_phase2=3)
+    prints = []
+    before = numba.get_num_threads()
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            prints.append(_fingerprint(*train(sc, method, seeds=range(6))))
+    finally:
+        numba.set_num_threads(before)
+    assert prints[0] == prints[1]
+
+
+def test_seed_k_of_a_batch_equals_seed_k_alone_bit_for_bit():
+    batch, pb = train(small(), seeds=[0, 1, 2])
+    alone, pa = train(small(), seeds=[1])
+    assert batch.weights(1) == alone.weights(0)
+    assert batch.J_r1[1] == alone.J_r1[0] and batch.J_r2[1] == alone.J_r2[0]
+    assert batch.eta_hist[1] == alone.eta_hist[0]
+    for (_, _, rb), (_, _, ra) in zip(pb, pa):
+        assert np.array_equal(rb.q[:, 1], ra.q[:, 0])
+
+
+@pytest.mark.parametrize("method", ["pdhp", "cs-rl"])
+def test_a_pass_split_into_chunks_gives_the_same_bits(method, monkeypatch):
+    """Everything a pass carries from step to step lives in the state row: 7-step chunks (with
+    several obstacles, the gate state and the sub-critics' lam_o crossing the boundaries) equal
+    one call per pass."""
+    sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=2, max_iter_phase2=2)
+    whole = _fingerprint(*train(sc, method, seeds=[0, 3]))
+    monkeypatch.setattr(learner_mod, "CHUNK_SEED_STEPS", 14)
+    calls = []
+    L = Learner(sc, method, seeds=[0, 3])
+    passes = [(ph, it, pr) for ph in L.phases() for it, pr in L.iterate(ph, lambda: calls.append(1))]
+    assert len(calls) == len(passes) * -(-L.K // 7)     # before each pass and between its chunks
+    assert _fingerprint(L, passes) == whole
+
+
+# -- divergence, stop, inactive seeds ---------------------------------------------------------
+@QUIET
+def test_divergence_is_flagged_per_seed_frozen_and_the_others_go_on():
+    sc = small(obstacle=False, iters=4).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
+    L, passes = train(sc, seeds=range(3))
+    assert L.diverged.all() and L.diverged_at == [(1, 1)] * 3
+    for W in (L.W_a, L.W_c):
+        assert np.all(np.isfinite(W))
+    assert len(passes) == 1 and np.isnan(passes[0][2].J).all()
+    m = L.result().metrics
+    assert all(x["diverged"] and not x["success"] and x["diverged_at"] == {"phase": 1, "iteration": 1} for x in m)
+
+
+@QUIET
+@pytest.mark.parametrize("phase", [1, 2])
+def test_an_infinite_state_ends_the_pass_as_divergence(phase):
+    """e_theta(0) = inf: the seed's pass stops at once (its J is nan, the rest of its trajectory
+    nan, its clearance -inf), it is marked diverged, nothing raises, and the other seed is untouched."""
+    L = Learner(small(iters=2), seeds=[1, 2])
+    ref = Learner(small(iters=2), seeds=[2])
+    if phase == 2:
+        for M in (L, ref):
+            for _ in M.iterate(1):
+                pass
+        assert not L.diverged.any()
+    L.e0 = L.e0.copy()
+    L.e0[2] = np.inf
+    prs = [pr for _, pr in L.iterate(phase)]
+    assert prs[0].diverged.tolist() == [True, True]       # both start from the same e(0)
+    assert np.isnan(prs[0].J).all() and np.isnan(prs[0].q[1:]).all() and (prs[0].clearance == -np.inf).all()
+    for W in (L.W_a, L.W_c, L.eta, L.rho):
+        assert np.all(np.isfinite(W))
+    assert L.diverged_at == [(phase, 1), (phase, 1)]
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("phase", [1, 2])
+def test_a_stop_between_chunks_keeps_the_weights_learned_so_far(phase, monkeypatch):
+    sc = resolve_scenario("single-obstacle").with_params(max_iter_phase1=3, max_iter_phase2=3)
+    L = Learner(sc, seeds=[1])
+    if phase == 2:
+        for _ in L.iterate(1):
+            pass
+    monkeypatch.setattr(learner_mod, "CHUNK_SEED_STEPS", 600)     # the obstacle's field starts near k = 400
+    arrays = (L.W_a, L.W_c, L.eta, L.rho)
+    before = [a.copy() for a in arrays]
+    calls = []
+
+    def poll():
+        calls.append(1)
+        if len(calls) == 2:          # before the pass, then after its first 600 steps
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        for _ in L.iterate(phase, poll):
+            pass
+    assert all(a is b for a, b in zip(arrays, (L.W_a, L.W_c, L.eta, L.rho))), "weights updated in place"
+    moved = [not np.array_equal(a, b) for a, b in zip(before, arrays)]
+    assert moved == ([True, True, False, False] if phase == 1 else [False, False, True, True])
+    assert L.iters[phase][0] == 0          # the interrupted pass is not recorded
+
+
+@pytest.mark.parametrize("phase", [1, 2])
+def test_an_inactive_seed_is_rolled_out_but_does_not_learn(phase):
+    L = Learner(resolve_scenario("single-obstacle"), seeds=[1])
+    for _ in L.iterate(1):
+        break
+    before = [a.copy() for a in (L.W_a, L.W_c, L.eta, L.rho)]
+    pr = L._pass(phase, np.array([False]))
+    for a, b in zip(before, (L.W_a, L.W_c, L.eta, L.rho)):
+        assert np.array_equal(a, b)
+    assert np.isfinite(pr.J[0]) and np.isfinite(pr.q).all()
+
+
+def test_keep_bounds_the_stored_trajectories_not_the_metrics():
+    sc = small(iters=2)
+    L, passes = train(sc, seeds=range(5), keep=2)
+    full, fpasses = train(sc, seeds=range(5))
+    assert all(pr.q.shape == (sc.steps + 1, 2, 2) for _, _, pr in passes)
+    assert passes[-1][2].q_nominal.shape == (sc.steps + 1, 2, 2)
+    for (_, _, a), (_, _, b) in zip(passes, fpasses):
+        assert np.array_equal(a.q, b.q[:, :2]) and np.array_equal(a.J, b.J)
+    res, fres = L.result(), full.result()
+    assert res.rollout.p.shape == (sc.steps + 1, 2, 5) and len(res.metrics) == 5
+    assert [m["J_e"] for m in res.metrics] == [m["J_e"] for m in fres.metrics]
+
+
+# -- the compiled closed loop ---------------------------------------------------------------
+@pytest.mark.parametrize("method, preset", [("pdhp", "three-obstacles"), ("cs-rl", "single-obstacle"),
+                                            ("pdhp", "no-obstacle")])
+def test_compiled_rollout_equals_the_step_by_step_loop_and_its_metrics(method, preset):
+    """policy.rollout (one compiled call) against evaluate.simulate calling the same policy step
+    by step from Python (the MPC's loop); the in-loop metrics against the array-based ones."""
+    sc = resolve_scenario(preset).with_params(max_iter_phase1=4, max_iter_phase2=4)
+    L, _ = train(sc, method, seeds=range(3))
+    pol = L.policy()
+    fast = simulate(sc, pol, n=3)
+    slow = simulate(sc, pol, n=3, compiled=False)
+    assert fast.stats is not None and slow.stats is None
+    np.testing.assert_allclose(fast.p, slow.p, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.u, slow.u, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(fast.diverged, slow.diverged)
+    for a, b, c in zip(rollout_metrics(sc, fast), rollout_metrics(sc, slow),
+                       rollout_metrics(sc, replace(fast, stats=None, q_end=None))):
+        for key in a:
+            if key == "step_time_us_median":
+                continue
+            if isinstance(a[key], float):
+                np.testing.assert_allclose(a[key], b[key], rtol=1e-9, err_msg=key)
+                np.testing.assert_allclose(a[key], c[key], rtol=1e-12, err_msg=key)
+            else:
+                assert a[key] == b[key] == c[key], key
+
+
+def test_a_diverging_rollout_is_frozen_and_flagged_in_both_loops():
+    """Weights that blow the robot away: |e| >= 1e3 freezes it (p(k+1) = p(k)) in the compiled loop
+    exactly as in evaluate.simulate."""
+    sc = small(obstacle=False)
+    from pdhp_lab.learn import PDHPPolicy
+
+    pol = PDHPPolicy(sc, np.full((5, 2), 1e4))
+    fast, slow = simulate(sc, pol, n=1), simulate(sc, pol, n=1, compiled=False)
+    assert fast.diverged[0] and slow.diverged[0]
+    np.testing.assert_allclose(fast.p, slow.p, rtol=1e-12)
+    assert np.all(np.isfinite(fast.p)) and np.array_equal(fast.p[-1], fast.p[-2])
+
+
+# -- the same code as plain Python ------------------------------------------------------------
+def test_the_kernel_runs_as_plain_python_with_numba_disabled():
+    """NUMBA_DISABLE_JIT=1: the very same kernel functions run as Python (what coverage and
+    tracebacks see); one pass of each phase and a rollout equal the compiled results."""
+    code = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from scenarios import small
+from pdhp_lab.learn import Learner, kernel
+assert not hasattr(kernel.pass1, "py_func"), "numba is not disabled"
+L = Learner(small(iters=1), seeds=[2])
+out = [pr.J.tolist() for ph in L.phases() for _, pr in L.iterate(ph)]
+print(json.dumps({"J": out, "W": [L.W_a.tolist(), L.eta.tolist()], "q": L.result().rollout.p[-1].tolist()}))
+"""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    py = json.loads(r.stdout)
+    L = Learner(small(iters=1), seeds=[2])
+    J = [pr.J.tolist() for ph in L.phases() for _, pr in L.iterate(ph)]
+    np.testing.assert_allclose(py["J"], J, rtol=1e-12)
+    np.testing.assert_allclose(py["W"][0], L.W_a, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(py["W"][1], L.eta, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(py["q"], L.result().rollout.p[-1], rtol=1e-12)
