@@ -77,7 +77,7 @@ def warm() -> float:
         pol = L.policy()
         pol.rollout(1)
         pol.reset(1)
-        pol(0, L.p_r[:1], L.p_r[:1])
+        pol(0, L.lead_k[:1, :5], L.lead_k[:1, :5])
     return time.perf_counter() - t0
 
 

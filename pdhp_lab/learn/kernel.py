@@ -8,7 +8,7 @@ One small helper per equation of the paper (``pdhp_lab/model.py`` and ``pdhp_lab
 are the numpy reference of the same formulas, tested against finite differences):
 
   error_step        e(k+1) = f(e(k)) + g(u(k)) and the state-dependent entries of grad f   (6), (7)
-  position          q(e, p_r): the robot position from the tracking error                    inverse of (3)
+  position          q(e, lead): the robot position from the tracking error                    inverse of (3)
   radial            B^r(d) and dB/dd of the relaxed radial profile                           (11), (36), (37)
   policy_feature    per obstacle: G = max(r_d - d, 0) and phi_o                              (31), (37), Ass. 1
   barrier_feature   per obstacle: grad B_o and B_o (support r + r_o + critic_margin)          (11), (36)
@@ -34,8 +34,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["Consts", "OBS_COLS", "pass1", "pass2", "rollout", "policy_step", "state_width", "E_MAX",
-           "ROLL_COLS"]
+__all__ = ["Consts", "OBS_COLS", "pass1", "pass2", "rollout", "policy_step", "state_width", "robot_width",
+           "E_MAX", "ROLL_COLS", "unpack"]
 
 JIT = dict(cache=True, nogil=True)
 PAR = dict(cache=True, nogil=True, parallel=True)
@@ -52,25 +52,25 @@ class Consts(NamedTuple):
     linear: bool              # h = identity (else element-wise tanh)
     ff: bool                  # feed-forward u_r in the actor (NOTES 4)
     mu: float                 # weight of B_o in r_2 (and of CS-RL's shaping cost)
-    q1: np.ndarray            # (5,) 2 Q_1 (diagonal): the target (23)
-    Q1: np.ndarray            # (5,) Q_1 (diagonal): the cost r_1 (13)
-    R1: np.ndarray            # (2,) R_1 (diagonal)
-    kd: np.ndarray            # (2,) 1/2 gamma dh R_1^-1: u_d = u_r + kd lam(k+1)[3:]  (26)
+    q1: tuple                 # (5,) 2 Q_1 (diagonal): the target (23)
+    Q1: tuple                 # (5,) Q_1 (diagonal): the cost r_1 (13)
+    R1: tuple                 # (2,) R_1 (diagonal)
+    kd: tuple                 # (2,) 1/2 gamma dh R_1^-1: u_d = u_r + kd lam(k+1)[3:]  (26)
     ca1: float                # actor-1 step 2 alpha_a   (27)
     cc1: float                # critic-1 step 2 alpha_c  (24)
     nlms1: bool               # phase-1 steps divided by 1 + |h|^2 (D8)
     cs: bool                  # CS-based RL: mu B_o of the CS profile in the cost (23)
     mu_c: float               # weight of W_c in the sub-critic (28)
-    q2: np.ndarray            # (5,) 2 Q_2: the target (29)
-    Q2: np.ndarray            # (5,) Q_2: the cost r_2 (20)
-    R2: np.ndarray            # (2,) R_2
-    kT: np.ndarray            # (2,) gamma dh / (2 R_2): T_o = eps_o^d / 2R_2 = kT lam_o(k+1)[3:]  (32)
+    q2: tuple                 # (5,) 2 Q_2: the target (29)
+    Q2: tuple                 # (5,) Q_2: the cost r_2 (20)
+    R2: tuple                 # (2,) R_2
+    kT: tuple                 # (2,) gamma dh / (2 R_2): T_o = eps_o^d / 2R_2 = kT lam_o(k+1)[3:]  (32)
     cc2: float                # sub-critic step (30): beta_c (NLMS) or 2 beta_c (literal)
     nlms_c: bool              # sub-critic NLMS (D6)
-    ca2: np.ndarray           # (2,) sub-actor step (34) per output row
+    ca2: tuple              # (2,) sub-actor step (34) per output row
     nlms_a: bool              # sub-actor NLMS (D6)
     umode: int                # 0 unbounded, 1 bound the field term, 2 bound the applied u (D7)
-    umax: np.ndarray          # (2,) |a_v|, |a_omega| bounds
+    umax: tuple             # (2,) |a_v|, |a_omega| bounds
     gate: int                 # Algorithm 1 l. 27-28: 0 "step", 1 "latch", 2 "none"
     tight_critic: bool        # psi_o = grad B_o (else phi_o)  (28)
     full_target: bool         # (du/de)^T terms in (29) (NOTES 6)
@@ -78,8 +78,27 @@ class Consts(NamedTuple):
     cos_half: float           # cos of the detection half-angle (Assumption 1)
 
 
-# -- the leader p_r (K+1, 7): x_r, y_r, theta_r, v_r, omega_r, then cos theta_r, sin theta_r ----
-L_C, L_S = 5, 6
+CONSTS_LEN = 52            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+
+
+@njit(cache=True, nogil=True)
+def unpack(cv):
+    """Consts from the vector ``setup.pack`` wrote, the fields in order. One float vector crosses
+    from Python into a kernel instead of a 30-field tuple, whose unboxing alone would cost ~3 us
+    per call of the deployed policy; the vectors of Consts are tuples, plain values without
+    reference counts in the inner loops."""
+    return Consts(cv[0], cv[1], cv[2] != 0.0, cv[3] != 0.0, cv[4] != 0.0, cv[5],
+                  (cv[6], cv[7], cv[8], cv[9], cv[10]), (cv[11], cv[12], cv[13], cv[14], cv[15]),
+                  (cv[16], cv[17]), (cv[18], cv[19]), cv[20], cv[21], cv[22] != 0.0, cv[23] != 0.0, cv[24],
+                  (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
+                  (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
+                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51])
+
+
+# -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
+#    u_r = [a_v_r, a_omega_r] ---------------------------------------------------------------------
+L_X, L_Y, L_TH, L_V, L_OM, L_C, L_S, L_AV, L_AW = range(9)
+LEAD_COLS = 9
 
 # -- the obstacle table obs (n, OBS_COLS): one row per obstacle ---------------------------
 O_X, O_Y = 0, 1            # centre q_o [m]
@@ -131,13 +150,13 @@ def h_of(e, linear):
 
 
 @njit(**JIT)
-def actor(k, h, W_a, u_r, ff):
+def actor(k, h, W_a, lead, ff):
     """Actor-1 (25): u_bar = W_a^T h (+ u_r(k) with the feed-forward of NOTES 4)."""
     u0 = h[0] * W_a[0, 0] + h[1] * W_a[1, 0] + h[2] * W_a[2, 0] + h[3] * W_a[3, 0] + h[4] * W_a[4, 0]
     u1 = h[0] * W_a[0, 1] + h[1] * W_a[1, 1] + h[2] * W_a[2, 1] + h[3] * W_a[3, 1] + h[4] * W_a[4, 1]
     if ff:
-        u0 += u_r[k, 0]
-        u1 += u_r[k, 1]
+        u0 += lead[k, L_AV]
+        u1 += lead[k, L_AW]
     return u0, u1
 
 
@@ -163,13 +182,13 @@ def costate_f(l0, l1, l2, l3, l4, J01, J02, J12, J04, J14, dh, literal):
 
 
 @njit(**JIT)
-def position(k, e0, e1, ce, se, p_r):
+def position(k, e0, e1, ce, se, lead):
     """q = q_r - R(theta) [e_x, e_y] with theta = theta_r - e_theta (model.position_from_error),
     from ce, se = cos e_theta, sin e_theta and the leader's cos theta_r, sin theta_r (columns
-    L_C, L_S of p_r); also returns cos theta, sin theta."""
-    cr, sr = p_r[k, L_C], p_r[k, L_S]
+    L_C, L_S of lead); also returns cos theta, sin theta."""
+    cr, sr = lead[k, L_C], lead[k, L_S]
     c, s = cr * ce + sr * se, sr * ce - cr * se
-    return p_r[k, 0] - (c * e0 - s * e1), p_r[k, 1] - (s * e0 + c * e1), c, s
+    return lead[k, L_X] - (c * e0 - s * e1), lead[k, L_Y] - (s * e0 + c * e1), c, s
 
 
 @njit(**JIT)
@@ -262,7 +281,7 @@ def cs_cost(qx, qy, obs, n):
 
 
 @njit(**JIT)
-def phase1_update(k, e, ce, se, h, W_a, W_c, p_r, u_r, c, obs, learn):
+def phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn):
     """Actor-1 / critic-1 at step k (22)-(27) for the error e (ce, se = cos, sin e_theta) and the
     features h = h(e) (tuples):
     u = W_a^T h + u_r (25), e(k+1) of the model (6), lam = W_c^T h (22), the target
@@ -271,10 +290,10 @@ def phase1_update(k, e, ce, se, h, W_a, W_c, p_r, u_r, c, obs, learn):
     (divided by 1 + |h|^2 with nlms1) when ``learn``. Returns u, e(k+1), h(e(k+1)), r_1(k)."""
     e0, e1, e2, e3, e4 = e
     h0, h1, h2, h3, h4 = h
-    ur0, ur1 = u_r[k, 0], u_r[k, 1]
-    u0, u1 = actor(k, h, W_a, u_r, c.ff)
-    n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e0, e1, e2, e3, e4, ce, se, u0, u1, p_r[k, 3],
-                                                             p_r[k, 4], ur0, ur1, c.dh, c.literal)
+    ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
+    u0, u1 = actor(k, h, W_a, lead, c.ff)
+    n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e0, e1, e2, e3, e4, ce, se, u0, u1, lead[k, L_V],
+                                                             lead[k, L_OM], ur0, ur1, c.dh, c.literal)
     g = h_of((n0, n1, n2, n3, n4), c.linear)
     r = (c.Q1[0] * e0 * e0 + c.Q1[1] * e1 * e1 + c.Q1[2] * e2 * e2 + c.Q1[3] * e3 * e3 + c.Q1[4] * e4 * e4
          + c.R1[0] * (u0 - ur0) * (u0 - ur0) + c.R1[1] * (u1 - ur1) * (u1 - ur1))
@@ -296,7 +315,7 @@ def phase1_update(k, e, ce, se, h, W_a, W_c, p_r, u_r, c, obs, learn):
     d3 = t3 * gam + c.q1[3] * e3
     d4 = t4 * gam + c.q1[4] * e4
     if c.cs:
-        qx, qy, ct, st = position(k, e0, e1, ce, se, p_r)
+        qx, qy, ct, st = position(k, e0, e1, ce, se, lead)
         B, gx, gy = cs_cost(qx, qy, obs, obs.shape[0])
         r += c.mu * B
         mu = c.mu                                  # mu (dq/de)^T grad B  (model.dq_de)
@@ -353,12 +372,12 @@ def _clearance(qx, qy, obs, n, best):
 
 
 @njit(**JIT)
-def _record(k, e, ce, se, p_r, obs, st, q_out, m):
+def _record(k, e, ce, se, lead, obs, st, q_out, m):
     """Position q(k) into q_out[k, m] (m < 0: not kept) and the running clearance."""
     n = obs.shape[0]
     if m < 0 and n == 0:
         return
-    qx, qy, _, _ = position(k, e[0], e[1], ce, se, p_r)
+    qx, qy, _, _ = position(k, e[0], e[1], ce, se, lead)
     if m >= 0:
         q_out[k, m, 0] = qx
         q_out[k, m, 1] = qy
@@ -404,8 +423,9 @@ def _stop_nonfinite(k, k1, K, st, q_out, m):
 # ======================================================================================
 
 @njit(**JIT)
-def _pass1_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, learn, q_out, m):
-    K = p_r.shape[0] - 1
+def _pass1_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, learn, q_out, m):
+    c = unpack(cv)
+    K = lead.shape[0] - 1
     if k0 == 0:
         _start(st, e_init)
     if st[S_BAD] >= 2.0:
@@ -413,11 +433,11 @@ def _pass1_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, learn, q_out, m)
     e = (st[0], st[1], st[2], st[3], st[4])
     ce, se = math.cos(e[2]), math.sin(e[2])
     if k0 == 0:
-        _record(k0, e, ce, se, p_r, obs, st, q_out, m)
+        _record(k0, e, ce, se, lead, obs, st, q_out, m)
     lin = c.linear
     h = h_of(e, lin)
     for k in range(k0, k1):
-        _, _, e, h, r = phase1_update(k, e, ce, se, h, W_a, W_c, p_r, u_r, c, obs, learn)
+        _, _, e, h, r = phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn)
         _accumulate(st, r, c.gamma)
         if not _finite5(e):
             _stop_nonfinite(k, k1, K, st, q_out, m)
@@ -425,20 +445,20 @@ def _pass1_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, learn, q_out, m)
         if not _within(e):
             st[S_BAD] = 1.0
         ce, se = math.cos(e[2]), math.sin(e[2])
-        _record(k + 1, e, ce, se, p_r, obs, st, q_out, m)
+        _record(k + 1, e, ce, se, lead, obs, st, q_out, m)
     for i in range(5):
         st[S_E + i] = e[i]
 
 
 @njit(**PAR)
-def pass1(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, active, q_out):
+def pass1(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, active, q_out):
     """Steps [k0, k1) of a phase-1 pass (or a CS-based RL pass) of every seed j: weights
     W_a (N, 5, 2), W_c (N, 5, 5) updated in place where active[j]; state rows st (N, S);
     positions of seeds j < q_out.shape[1] into q_out (K+1, M, 2)."""
     N = st.shape[0]
     M = q_out.shape[1]
     for j in prange(N):
-        _pass1_seed(k0, k1, p_r, u_r, c, obs, e_init, st[j], W_a[j], W_c[j], active[j], q_out,
+        _pass1_seed(k0, k1, lead, cv, obs, e_init, st[j], W_a[j], W_c[j], active[j], q_out,
                     np.int64(j) if j < M else np.int64(-1))
 
 
@@ -447,12 +467,12 @@ def pass1(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, active, q_out):
 # ======================================================================================
 
 @njit(**JIT)
-def _feats_at(k, e, ce, se, p_r, obs, c, out):
+def _feats_at(k, e, ce, se, lead, obs, c, out):
     """Every obstacle at step k from e(k): out[o] = G, phi_o (2), grad B_o (2), B_o (the features)."""
-    cr, sr = p_r[k, L_C], p_r[k, L_S]
+    cr, sr = lead[k, L_C], lead[k, L_S]
     cth, sth = cr * ce + sr * se, sr * ce - cr * se          # theta = theta_r - e_theta
     for o in range(obs.shape[0]):
-        ax, ay = p_r[k, 0] - obs[o, O_X], p_r[k, 1] - obs[o, O_Y]
+        ax, ay = lead[k, L_X] - obs[o, O_X], lead[k, L_Y] - obs[o, O_Y]
         fx = cth * ax + sth * ay - e[0]            # R(theta)^T (q - q_o) = R(theta)^T (q_r - q_o) - e_xy
         fy = cth * ay - sth * ax - e[1]
         d = math.sqrt(fx * fx + fy * fy)
@@ -462,11 +482,11 @@ def _feats_at(k, e, ce, se, p_r, obs, c, out):
 
 
 @njit(**JIT)
-def _nominal_step(k, eb, ceb, seb, W_a, p_r, u_r, c):
+def _nominal_step(k, eb, ceb, seb, W_a, lead, c):
     """e_bar(k+1) under the frozen phase-1 policy without obstacles (the nominal error of (20))."""
-    u0, u1 = actor(k, h_of(eb, c.linear), W_a, u_r, c.ff)
-    r = error_step(eb[0], eb[1], eb[2], eb[3], eb[4], ceb, seb, u0, u1, p_r[k, 3], p_r[k, 4], u_r[k, 0],
-                   u_r[k, 1], c.dh, c.literal)
+    u0, u1 = actor(k, h_of(eb, c.linear), W_a, lead, c.ff)
+    r = error_step(eb[0], eb[1], eb[2], eb[3], eb[4], ceb, seb, u0, u1, lead[k, L_V], lead[k, L_OM], lead[k, L_AV],
+                   lead[k, L_AW], c.dh, c.literal)
     return (r[0], r[1], r[2], r[3], r[4])
 
 
@@ -486,8 +506,9 @@ def _critic_base(h, W_c, mu_c):
 
 
 @njit(**JIT)
-def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn, q_out, qn_out, m):
-    K = p_r.shape[0] - 1
+def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_out, qn_out, m):
+    c = unpack(cv)
+    K = lead.shape[0] - 1
     n = obs.shape[0]
     lin = c.linear
     gam, dh, mu = c.gamma, c.dh, c.mu
@@ -509,10 +530,10 @@ def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn,
     h = h_of(e, lin)
     if k0 == 0:
         if m >= 0:
-            qx, qy, _, _ = position(k0, eb[0], eb[1], ceb, seb, p_r)
+            qx, qy, _, _ = position(k0, eb[0], eb[1], ceb, seb, lead)
             qn_out[k0, m, 0], qn_out[k0, m, 1] = qx, qy
-        _record(k0, e, ce, se, p_r, obs, st, q_out, m)
-        _feats_at(k0, e, ce, se, p_r, obs, c, F)
+        _record(k0, e, ce, se, lead, obs, st, q_out, m)
+        _feats_at(k0, e, ce, se, lead, obs, c, F)
         for o in range(n):
             on = True
             if c.gate != 2:                        # B_bar_o(-1) = 0: on if B_bar_o(0) > 0
@@ -538,9 +559,9 @@ def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn,
             for i in range(5):
                 lam[o, i] = st[s + P_LAM + i]
     for k in range(k0, k1):
-        ur0, ur1 = u_r[k, 0], u_r[k, 1]
+        ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
         # policy (31), (35): u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)
-        v0, v1 = actor(k, h, W_a, u_r, c.ff)
+        v0, v1 = actor(k, h, W_a, lead, c.ff)
         du0 = du1 = 0.0
         for o in range(n):
             du_o[o, 0] = eta[o, 0, 0] * phi[o, 0] + eta[o, 0, 1] * phi[o, 1]
@@ -561,14 +582,14 @@ def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn,
         _accumulate(st, r, gam)
         # the error model (6) and the state-dependent entries of grad f
         n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e[0], e[1], e[2], e[3], e[4], ce, se, u0, u1,
-                                                                 p_r[k, 3], p_r[k, 4], ur0, ur1, dh, c.literal)
+                                                                 lead[k, L_V], lead[k, L_OM], ur0, ur1, dh, c.literal)
         e1 = (n0, n1, n2, n3, n4)
         if not _finite5(e1):
             _stop_nonfinite(k, k1, K, st, q_out, m)
             return
         ce1, se1 = math.cos(n2), math.sin(n2)
         g = h_of(e1, lin)
-        _feats_at(k + 1, e1, ce1, se1, p_r, obs, c, F1)
+        _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
         z = (c.q2[0] * (e[0] - eb[0]), c.q2[1] * (e[1] - eb[1]), c.q2[2] * (e[2] - eb[2]),
              c.q2[3] * (e[3] - eb[3]), c.q2[4] * (e[4] - eb[4]))
         b = _critic_base(g, W_c, c.mu_c)           # mu_c W_c^T h(e(k+1))
@@ -644,13 +665,13 @@ def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn,
             psi[o, 0], psi[o, 1] = p0, p1
         F, F1 = F1, F
         e, h, ce, se = e1, g, ce1, se1
-        eb = _nominal_step(k, eb, ceb, seb, W_a, p_r, u_r, c)
+        eb = _nominal_step(k, eb, ceb, seb, W_a, lead, c)
         ceb, seb = math.cos(eb[2]), math.sin(eb[2])
         if not _within(e):
             st[S_BAD] = 1.0
-        _record(k + 1, e, ce, se, p_r, obs, st, q_out, m)
+        _record(k + 1, e, ce, se, lead, obs, st, q_out, m)
         if m >= 0:
-            qx, qy, _, _ = position(k + 1, eb[0], eb[1], ceb, seb, p_r)
+            qx, qy, _, _ = position(k + 1, eb[0], eb[1], ceb, seb, lead)
             qn_out[k + 1, m, 0], qn_out[k + 1, m, 1] = qx, qy
     for i in range(5):
         st[S_E + i] = e[i]
@@ -668,14 +689,14 @@ def _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, learn,
 
 
 @njit(**PAR)
-def pass2(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, active, q_out, qn_out):
+def pass2(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, active, q_out, qn_out):
     """Steps [k0, k1) of a phase-2 pass of every seed j: eta (N, n, 2, 2) and rho (N, n, 5, 2)
     updated in place where active[j], W_a and W_c frozen; the nominal e_bar is propagated
     alongside (no (K+1, N, 5) array); positions of seeds j < M into q_out and qn_out (K+1, M, 2)."""
     N = st.shape[0]
     M = q_out.shape[1]
     for j in prange(N):
-        _pass2_seed(k0, k1, p_r, u_r, c, obs, e_init, st[j], W_a[j], W_c[j], eta[j], rho[j], active[j],
+        _pass2_seed(k0, k1, lead, cv, obs, e_init, st[j], W_a[j], W_c[j], eta[j], rho[j], active[j],
                     q_out, qn_out, np.int64(j) if j < M else np.int64(-1))
 
 
@@ -684,13 +705,12 @@ def pass2(k0, k1, p_r, u_r, c, obs, e_init, st, W_a, W_c, eta, rho, active, q_ou
 # ======================================================================================
 
 @njit(**JIT)
-def policy_u(k, x, y, cth, sth, e, W_a, eta, u_r, c, obs, use_field, G_prev, off):
+def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, off):
     """u(k) = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) at the position (x, y) with heading
-    cos, sin (cth, sth) (35); phi_o
-    switched off per Algorithm 1 l. 27-28 (the gate state G_prev, off is updated in place) and
-    outside the detection sector. Without ``use_field`` (CS-based RL, no obstacles): unbounded
-    W_a^T h(e) + u_r."""
-    u0, u1 = actor(k, h_of(e, c.linear), W_a, u_r, c.ff)
+    cos, sin (cth, sth) (35); phi_o switched off per Algorithm 1 l. 27-28 (the gate state
+    G_prev (n,) and off (n,) (1.0: off) is updated in place) and outside the detection sector.
+    Without ``use_field`` (CS-based RL, no obstacles): unbounded W_a^T h(e) + u_r."""
+    u0, u1 = actor(k, h_of(e, c.linear), W_a, lead, c.ff)
     if not use_field:
         return u0, u1
     d0 = d1 = 0.0
@@ -698,7 +718,8 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, u_r, c, obs, use_field, G_prev, off
         dx, dy = x - obs[o, O_X], y - obs[o, O_Y]
         fx, fy = cth * dx + sth * dy, cth * dy - sth * dx      # R(theta)^T (q - q_o)
         G, px, py = policy_feature(fx, fy, math.sqrt(fx * fx + fy * fy), obs, o, c)
-        on, off[o] = gate(G, G_prev[o], off[o], c.gate)
+        on, is_off = gate(G, G_prev[o], off[o] > 0.0, c.gate)
+        off[o] = 1.0 if is_off else 0.0
         G_prev[o] = G
         if on:
             d0 += eta[o, 0, 0] * px + eta[o, 0, 1] * py
@@ -709,11 +730,11 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, u_r, c, obs, use_field, G_prev, off
 
 @njit(**JIT)
 def tracking_error(pr, x, y, c, s, th, v, om):
-    """e = T(p_r - p) of eqs. (3)-(4) with c, s = cos theta, sin theta, e_theta wrapped to
+    """e = T(lead - p) of eqs. (3)-(4) with c, s = cos theta, sin theta, e_theta wrapped to
     [-pi, pi) (model.tracking_error)."""
-    dx, dy = pr[0] - x, pr[1] - y
-    dth = (pr[2] - th + np.pi) % (2.0 * np.pi) - np.pi
-    return (c * dx + s * dy, -s * dx + c * dy, dth, pr[3] - v, pr[4] - om)
+    dx, dy = pr[L_X] - x, pr[L_Y] - y
+    dth = (pr[L_TH] - th + np.pi) % (2.0 * np.pi) - np.pi
+    return (c * dx + s * dy, -s * dx + c * dy, dth, pr[L_V] - v, pr[L_OM] - om)
 
 
 # metrics of a rollout, per robot (the columns of ``rollout``'s ``met``; evaluate.rollout_metrics)
@@ -722,14 +743,15 @@ ROLL_COLS = 6
 
 
 @njit(**JIT)
-def _rollout_one(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P_out, E_out, U_out, m, met):
-    K = p_r.shape[0] - 1
+def _rollout_one(p0, lead, cv, obs, W_a, W_c, eta, use_field, learn_online, P_out, E_out, U_out, m, met):
+    c = unpack(cv)
+    K = lead.shape[0] - 1
     n = obs.shape[0]
     G_prev = np.zeros(n)
-    off = np.zeros(n, dtype=np.bool_)
+    off = np.zeros(n)
     x, y, th, v, om = p0[0], p0[1], p0[2], p0[3], p0[4]
     cth, sth = math.cos(th), math.sin(th)
-    e = tracking_error(p_r[0], x, y, cth, sth, th, v, om)
+    e = tracking_error(lead[0], x, y, cth, sth, th, v, om)
     diverged = False
     clear = np.inf
     path = 0.0
@@ -753,11 +775,11 @@ def _rollout_one(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P
             jn += 1
         if k == K:
             break
-        u0, u1 = policy_u(k, x, y, cth, sth, e, W_a, eta, u_r, c, obs, use_field, G_prev, off)
+        u0, u1 = policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, off)
         if learn_online:                       # CS-based RL keeps learning online (Section 4.1.2)
             lin = c.linear
             h = h_of(e, lin)
-            phase1_update(k, e, math.cos(e[2]), math.sin(e[2]), h, W_a, W_c, p_r, u_r, c, obs, learn_online)
+            phase1_update(k, e, math.cos(e[2]), math.sin(e[2]), h, W_a, W_c, lead, c, obs, learn_online)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             u0 = u1 = 0.0
             diverged = True
@@ -767,7 +789,7 @@ def _rollout_one(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P
         x1, y1 = x + dh * v * cth, y + dh * v * sth
         th1, v1, om1 = th + dh * om, v + dh * u0, om + dh * u1
         cth1, sth1 = math.cos(th1), math.sin(th1)
-        e1 = tracking_error(p_r[k + 1], x1, y1, cth1, sth1, th1, v1, om1)
+        e1 = tracking_error(lead[k + 1], x1, y1, cth1, sth1, th1, v1, om1)
         if not _within(e1):                    # diverged: frozen, so the arrays stay finite
             diverged = True
             x1, y1, th1, v1, om1, e1, cth1, sth1 = x, y, th, v, om, e, cth, sth
@@ -783,7 +805,7 @@ def _rollout_one(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P
 
 
 @njit(**PAR)
-def rollout(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P_out, E_out, U_out, met, q_end):
+def rollout(p0, lead, cv, obs, W_a, W_c, eta, use_field, learn_online, P_out, E_out, U_out, met, q_end):
     """The deployed policy of robot j (weights W_a[j] or W_a[0] when one set is given) in closed loop
     with eq. (1) (forward Euler, frozen once |e| >= E_MAX, u = 0 where non-finite), as
     evaluate.simulate. Robots j < P_out.shape[1] are stored in P_out, E_out (K+1, M, 5) and U_out
@@ -795,21 +817,38 @@ def rollout(p0, p_r, u_r, c, obs, W_a, W_c, eta, use_field, learn_online, P_out,
         w = np.int64(j) if W_a.shape[0] > 1 else np.int64(0)
         Wa = W_a[w].copy() if learn_online else W_a[w]
         Wc = W_c[w].copy() if learn_online else W_c[w]
-        q_end[j, 0], q_end[j, 1] = _rollout_one(p0, p_r, u_r, c, obs, Wa, Wc, eta[w], use_field, learn_online,
+        q_end[j, 0], q_end[j, 1] = _rollout_one(p0, lead, cv, obs, Wa, Wc, eta[w], use_field, learn_online,
                                                 P_out, E_out, U_out, np.int64(j) if j < M else np.int64(-1), met[j])
 
 
+def robot_width(n_obs: int) -> int:
+    """Columns of a robot's row R[j] of ``policy_step``: W_a (10), W_c (25), eta (4 n), G_prev (n), off (n)."""
+    return 35 + 6 * n_obs
+
+
 @njit(**JIT)
-def policy_step(k, p, e, W_a, W_c, eta, u_r, p_r, c, obs, use_field, learn_online, G_prev, off, u_out):
-    """One step of (35) for N robots (p, e (N, 5)) from Python, into u_out (N, 2); the gate state
-    G_prev, off (N, n) and, with learn_online, the weights W_a, W_c (N, ...) are updated in place."""
-    lin = c.linear
+def robot_views(r, n):
+    """W_a (5, 2), W_c (5, 5), eta (n, 2, 2), G_prev (n,), off (n,) as views of a robot's row r."""
+    return (r[0:10].reshape((5, 2)), r[10:35].reshape((5, 5)), r[35:35 + 4 * n].reshape((n, 2, 2)),
+            r[35 + 4 * n:35 + 5 * n], r[35 + 5 * n:35 + 6 * n])
+
+
+@njit(**JIT)
+def policy_step(k, p, e, R, lead, cv, obs, mode, u_out):
+    """One step of (35) for N robots (p, e (N, 5)) from Python, into u_out (N, 2). R (N, robot_width)
+    holds each robot's W_a, W_c, eta and gate state (``robot_views``), updated in place; mode bit 1:
+    the field term is used, bit 2: the weights keep learning online (CS-based RL). (Few arguments:
+    each one costs ~0.1-0.2 us of dispatch on every call.)"""
+    c = unpack(cv)
+    n = obs.shape[0]
+    use_field, learn_online = (mode & 1) != 0, (mode & 2) != 0
     for j in range(p.shape[0]):
+        W_a, W_c, eta, G_prev, off = robot_views(R[j], n)
         ej = (e[j, 0], e[j, 1], e[j, 2], e[j, 3], e[j, 4])
-        u0, u1 = policy_u(k, p[j, 0], p[j, 1], math.cos(p[j, 2]), math.sin(p[j, 2]), ej, W_a[j], eta[j], u_r, c,
-                          obs, use_field, G_prev[j], off[j])
+        u0, u1 = policy_u(k, p[j, 0], p[j, 1], math.cos(p[j, 2]), math.sin(p[j, 2]), ej, W_a, eta, lead, c,
+                          obs, use_field, G_prev, off)
         if learn_online:
-            h = h_of(ej, lin)
-            phase1_update(k, ej, math.cos(ej[2]), math.sin(ej[2]), h, W_a[j], W_c[j], p_r, u_r, c, obs, learn_online)
+            phase1_update(k, ej, math.cos(ej[2]), math.sin(ej[2]), h_of(ej, c.linear), W_a, W_c, lead, c, obs,
+                          learn_online)
         u_out[j, 0], u_out[j, 1] = u0, u1
     return u_out

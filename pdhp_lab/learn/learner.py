@@ -26,7 +26,7 @@ from ..evaluate import leader_of
 from ..model import tracking_error
 from . import kernel as K
 from .policy import PDHPPolicy
-from .setup import LAUNCH_LOCK, consts, init_weights, leader_arrays, obstacle_table
+from .setup import LAUNCH_LOCK, consts, init_weights, leader_array, obstacle_table, pack
 from .variant import Variant
 
 __all__ = ["Learner", "PassResult", "TrainResult", "W_MAX", "CHUNK_SEED_STEPS"]
@@ -91,7 +91,8 @@ class Learner:
         self.n_obs = len(sc.obstacles)
         self.obs = obstacle_table(sc, variant)
         self.c = consts(sc, variant, method)
-        self.p_r, self.u_r = leader_arrays(self.lead)
+        self.cv = pack(self.c)
+        self.lead_k = leader_array(self.lead)
         n = self.n_obs
         ws = [init_weights(s, n, self.P.init_scale) for s in self.seeds]
         self.W_a = np.stack([w["W_a"] for w in ws])
@@ -185,10 +186,9 @@ class Learner:
             k1 = min(Kp, k0 + chunk)
             with LAUNCH_LOCK:
                 if phase == 1:
-                    K.pass1(k0, k1, self.p_r, self.u_r, self.c, self.obs, self.e0, st, self.W_a, self.W_c,
-                            active, q)
+                    K.pass1(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c, active, q)
                 else:
-                    K.pass2(k0, k1, self.p_r, self.u_r, self.c, self.obs, self.e0, st, self.W_a, self.W_c,
+                    K.pass2(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
                             self.eta, self.rho, active, q, qn)
             k0 = k1
             if k0 < Kp:

@@ -22,7 +22,7 @@ from ..config import Scenario
 from ..evaluate import Rollout, leader_of
 from ..paths import Leader
 from . import kernel as K
-from .setup import LAUNCH_LOCK, consts, leader_arrays, obstacle_table
+from .setup import LAUNCH_LOCK, consts, leader_array, obstacle_table, pack
 from .variant import Variant
 
 __all__ = ["PDHPPolicy"]
@@ -39,8 +39,8 @@ class PDHPPolicy:
         self.lead = leader_of(sc)
         self.n_obs = len(sc.obstacles)
         self.obs = obstacle_table(sc, variant)
-        self.c = consts(sc, variant, method)
-        self.p_r, self.u_r = leader_arrays(self.lead)
+        self.cv = pack(consts(sc, variant, method))
+        self.lead_k = leader_array(self.lead)
         self.W_a0 = np.array(W_a, dtype=float).reshape(-1, 5, 2)
         m = len(self.W_a0)
         self.learn_online = bool(learn_online and W_c is not None)
@@ -60,25 +60,36 @@ class PDHPPolicy:
 
     # -- evaluate.Controller ------------------------------------------------------
     def reset(self, n: int) -> None:
-        self.W_a = self._per_robot(self.W_a0, n)
-        self.W_c = self._per_robot(self.W_c0, n)
-        self.eta = self._per_robot(self.eta0, n)
-        self.G_prev = np.zeros((n, self.n_obs))
-        self.off = np.zeros((n, self.n_obs), dtype=np.bool_)
+        """n robots from p(0): their weights (the policy's, one copy each: CS-based RL learns online)
+        and the gate state of Algorithm 1 l. 27-28, one row of ``kernel.robot_views`` per robot."""
+        nn = self.n_obs
+        self._R = np.zeros((n, K.robot_width(nn)))
+        self._R[:, :10] = self._per_robot(self.W_a0, n).reshape(n, 10)
+        self._R[:, 10:35] = self._per_robot(self.W_c0, n).reshape(n, 25)
+        self._R[:, 35:35 + 4 * nn] = self._per_robot(self.eta0, n).reshape(n, 4 * nn)
+        self._mode = (1 if self.use_field else 0) | (2 if self.learn_online else 0)
+
+    @property
+    def W_a(self) -> np.ndarray:
+        """The robots' current W_a (n, 5, 2) (a view: CS-based RL changes it online)."""
+        return self._R[:, :10].reshape(-1, 5, 2)
+
+    @property
+    def W_c(self) -> np.ndarray:
+        return self._R[:, 10:35].reshape(-1, 5, 5)
 
     def __call__(self, k: int, p: np.ndarray, e: np.ndarray) -> np.ndarray:
         """u(k) (n, 2) for the states p and errors e (n, 5) after ``reset(n)``."""
         return K.policy_step(k, np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(e, dtype=float),
-                             self.W_a, self.W_c, self.eta, self.u_r, self.p_r, self.c, self.obs, self.use_field,
-                             self.learn_online, self.G_prev, self.off, np.empty((len(p), 2)))
+                             self._R, self.lead_k, self.cv, self.obs, self._mode, np.empty((len(p), 2)))
 
     # -- the compiled closed loop ------------------------------------------------
     def rollout(self, n: int = 1, lead: Optional[Leader] = None, keep: Optional[int] = None) -> Rollout:
         """``evaluate.simulate(sc, self, n)`` in one compiled call: n robots from the robot's p(0),
         the first ``keep`` of them (None: all) stored in the arrays; the metrics of every robot
         are computed in the loop (``Rollout.stats``, read by ``evaluate.rollout_metrics``)."""
-        p_r, u_r = (self.p_r, self.u_r) if lead is None or lead is self.lead else leader_arrays(lead)
-        Kp = len(p_r) - 1
+        lead_k = self.lead_k if lead is None or lead is self.lead else leader_array(lead)
+        Kp = len(lead_k) - 1
         M = n if keep is None else max(0, min(int(keep), n))
         W_a, W_c, eta = self.W_a0, self.W_c0, self.eta0
         if len(W_a) not in (1, n):
@@ -91,7 +102,7 @@ class PDHPPolicy:
         p0 = np.asarray(self.sc.robot.p0, dtype=float)
         with LAUNCH_LOCK:
             t0 = time.perf_counter()
-            K.rollout(p0, p_r, u_r, self.c, self.obs, W_a, W_c, eta, self.use_field, self.learn_online,
+            K.rollout(p0, lead_k, self.cv, self.obs, W_a, W_c, eta, self.use_field, self.learn_online,
                       P, E, U, met, q_end)
             dt = time.perf_counter() - t0
         return Rollout(p=P, e=E, u=U, step_time_s=np.full(Kp, dt / max(Kp, 1)),

@@ -15,7 +15,7 @@ from ..fields import effective_delta_o
 from . import kernel as K
 from .variant import Variant
 
-__all__ = ["consts", "obstacle_table", "side_signs", "init_weights", "leader_arrays", "LAUNCH_LOCK"]
+__all__ = ["consts", "pack", "obstacle_table", "side_signs", "init_weights", "leader_array", "LAUNCH_LOCK"]
 
 # One kernel launch at a time: numba's fallback threading layer ("workqueue", used when neither
 # OpenMP nor TBB is installed) must not be entered from two threads at once, and two parallel
@@ -104,25 +104,34 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
     else:                          # the literal gradient of E_a,o = |2 R2 (eta phi) - eps_d|^2, row i
         ca2 = (2.0 * P.beta_a) * (2.0 * R2) ** 2
     umode = 0 if V.u_max is None else (2 if V.u_max_mode == "total" else 1)
+    vec = lambda a: tuple(float(x) for x in np.asarray(a, dtype=float))   # noqa: E731
     return K.Consts(
         gamma=float(P.gamma), dh=dh, literal=bool(V.literal_error_model), linear=V.activation == "linear",
         ff=bool(V.feedforward_ur), mu=float(P.mu),
-        q1=2.0 * Q1, Q1=Q1, R1=R1, kd=0.5 * P.gamma * dh / R1,
+        q1=vec(2.0 * Q1), Q1=vec(Q1), R1=vec(R1), kd=vec(0.5 * P.gamma * dh / R1),
         ca1=2.0 * P.alpha_a, cc1=2.0 * P.alpha_c, nlms1=bool(V.phase1_nlms),
         cs=method == "cs-rl" and len(sc.obstacles) > 0,
-        mu_c=float(P.mu_c), q2=2.0 * Q2, Q2=Q2, R2=R2, kT=P.gamma * dh / (2.0 * R2),
+        mu_c=float(P.mu_c), q2=vec(2.0 * Q2), Q2=vec(Q2), R2=vec(R2), kT=vec(P.gamma * dh / (2.0 * R2)),
         cc2=float(P.beta_c if V.normalized_phase2 else 2.0 * P.beta_c), nlms_c=bool(V.normalized_phase2),
-        ca2=np.ascontiguousarray(ca2, dtype=float), nlms_a=bool(V.actor_nlms),
-        umode=umode, umax=np.zeros(2) if V.u_max is None else np.asarray(V.u_max, dtype=float),
+        ca2=vec(ca2), nlms_a=bool(V.actor_nlms),
+        umode=umode, umax=(0.0, 0.0) if V.u_max is None else vec(V.u_max),
         gate={"step": 0, "latch": 1, "none": 2}[V.switch_off], tight_critic=V.critic_field == "tight",
         full_target=bool(V.full_target), r_d=float(P.r_d),
         cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))))
 
 
-def leader_arrays(lead) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel's leader: p_r (K+1, 7) = [x_r, y_r, theta_r, v_r, omega_r, cos theta_r,
-    sin theta_r] and u_r (K+1, 2), writable C arrays (one kernel signature whatever flags the
-    caller's arrays carry)."""
+def leader_array(lead) -> np.ndarray:
+    """The kernel's leader (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r], cos theta_r,
+    sin theta_r, u_r = [a_v_r, a_omega_r] (kernel.L_*), a writable C array (one kernel signature
+    whatever flags the caller's arrays carry)."""
     th = lead.p_r[:, 2]
-    p_r = np.column_stack([lead.p_r, np.cos(th), np.sin(th)])
-    return np.ascontiguousarray(p_r, dtype=float), np.array(lead.u_r, dtype=float, order="C")
+    return np.ascontiguousarray(np.column_stack([lead.p_r, np.cos(th), np.sin(th), lead.u_r]), dtype=float)
+
+
+def pack(c: K.Consts) -> np.ndarray:
+    """The constants as the one float vector the kernels take (``kernel.unpack`` reads it back)."""
+    parts = [np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in c]
+    cv = np.concatenate(parts)
+    if len(cv) != K.CONSTS_LEN:
+        raise RuntimeError(f"kernel.unpack reads {K.CONSTS_LEN} constants, Consts has {len(cv)}")
+    return cv

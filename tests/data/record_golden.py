@@ -1,5 +1,8 @@
 """Record golden learner results from the two pre-kernel training paths (issue "One compiled learner").
 
+Kept as the record of how tests/data/golden_learner.json was made: it ran on commit 64837ec, the
+last one with ``pdhp_lab.learner`` and ``pdhp_lab._scalar``, and cannot run on later commits.
+
 Run once, on the commit that still has ``learner._pass1/_pass2/_nominal`` and ``_scalar``:
 
     python tests/data/record_golden.py
