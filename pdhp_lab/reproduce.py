@@ -69,9 +69,41 @@ def _policy_timing(sc: Scenario, W_a, eta, repeats: int = 1) -> dict:
     return {"path_following": t_pf, "collision_avoidance": max(t_full - t_pf, 0.0), "total": t_full}
 
 
-def reproduce(out: Path, quick: bool = False, progress=None) -> dict:
+def _mpc_run(sc_doc: dict, kind: str) -> dict:
+    """One MPC closed loop (a worker process): metrics, solver failures, median solve time, the path."""
     from .mpc import MPCController
+    from .scenario_io import parse_scenario
 
+    sc = parse_scenario(sc_doc, "reproduce")
+    ctrl = MPCController(sc, kind)
+    ro = simulate(sc, ctrl, n=1)
+    m = rollout_metrics(sc, ro)[0]
+    return {"metrics": m, "solver_failures": int(ctrl.failures),
+            "solve_ms": float(np.median(ctrl.solve_times_s) * 1e3), "q": ro.q[:, 0].copy()}
+
+
+def _mpc_pool(jobs: list[tuple[float, str, Scenario]], workers: int):
+    """Start the MPC runs in worker processes (spawn: no fork of a process with numba's threads);
+    returns {(v_r, kind): future}. With workers = 0 they run here, one after the other."""
+    from concurrent.futures import Future, ProcessPoolExecutor
+    import multiprocessing as mp
+
+    from .scenario_io import scenario_to_dict
+
+    if workers <= 0:
+        out = {}
+        for v, kind, sc in jobs:
+            f = Future()
+            f.set_result(_mpc_run(scenario_to_dict(sc), kind))
+            out[(v, kind)] = f
+        return None, out
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return pool, {(v, kind): pool.submit(_mpc_run, scenario_to_dict(sc), kind) for v, kind, sc in jobs}
+
+
+def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None = None) -> dict:
+    """Every experiment of the paper; the six MPC runs of Table II go to ``workers`` processes
+    (default: the CPU count, at most 6) while this process trains the learners."""
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     n_tests = 10 if quick else 100
@@ -84,7 +116,22 @@ def reproduce(out: Path, quick: bool = False, progress=None) -> dict:
         if progress:
             progress.update(done[0] / steps_total, text, force=True)
 
-    R: dict = {"quick": quick, "n_tests": n_tests, "n_seeds_table2": n_t2}
+    three = resolve_scenario("three-obstacles")
+    jobs = [(v, kind, replace(three, v_r=v)) for v in SPEEDS for kind in ("dc", "lc")]
+    workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else int(workers)
+    pool, mpc = _mpc_pool(jobs, workers)
+    try:
+        return _reproduce(out, R_base={"quick": quick, "n_tests": n_tests, "n_seeds_table2": n_t2,
+                                              "mpc_workers": workers},
+                          n_tests=n_tests, n_t2=n_t2, three=three, mpc=mpc, tick=tick, t_start=t_start)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+
+
+def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario, mpc: dict, tick,
+               t_start: float) -> dict:
+    R: dict = dict(R_base)
     base = resolve_scenario("single-obstacle")
     # -- Table I (+ Fig. 8 from the default-parameter runs) --------------------------------
     t1 = {"pdhp": {}, "cs-rl": {}}
@@ -116,7 +163,6 @@ def reproduce(out: Path, quick: bool = False, progress=None) -> dict:
     t2 = {}
     fig9 = {}
     timing = {}
-    three = resolve_scenario("three-obstacles")
     for v in SPEEDS:
         sc = replace(three, v_r=v)
         row = {}
@@ -135,20 +181,20 @@ def reproduce(out: Path, quick: bool = False, progress=None) -> dict:
         if v == SPEEDS[-1]:
             fig9["pdhp"] = resp.rollout.q[:, best].copy()
         tick(f"Table II: P-DHP at v_r = {v}")
-        for kind in ("dc", "lc"):
-            ctrl = MPCController(sc, kind)
-            ro = simulate(sc, ctrl, n=1)
-            m = rollout_metrics(sc, ro)[0]
-            row[f"mpc-{kind}"] = {"path_length_m": m["path_length_m"], "J_e": m["J_e"],
-                                  "success": int(m["success"]), "seeds": 1,
-                                  "min_clearance_m": m["min_clearance_m"],
-                                  "solver_failures": int(ctrl.failures)}
-            if v == 1.0:
-                timing[f"mpc-{kind}"] = float(np.median(ctrl.solve_times_s) * 1e3)
-            if v == SPEEDS[-1]:
-                fig9[f"mpc-{kind}"] = ro.q[:, 0].copy()
-            tick(f"Table II: MPC-{kind} at v_r = {v}")
         t2[v] = row
+    for v in SPEEDS:
+        for kind in ("dc", "lc"):
+            r = mpc[(v, kind)].result()
+            m = r["metrics"]
+            t2[v][f"mpc-{kind}"] = {"path_length_m": m["path_length_m"], "J_e": m["J_e"],
+                                    "success": int(m["success"]), "seeds": 1,
+                                    "min_clearance_m": m["min_clearance_m"],
+                                    "solver_failures": r["solver_failures"]}
+            if v == 1.0:
+                timing[f"mpc-{kind}"] = r["solve_ms"]
+            if v == SPEEDS[-1]:
+                fig9[f"mpc-{kind}"] = r["q"]
+            tick(f"Table II: MPC-{kind} at v_r = {v}")
     R["table2"] = t2
     R["table3_ms"] = {**timing["pdhp"], "mpc-dc": timing["mpc-dc"], "mpc-lc": timing["mpc-lc"]}
     R["table3_ms"]["speedup_vs_faster_mpc"] = min(timing["mpc-dc"], timing["mpc-lc"]) / max(timing["pdhp"]["total"], 1e-9)
@@ -322,7 +368,10 @@ def _write(out: Path, R: dict) -> None:
     L += ["", f"The deployed P-DHP step is {t3['speedup_vs_faster_mpc']:.0f}× faster than the faster MPC "
           f"here (paper: {PAPER['table3_ms']['mpc-dc'] / PAPER['table3_ms']['total']:.0f}×; issue target ≥ 1000×: "
           f"{'met' if t3['speedup_vs_faster_mpc'] >= 1000 else 'not met'}). The paper timed MATLAB; "
-          "we time numpy (P-DHP) and CasADi/Ipopt (MPCs) in one Python process.", ""]
+          "we time one call of the compiled P-DHP policy step from Python (the closed loop of "
+          "evaluate.simulate, as an MPC is called) and CasADi/Ipopt solves (the MPCs). "
+          + (f"The MPC runs went to {R['mpc_workers']} worker processes while the learners trained, so "
+             "their solve times include that competition for the CPUs." if R.get("mpc_workers") else ""), ""]
     (out / "report.md").write_text("\n".join(L) + "\n", encoding="utf-8")
 
 

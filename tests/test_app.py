@@ -602,3 +602,54 @@ def test_serve_refuses_a_busy_port():
     assert r.returncode == 2
     assert f"port {port} on 127.0.0.1 is already in use" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_train_while_the_kernels_compile_says_so_in_the_status_line(lab, monkeypatch):
+    """`pdhp-lab serve` compiles (first start) or loads the kernels in a background thread; a Train
+    pressed before that finishes says "compiling the learner (first start only)…", then the run
+    goes on as usual."""
+    import pdhp_lab.learn as learn
+    import pdhp_lab.learn.trainer as trainer_mod
+
+    release = threading.Event()
+
+    class _Compiling(_DivergingLearner):
+        def iterate(self, phase, poll):
+            release.wait(10)            # the kernels are still compiling
+            yield from super().iterate(phase, poll)
+
+    warm = {"on": True}
+    monkeypatch.setattr(learn, "warming", lambda: warm["on"])
+    monkeypatch.setattr(trainer_mod, "Learner", _Compiling)
+    lab.train(n_seeds=2)
+    assert lab.status_text() == "Training · compiling the learner (first start only)…"
+    lab.flush()
+    assert "compiling the learner (first start only)" in lab.gui.gui_status.content
+    warm["on"] = False
+    release.set()
+    assert lab.wait(timeout=10) == "done"
+    assert "compiling" not in lab.status_text() and "Phase 1 · iteration 2/2" in lab.status_text()
+
+
+def test_serve_starts_the_kernel_warm_up(monkeypatch):
+    """serve() warms the kernels in a background thread before the lab opens."""
+    import pdhp_lab.app as app
+    import pdhp_lab.learn as learn
+    from pdhp_lab.app import lab as lab_mod
+
+    calls = []
+    monkeypatch.setattr(learn, "warm_in_background", lambda: calls.append("warm"))
+
+    class _Lab:
+        def __init__(self, **kw):
+            calls.append("lab")
+            self.url = "http://127.0.0.1:0"
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(lab_mod, "Lab", _Lab)
+    stop = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
+    stop.start()
+    assert app.serve(port=0) == 0
+    assert calls[:2] == ["warm", "lab"]

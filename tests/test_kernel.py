@@ -362,3 +362,25 @@ print(json.dumps({"J": out, "W": [L.W_a.tolist(), L.eta.tolist()], "q": L.result
     np.testing.assert_allclose(py["W"][0], L.W_a, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(py["W"][1], L.eta, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(py["q"], L.result().rollout.p[-1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("user_set", [False, True], ids=["default", "user-set"])
+def test_an_unwritable_package_folder_caches_the_kernels_per_user(tmp_path, user_set):
+    """A site-packages install of another user (or the Docker image's user): the kernels cache to
+    $XDG_CACHE_HOME/pdhp-lab/numba; a NUMBA_CACHE_DIR the user set is left alone. (As root every
+    folder is writable, so the check of the package folder is what is replaced here.)"""
+    code = r"""
+import os, sys
+real = os.access
+os.access = lambda p, m: False if "pdhp_lab" in str(p) else real(p, m)
+import pdhp_lab.learn, numba
+print(os.environ["NUMBA_CACHE_DIR"], numba.config.CACHE_DIR)
+"""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    if user_set:
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    want = str(tmp_path / "mine") if user_set else str(tmp_path / "cache" / "pdhp-lab" / "numba")
+    assert r.stdout.split() == [want, want]

@@ -37,12 +37,14 @@ def test_reproduce_quick_report_numbers_are_computed(tmp_path):
                 assert f"{x[k]:.3f}" in md
             pl, pj = PAPER["table2"][v][m]
             assert x["path_length_m"] != pl and x["J_e"] != pj
-    # Table III: timings measured in this process
+    # Table III: timings measured in this run (the MPCs' in their worker processes)
     t3 = R["table3_ms"]
     for k in ("path_following", "collision_avoidance", "total", "mpc-dc", "mpc-lc"):
         assert math.isfinite(t3[k]) and t3[k] >= 0 and t3[k] != PAPER["table3_ms"][k]
-    assert t3["total"] == pytest.approx(t3["path_following"] + t3["collision_avoidance"], rel=1e-6) or \
-        t3["collision_avoidance"] == 0.0
+    # collision avoidance is what the field term adds to a step (never negative: timing noise can make
+    # the full step look cheaper than path following alone)
+    assert t3["collision_avoidance"] == max(t3["total"] - t3["path_following"], 0.0)
+    assert R["mpc_workers"] >= 1
     # Fig. 4: the costs printed are the recorded ones
     assert R["fig4"]["phase1_iterations"] == len(R["fig4"]["J_r1"])
     for x in R["fig4"]["J_r1"]:
