@@ -1,6 +1,6 @@
 """How fast Stop takes effect, and how responsive the lab stays while the kernel trains.
 
-1. Stop on a long pass (K = 200 000 steps, a 10 km line with one obstacle, one seed): the time of
+1. Stop on a long pass (K = 200 000 steps, a 10 km line with one obstacle, 1 and 10 seeds): the time of
    one pass of each phase, and the time from ``Trainer.stop()`` to the end of the training loop
    (``stop_to_loop_exit_ms``) and to the DoneEvent (``stop_to_done_ms``, which includes the
    deployed rollout of the stopped policy over the K steps). Measured with the pass split into
@@ -14,8 +14,10 @@ usage: python benchmarks/trainer_latency.py        (prints one JSON object)
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import sys
 import threading
 import time
 import urllib.request
@@ -36,7 +38,7 @@ def long_scenario(K: int = 200_000) -> Scenario:
 
 
 def pass_times(sc) -> dict:
-    L = Learner(sc, seeds=[0], keep=1)
+    L = Learner(sc, seeds=[0], keep=1)          # one seed
     out = {}
     for ph in (1, 2):
         t0 = time.perf_counter()
@@ -46,20 +48,19 @@ def pass_times(sc) -> dict:
     return out
 
 
-def stop_latency(sc, phase: int, delay_s: float) -> dict:
-    """Stop ``delay_s`` into the first pass of ``phase``."""
+def stop_latency(sc, phase: int, delay_s: float, n_seeds: int = 1) -> dict:
+    """Stop ``delay_s`` into a pass of ``phase``: the second of phase 1, or the first of phase 2."""
     marks = {}
     started = threading.Event()
+    last1 = sc.params.max_iter_phase1
 
     def on_event(ev):
-        if isinstance(ev, IterationEvent) and ev.phase == phase - 1 and ev.iteration == 1:
+        if isinstance(ev, IterationEvent) and ev.phase == 1 and ev.iteration == (1 if phase == 1 else last1):
             started.set()
         if isinstance(ev, DoneEvent):
             marks["done"] = time.perf_counter()
 
-    tr = Trainer(sc, on_event=on_event, keep=1)
-    if phase == 1:
-        started.set()
+    tr = Trainer(sc, on_event=on_event, keep=1, n_seeds=n_seeds)
     loop_exit = {}
     real_result = Learner.result
 
@@ -85,7 +86,8 @@ def lab_round_trip(n_seeds: int = 100) -> dict:
     from pdhp_lab.app.lab import Lab
     from pdhp_lab.scenario_io import resolve_scenario
 
-    lab = Lab(port=0, preset="three-obstacles", autosave=False)
+    with contextlib.redirect_stdout(sys.stderr):          # viser's banner: the JSON goes to stdout
+        lab = Lab(port=0, preset="three-obstacles", autosave=False)
     try:
         lab.set_pace("as fast as possible")
         sc = resolve_scenario("three-obstacles")
@@ -114,7 +116,8 @@ def lab_round_trip(n_seeds: int = 100) -> dict:
         return {"idle": stats(idle), f"training_{n_seeds}_seeds": stats(busy), "training_s": train_s,
                 "max_passes": sc.params.max_iter_phase1 + sc.params.max_iter_phase2}
     finally:
-        lab.close()
+        with contextlib.redirect_stdout(sys.stderr):
+            lab.close()
 
 
 def main():
@@ -125,7 +128,8 @@ def main():
     default = learner_mod.CHUNK_SEED_STEPS
     for label, chunk in (("chunked", default), ("one_call_per_pass", 10 ** 12)):
         learner_mod.CHUNK_SEED_STEPS = chunk
-        out[f"stop_{label}"] = {f"phase{ph}": stop_latency(sc, ph, 0.02) for ph in (1, 2)}
+        out[f"stop_{label}"] = {f"{n}_seed{'s' if n > 1 else ''}_phase{ph}": stop_latency(sc, ph, 0.02, n)
+                                for n in (1, 10) for ph in (1, 2)}
     learner_mod.CHUNK_SEED_STEPS = default
     out["lab_round_trip_ms"] = lab_round_trip()
     print(json.dumps(out, indent=1))

@@ -160,6 +160,18 @@ def actor(k, h, W_a, lead, ff):
     return u0, u1
 
 
+TINY = 1e-150   # a state component below this is 0 (see flush)
+
+
+@njit(**JIT)
+def flush(x):
+    """x, or 0 when |x| < TINY. The errors of a converged robot decay geometrically; on a long pass
+    they, and the squares and products made of them, fall into subnormal floats (< 2.2e-308), on
+    which x86 arithmetic is ~100x slower (K = 80 000: 3 us per step instead of 0.2). 1e-150 m or
+    rad is no physical difference, and squares of what remains stay normal floats."""
+    return x if abs(x) >= TINY else 0.0
+
+
 @njit(**JIT)
 def error_step(e0, e1, e2, e3, e4, c, s, u0, u1, vr, omr, ur0, ur1, dh, literal):
     """Eq. (6) (without the printed "+ v(k)" unless ``literal``, NOTES 1) with c, s = cos e_theta,
@@ -169,8 +181,8 @@ def error_step(e0, e1, e2, e3, e4, c, s, u0, u1, vr, omr, ur0, ur1, dh, literal)
     r1 = vr * s - om * e0
     if literal:
         r1 += vr - e3
-    return (e0 + dh * (om * e1 + e3 + (vr * c - vr)), e1 + dh * r1, e2 + dh * e4,
-            e3 + dh * (ur0 - u0), e4 + dh * (ur1 - u1),
+    return (flush(e0 + dh * (om * e1 + e3 + (vr * c - vr))), flush(e1 + dh * r1), flush(e2 + dh * e4),
+            flush(e3 + dh * (ur0 - u0)), flush(e4 + dh * (ur1 - u1)),
             dh * om, (-dh * vr) * s, (dh * vr) * c, -dh * e1, dh * e0)
 
 
@@ -785,11 +797,11 @@ def _rollout_one(p0, lead, cv, obs, W_a, W_c, eta, use_field, learn_online, P_ou
             diverged = True
         if m >= 0:
             U_out[k, m, 0], U_out[k, m, 1] = u0, u1
-        # forward Euler of eq. (1)
-        x1, y1 = x + dh * v * cth, y + dh * v * sth
-        th1, v1, om1 = th + dh * om, v + dh * u0, om + dh * u1
+        x1, y1 = x + dh * v * cth, y + dh * v * sth        # forward Euler of eq. (1) (flush: as error_step)
+        th1, v1, om1 = flush(th + dh * om), flush(v + dh * u0), flush(om + dh * u1)
         cth1, sth1 = math.cos(th1), math.sin(th1)
         e1 = tracking_error(lead[k + 1], x1, y1, cth1, sth1, th1, v1, om1)
+        e1 = (flush(e1[0]), flush(e1[1]), flush(e1[2]), flush(e1[3]), flush(e1[4]))
         if not _within(e1):                    # diverged: frozen, so the arrays stay finite
             diverged = True
             x1, y1, th1, v1, om1, e1, cth1, sth1 = x, y, th, v, om, e, cth, sth

@@ -216,7 +216,7 @@ class Learner:
     def policy(self) -> PDHPPolicy:
         return PDHPPolicy(self.sc, self.W_a, self.W_c if self.method == "cs-rl" else None,
                           self.eta if self.method == "pdhp" else None, self.method, self.variant,
-                          learn_online=self.method == "cs-rl")
+                          learn_online=self.method == "cs-rl", lead=self.lead)
 
     def weights(self, j: int) -> dict:
         return {"W_a": self.W_a[j].tolist(), "W_c": self.W_c[j].tolist(),
@@ -254,7 +254,7 @@ class Learner:
         return out
 
     def result(self, status: str = "done") -> TrainResult:
-        ro = self.policy().rollout(self.N, lead=self.lead, keep=self.keep)
+        ro = self.policy().rollout(self.N, keep=self.keep)
         return TrainResult(status=status, method=self.method, seeds=self.seeds,
                            metrics=self.seed_metrics(ro), weights=[self.weights(j) for j in range(self.N)],
                            rollout=ro, variant=self.variant)

@@ -32,11 +32,12 @@ class PDHPPolicy:
     """The deployed policy (35) for one robot or a batch (weights (M, ...) with M = 1 or n)."""
 
     def __init__(self, sc: Scenario, W_a, W_c=None, eta=None, method: str = "pdhp",
-                 variant: Variant = Variant(), learn_online: bool = False):
+                 variant: Variant = Variant(), learn_online: bool = False, lead: Optional[Leader] = None):
+        """``lead``: the scenario's sampled leader, if the caller has it already (``leader_of(sc)``)."""
         self.sc = sc
         self.name = method
         self.variant = variant
-        self.lead = leader_of(sc)
+        self.lead = leader_of(sc) if lead is None else lead
         self.n_obs = len(sc.obstacles)
         self.obs = obstacle_table(sc, variant)
         self.cv = pack(consts(sc, variant, method))
