@@ -85,7 +85,7 @@ def scenario(preset: str, it1: int, it2: int):
     return resolve_scenario(preset).with_params(max_iter_phase1=it1, max_iter_phase2=it2, eps1=0.0, eps2=0.0)
 
 
-def headless_rate(sc) -> float:
+def headless_rate(sc, n_seeds: int = 1) -> float:
     from pdhp_lab.learn import IterationEvent, Trainer
 
     n = [0]
@@ -94,7 +94,7 @@ def headless_rate(sc) -> float:
         if isinstance(ev, IterationEvent):
             n[0] += 1
 
-    tr = Trainer(sc, n_seeds=1, on_event=cb)
+    tr = Trainer(sc, n_seeds=n_seeds, on_event=cb)
     t0 = time.perf_counter()
     th = threading.Thread(target=tr.run, daemon=True)
     th.start()
@@ -102,7 +102,8 @@ def headless_rate(sc) -> float:
     return n[0] / (time.perf_counter() - t0)
 
 
-def lab_rate(lab, sc) -> float:
+def lab_rate(lab, sc, n_seeds: int = 1) -> float:
+    lab.set_run_options(n_seeds=n_seeds)
     if lab.scenario != sc:
         lab.load_scenario(sc)
         lab.flush()
@@ -222,24 +223,25 @@ def latency(browser, lab, preset: str, it: int) -> dict:
                     "of each frame is shown, earlier ones are never displayed"}
 
 
-def throughput(browser, lab, sc, reps: int) -> dict:
+def throughput(browser, lab, sc, reps: int, n_seeds: int) -> dict:
     """Interleave headless, lab + browser, lab alone (iterations per second)."""
     h, wb, nb = [], [], []
     lab.load_scenario(sc)
     for _ in range(reps):
-        h.append(headless_rate(sc))
+        h.append(headless_rate(sc, n_seeds))
         ctx, _page = _open(browser, lab)
         time.sleep(1.5)               # the page's first render and fade-in
-        wb.append(lab_rate(lab, sc))
+        wb.append(lab_rate(lab, sc, n_seeds))
         lab.reset()
         ctx.close()
         time.sleep(0.5)
-        nb.append(lab_rate(lab, sc))
+        nb.append(lab_rate(lab, sc, n_seeds))
         lab.reset()
         time.sleep(0.3)
     hm, wm, nm = statistics.median(h), statistics.median(wb), statistics.median(nb)
     return {
-        "preset": sc.name, "iterations_per_run": sc.params.max_iter_phase1 + sc.params.max_iter_phase2,
+        "preset": sc.name, "seeds": n_seeds,
+        "iterations_per_run": sc.params.max_iter_phase1 + sc.params.max_iter_phase2,
         "headless_it_per_s": [round(v, 2) for v in h],
         "lab_one_browser_it_per_s": [round(v, 2) for v in wb],
         "lab_no_browser_it_per_s": [round(v, 2) for v in nb],
@@ -259,6 +261,9 @@ def main() -> int:
     ap.add_argument("--throughput-preset", default="three-obstacles",
                     help="the throughput runs' scenario (three obstacles: ~1.5 s per run; one obstacle "
                          "trains 60 passes in ~0.6 s, too short to time on a noisy machine)")
+    ap.add_argument("--throughput-seeds", type=int, default=100,
+                    help="seeds of the throughput runs (100: ~1.5 s per run with the compiled learner; one "
+                         "seed trains 60 passes of three-obstacles in ~0.06 s, less than the lab's fixed costs)")
     ap.add_argument("--mode", choices=("both", *BROWSER_MODES), default="both",
                     help="browser configuration(s) to measure")
     args = ap.parse_args()
@@ -287,7 +292,8 @@ def main() -> int:
                                             args=BROWSER_MODES[mode])
                 out["page_load_s"][mode] = page_load(browser, lab, reps)
                 out["latency_ms"][mode] = latency(browser, lab, args.preset, it)
-                out["throughput"][mode] = throughput(browser, lab, sc, 1 if args.smoke else 2 * reps - 1)
+                out["throughput"][mode] = throughput(browser, lab, sc, 1 if args.smoke else 2 * reps - 1,
+                                                     3 if args.smoke else args.throughput_seeds)
                 if mode == modes[0]:
                     # -- an MPC run in the lab, with a browser open ------------------
                     from pdhp_lab.scenario_io import resolve_scenario
