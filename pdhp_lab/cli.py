@@ -63,12 +63,28 @@ def _port(text: str) -> int:
 
 def cmd_serve(args) -> int:
     from .app import serve
+    from .app.security import _origin, is_loopback_host
 
-    if args.host in ("0.0.0.0", "::", ""):
-        print("pdhp-lab serve: warning: binding all interfaces; the lab has no authentication, "
-              "anyone who can reach this machine can use it", file=sys.stderr)
+    for url in args.allow_origin:
+        try:
+            _origin(url)
+        except ValueError:
+            raise CliError(f"--allow-origin {url!r}: give a URL like http://localhost:9000 or "
+                           "https://lab.example.com") from None
+    if args.token is not None and args.no_token:
+        raise CliError("--token and --no-token exclude each other")
+    if args.token is not None and len(args.token) < 8:
+        raise CliError("--token: use at least 8 characters")
+    exposed = not is_loopback_host(args.host)
+    if exposed and args.no_token:
+        print("pdhp-lab serve: warning: --no-token on a non-loopback address: anyone who can reach this "
+              "machine and names it as the lab's host can use the lab", file=sys.stderr)
+    elif args.host in ("0.0.0.0", "::", ""):
+        print("pdhp-lab serve: binding all interfaces; every connection needs the token in the URL "
+              "printed below", file=sys.stderr)
     return serve(host=args.host, port=args.port, preset=args.preset, open_browser=False,
-                 autosave=not args.no_autosave)
+                 autosave=not args.no_autosave, token=args.token, no_token=args.no_token,
+                 allow_origins=args.allow_origin, allow_hosts=args.allow_host)
 
 
 def cmd_train(args) -> int:
@@ -109,10 +125,21 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Start the lab and print its URL; open it in a browser. "
                                    "Ctrl-C stops it.")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default 127.0.0.1; 0.0.0.0 exposes the lab, which has no authentication)")
+                   help="address to bind (default 127.0.0.1; any other address exposes the lab, which then "
+                        "needs a token: see --token)")
     p.add_argument("--port", type=_port, default=8080, help="TCP port (default 8080; 0: any free port)")
     p.add_argument("--preset", default="single-obstacle", metavar="NAME|PATH",
                    help="scenario to open (default single-obstacle)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also accept pages from this origin, e.g. the URL of a reverse proxy (repeatable; "
+                        "the lab's own URLs, also through an SSH tunnel, need nothing)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="also accept this name in the Host header (repeatable; a DNS name of this machine)")
+    p.add_argument("--token", default=None, metavar="T",
+                   help="require this token on every connection (default: a random one when --host is not "
+                        "loopback, none on loopback)")
+    p.add_argument("--no-token", action="store_true",
+                   help="no token even when exposed (warns: anyone reaching the lab can use it)")
     p.add_argument("--no-autosave", action="store_true",
                    help="do not save the scenario and weights to the per-user data folder "
                         "($PDHP_LAB_DATA, else ~/.local/share/pdhp-lab) nor offer to restore them")

@@ -643,7 +643,7 @@ def test_serve_starts_the_kernel_warm_up(monkeypatch):
     class _Lab:
         def __init__(self, **kw):
             calls.append("lab")
-            self.url = "http://127.0.0.1:0"
+            self.url = self.token_url = "http://127.0.0.1:0"
 
         def close(self):
             pass
@@ -651,5 +651,8 @@ def test_serve_starts_the_kernel_warm_up(monkeypatch):
     monkeypatch.setattr(lab_mod, "Lab", _Lab)
     stop = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
     stop.start()
-    assert app.serve(port=0) == 0
+    try:
+        assert app.serve(port=0) == 0
+    finally:
+        stop.cancel()
     assert calls[:2] == ["warm", "lab"]

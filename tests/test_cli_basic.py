@@ -211,18 +211,33 @@ def test_core_modules_work_with_viser_yaml_matplotlib_and_casadi_unimportable():
     assert r.stdout.strip() == "1"
 
 
-def test_serve_warns_on_all_interfaces_and_passes_no_autosave(monkeypatch, capsys):
+def test_serve_says_what_binding_all_interfaces_means_and_passes_its_options(monkeypatch, capsys):
     import pdhp_lab.app as app
     from pdhp_lab import cli
 
     seen = {}
     monkeypatch.setattr(app, "serve", lambda **kw: seen.update(kw) or 0)
     assert cli.main(["serve", "--host", "0.0.0.0", "--port", "0", "--no-autosave"]) == 0
-    assert "no authentication" in capsys.readouterr().err
-    assert seen["host"] == "0.0.0.0" and seen["autosave"] is False
-    assert cli.main(["serve", "--port", "0"]) == 0
-    assert "no authentication" not in capsys.readouterr().err
-    assert seen["host"] == "127.0.0.1" and seen["autosave"] is True
+    assert "every connection needs the token" in capsys.readouterr().err
+    assert seen["host"] == "0.0.0.0" and seen["autosave"] is False and seen["token"] is None
+    assert cli.main(["serve", "--host", "0.0.0.0", "--port", "0", "--no-token"]) == 0
+    assert "warning: --no-token on a non-loopback address" in capsys.readouterr().err
+    assert seen["no_token"] is True
+    assert cli.main(["serve", "--port", "0", "--allow-origin", "https://lab.example.org", "--allow-origin",
+                     "http://localhost:9000", "--allow-host", "lab.internal", "--token", "abcdefgh"]) == 0
+    assert capsys.readouterr().err == ""
+    assert seen["host"] == "127.0.0.1" and seen["autosave"] is True and seen["token"] == "abcdefgh"
+    assert seen["allow_origins"] == ["https://lab.example.org", "http://localhost:9000"]
+    assert seen["allow_hosts"] == ["lab.internal"]
+
+
+@pytest.mark.parametrize("args, says", [(["--token", "short"], "--token: use at least 8 characters"),
+                                        (["--token", "abcdefgh", "--no-token"], "exclude each other")])
+def test_serve_token_usage_errors(args, says, capsys):
+    from pdhp_lab import cli
+
+    assert cli.main(["serve", "--port", "0", *args]) == 2
+    assert says in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("port, says", [("99999", "99999 is not a TCP port (0-65535)"),

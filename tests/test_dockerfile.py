@@ -98,10 +98,10 @@ def test_dockerfile_install_steps_in_a_fresh_venv_then_serve(tmp_path):
             assert r.returncode == 0, f"RUN {arg[:80]} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
         elif ins == "HEALTHCHECK":
             health = arg.split(" CMD ", 1)[1]
-    # the image's CMD, on loopback and a free port for the test
+    # the image's CMD (all interfaces, so with a token), on a free port for the test
     port = _free_port()
     exe = env_dir / "bin" / "pdhp-lab"
-    proc = subprocess.Popen([str(exe), "serve", "--host", "127.0.0.1", "--port", str(port)], cwd=tmp_path,
+    proc = subprocess.Popen([str(exe), "serve", "--host", "0.0.0.0", "--port", str(port)], cwd=tmp_path,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         hc = health.replace("8080", str(port)).replace("python ", f"{py} ", 1)
@@ -114,6 +114,11 @@ def test_dockerfile_install_steps_in_a_fresh_venv_then_serve(tmp_path):
                 break
             time.sleep(0.5)
         assert ok, f"HEALTHCHECK never passed; server output:\n{proc.stdout.read() if proc.poll() is not None else ''}"
+        # what `docker logs` shows: the URL with the token
+        line = proc.stdout.readline()
+        while "running at" not in line and line:
+            line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/?token=" in line, line
     finally:
         proc.terminate()          # docker stop sends SIGTERM: the lab shuts down cleanly
         try:

@@ -47,13 +47,24 @@ def _bind_problem(host: str, port: int) -> str | None:
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obstacle",
-          open_browser: bool = False, autosave: bool = True) -> int:
+          open_browser: bool = False, autosave: bool = True, token: str | None = None,
+          no_token: bool = False, allow_origins=(), allow_hosts=()) -> int:
     """Run the lab until interrupted; returns the exit code (0). With autosave
     (the default) the scenario and the last trained weights are kept in the
     per-user data directory (``$PDHP_LAB_DATA``, see ``pdhp_lab.autosave``) and
-    offered for restoring at the next start."""
+    offered for restoring at the next start.
+
+    Connections are checked (``security``): only the lab's own page, under one of its names.
+    Bound to anything but loopback the lab also needs a token (a random one unless ``token``
+    is given; ``no_token`` turns it off), and prints the URL that carries it."""
     from ..scenario_io import preset_names, resolve_scenario
+    from . import security
     from .lab import Lab
+
+    if token is None and not no_token and not security.is_loopback_host(host):
+        token = security.new_token()
+    if no_token:
+        token = None
 
     scenario = resolve_scenario(preset)        # ScenarioError: the CLI prints it
     is_preset = preset in preset_names()
@@ -72,13 +83,17 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
             old[sig] = signal.signal(sig, lambda *_: stop.set())
     lab = None
     try:
-        lab = Lab(host=host, port=port, preset=preset, autosave=autosave) if is_preset else \
-            Lab(host=host, port=port, scenario=scenario, autosave=autosave)
-        print(f"pdhp-lab lab running at {lab.url}  (scenario: {scenario.name}; Ctrl-C to stop)", flush=True)
+        kw = dict(host=host, port=port, autosave=autosave, token=token, allow_origins=tuple(allow_origins),
+                  allow_hosts=tuple(allow_hosts))
+        lab = Lab(preset=preset, **kw) if is_preset else Lab(scenario=scenario, **kw)
+        print(f"pdhp-lab lab running at {lab.token_url}  (scenario: {scenario.name}; Ctrl-C to stop)", flush=True)
+        if token and host in ("0.0.0.0", "::", ""):
+            name = socket.gethostname()
+            print(f"  from another machine: http://{name}:{lab.port}/?token={token}", flush=True)
         if open_browser:
             import webbrowser
 
-            webbrowser.open(lab.url)
+            webbrowser.open(lab.token_url)
         while not stop.wait(0.25):
             pass
         print("pdhp-lab: stopping ...", file=sys.stderr, flush=True)

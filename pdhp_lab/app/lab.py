@@ -62,6 +62,7 @@ from ..scenario_io import (ScenarioError, dumps_scenario, loads_scenario, parse_
 from .. import learn
 from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
 from . import files
+from . import security
 from . import scene as draw
 from .baselines import MPC_METHODS, MpcDoneEvent, MpcRun, StepEvent
 from .plots import RunHistory
@@ -155,7 +156,10 @@ class Lab:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, preset: str = "single-obstacle",
                  *, scenario: Scenario | None = None, pace: str = DEFAULT_PACE, keep: int = 10,
-                 verbose: bool = False, autosave: bool = False):
+                 verbose: bool = False, autosave: bool = False, token: str | None = None,
+                 allow_origins: tuple = (), allow_hosts: tuple = ()):
+        """``token``: required on every request when set (``security``); ``allow_origins``,
+        ``allow_hosts``: origins and Host names accepted besides the lab's own (a tunnel, a proxy)."""
         self._lock = threading.RLock()
         self._scenario: Scenario = scenario if scenario is not None else resolve_scenario(preset)
         self._preset = preset if scenario is None else ""
@@ -223,7 +227,17 @@ class Lab:
         self._replay_node = None      # (key, frame handle) of the drawn replay robot
         self._framed: dict[int, float] = {}   # client id -> aspect ratio it was framed for
 
+        security.install()            # before the server is built: Origin, Host and token checks
         self.server = viser.ViserServer(host=host, port=port, label="pdhp-lab", verbose=verbose)
+        self.token = token
+        self._policy = security.make_policy(host, self.server.get_port(), allow_origins, allow_hosts, token)
+        security.register(self._policy)
+        try:
+            security.self_test(self.server.get_port(), host)
+        except security.GuardError:
+            security.unregister(self._policy.port)
+            self.server.stop()
+            raise
         self._configure_rendering(self.server)
         from .gui import LabGui   # the GUI module binds widgets to the methods below
 
@@ -249,6 +263,11 @@ class Lab:
         host = self.server.get_host()
         host = "127.0.0.1" if host in ("0.0.0.0", "") else host
         return f"http://{host}:{self.port}"
+
+    @property
+    def token_url(self) -> str:
+        """The URL to open: with ``?token=`` when the lab has a token (it then keeps it in a cookie)."""
+        return self.url + (f"/?token={self.token}" if self.token else "")
 
     @property
     def state(self) -> State:
@@ -1474,6 +1493,7 @@ class Lab:
                 self._save_wake.set()
                 self._saver.join(5.0)
             self.server.stop()
+            security.unregister(self._policy.port)
 
     def __enter__(self) -> "Lab":
         return self
