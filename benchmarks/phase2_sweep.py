@@ -42,6 +42,7 @@ def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
         "min_clear_min": float(np.min([m["min_clearance_m"] for m in ms])),
         "it1_max": int(L.iters[1].max()), "it2_med": float(np.median(L.iters[2])),
         "J_e_med": float(np.median([m["J_e"] for m in ms])),
+        "path_med": float(np.median([m["path_length_m"] for m in ms])),
         "u_abs_max": np.round(np.abs(L.result().rollout.u).max(axis=(0, 1)), 2).tolist(),
         "eta_change_med": float(np.median(np.abs(L.eta - L.eta_init).reshape(N, -1).max(1))) if L.n_obs else 0.0,
         "failed_seeds": [m["seed"] for m in ms if not m["success"]][:20],

@@ -76,9 +76,10 @@ class Consts(NamedTuple):
     full_target: bool         # (du/de)^T terms in (29) (NOTES 6)
     r_d: float                # detection radius [m]
     cos_half: float           # cos of the detection half-angle (Assumption 1)
+    hold: float               # the field term stays on within r + r_o + hold of an obstacle [m] (< 0: never)
 
 
-CONSTS_LEN = 52            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 53            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -92,7 +93,7 @@ def unpack(cv):
                   (cv[16], cv[17]), (cv[18], cv[19]), cv[20], cv[21], cv[22] != 0.0, cv[23] != 0.0, cv[24],
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
-                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51])
+                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -223,12 +224,13 @@ def radial(d, prof):
 def policy_feature(fx, fy, d, obs, o, c):
     """Obstacle o seen from the robot-frame vector f = R(theta)^T (q - q_o) [m] at distance d:
     G = max(r_d - d, 0) (rises exactly when B_bar_o does) and phi_o = R(b_o) grad B_bar_o in
-    the robot frame, zero outside the detection sector (Assumption 1) (31), (37)."""
+    the robot frame, zero outside the detection sector (Assumption 1) (31), (37), except within
+    r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known)."""
     G = c.r_d - d
     if G < 0.0:
         G = 0.0
     px = py = 0.0
-    if -fx >= c.cos_half * d:
+    if -fx >= c.cos_half * d or (c.hold >= 0.0 and d < obs[o, O_RSUM] + c.hold):
         g = radial(d, obs[o, O_EXP:O_EXP + 6])[1] / (d if d > 1e-12 else 1e-12)
         cb, sb = obs[o, O_CB], obs[o, O_SB]
         px, py = g * (cb * fx - sb * fy), g * (sb * fx + cb * fy)
@@ -244,16 +246,25 @@ def barrier_feature(fx, fy, d, obs, o):
 
 
 @njit(**JIT)
-def gate(G1, G, off, mode):
+def gate(G1, G, off, mode, G_hold):
     """Algorithm 1, lines 27-28 (D10): (on, off) at step k+1 from G(k+1), G(k). "step": on while
-    B_bar_o rises; "latch": once it stopped rising, off until the robot leaves the field; "none"."""
+    B_bar_o rises; "latch": once it stopped rising, off until the robot leaves the field; "none".
+    Whatever the rule, on while G1 > G_hold (the robot within r + r_o + hold of the obstacle)."""
     if mode == 2:
         return G1 > 0.0, off
     on = G1 > G
     if mode == 1:
         off = (off or (not on and G > 0.0)) and G1 > 0.0
         on = on and not off
-    return on, off
+    return on or G1 > G_hold, off
+
+
+@njit(**JIT)
+def hold_level(obs, o, c):
+    """G = max(r_d - d, 0) at d = r + r_o + hold: above it the field term is held on (inf: never)."""
+    if c.hold < 0.0:
+        return np.inf
+    return c.r_d - (obs[o, O_RSUM] + c.hold)
 
 
 @njit(**JIT)
@@ -608,7 +619,7 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
         for o in range(n):
             # Algorithm 1, l. 27-28: the field term at k + 1 is on while B_bar_o increases
             px, py = F1[o, 1], F1[o, 2]
-            on, off[o] = gate(F1[o, 0], F[o, 0], off[o], c.gate)
+            on, off[o] = gate(F1[o, 0], F[o, 0], off[o], c.gate, hold_level(obs, o, c))
             if not on:
                 px = py = 0.0
             if c.tight_critic:                     # ("none": never switched off)
@@ -730,7 +741,7 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
         dx, dy = x - obs[o, O_X], y - obs[o, O_Y]
         fx, fy = cth * dx + sth * dy, cth * dy - sth * dx      # R(theta)^T (q - q_o)
         G, px, py = policy_feature(fx, fy, math.sqrt(fx * fx + fy * fy), obs, o, c)
-        on, is_off = gate(G, G_prev[o], off[o] > 0.0, c.gate)
+        on, is_off = gate(G, G_prev[o], off[o] > 0.0, c.gate, hold_level(obs, o, c))
         off[o] = 1.0 if is_off else 0.0
         G_prev[o] = G
         if on:

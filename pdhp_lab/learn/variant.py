@@ -75,6 +75,10 @@ class Variant:
     """CS-based RL: rotate grad B in its critic target towards the passing side (side,
     side_bias_deg), the same symmetry break as P-DHP's phi_o."""
 
+    hold_margin: Optional[float] = None
+    """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
+    whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
+
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
 
