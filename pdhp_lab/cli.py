@@ -1,4 +1,4 @@
-"""Command line: ``pdhp-lab serve | presets | check | train | eval | bench | reproduce``.
+"""Command line: ``pdhp-lab serve | presets | check | train | eval | bench | sweep | reproduce``.
 
 A thin layer: it parses arguments, calls the package, and turns every
 expected failure (bad scenario, bad weights file, busy port, ...) into one
@@ -105,6 +105,12 @@ def cmd_bench(args) -> int:
     return bench_command(args)
 
 
+def cmd_sweep(args) -> int:
+    from .sweep.command import sweep_command
+
+    return sweep_command(args)
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce_command
 
@@ -182,6 +188,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-compile", action="store_true",
                    help="skip the cold/cached compile timings (two fresh processes, ~20 s)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("sweep", help="a robustness study over 1-3 axes (docs/sweeps.md)",
+                       description="Run every cell of SPEC (a YAML file, or the name of one in presets/sweeps/) "
+                                   "and write DIR/results.csv (one row per cell and seed, as cells finish), "
+                                   "DIR/summary.csv, DIR/figures/ and DIR/spec.yaml.")
+    p.add_argument("spec", metavar="SPEC")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (local) or CPUs of a local Ray (default: the CPU count)")
+    p.add_argument("--resume", action="store_true", help="continue a sweep in DIR: run only the cells missing")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="run the cells as Ray tasks: a local Ray, or the cluster at ADDRESS "
+                        "(pip install 'pdhp-lab[cluster]')")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures",
                        description="Run the paper's experiments and write DIR/report.md with PNG figures.")

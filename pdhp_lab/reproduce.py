@@ -133,21 +133,27 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
                t_start: float) -> dict:
     R: dict = dict(R_base)
     base = resolve_scenario("single-obstacle")
-    # -- Table I (+ Fig. 8 from the default-parameter runs) --------------------------------
+    # -- Table I (+ Fig. 8 from the default-parameter runs), through the sweep engine -----------
+    from .sweep import parse_spec, run_sweep
+
     t1 = {"pdhp": {}, "cs-rl": {}}
     clear = {}
-    for lr in LRS:
-        for method in ("pdhp", "cs-rl"):
-            sc = base.with_params(beta_a=lr) if method == "pdhp" else base.with_params(alpha_a=lr)
-            _, res, _ = _train(sc, method, range(n_tests))
-            ms = res.metrics
+    for method, rate in (("pdhp", "beta_a"), ("cs-rl", "alpha_a")):
+        spec = parse_spec({"name": f"table1-{method}", "base": "single-obstacle", "methods": [method],
+                           "seeds": n_tests, "axes": [{"name": rate, "values": list(LRS)}]})
+        run = run_sweep(spec, None, on_cell=lambda cell, rows, m=method, r=rate: tick(
+            f"Table I: {m} at actor learning rate {cell.value_dict()[r]}"))
+        for lr in LRS:
+            ms = sorted((x for x in run.rows if x[rate] == lr), key=lambda x: x["seed"])
+            bad = [x["error"] for x in ms if x.get("error")]
+            if bad:
+                raise RuntimeError(f"Table I, {method} at {rate} = {lr}: {bad[0]}")
             t1[method][lr] = {
                 "success": sum(m["success"] for m in ms), "tests": len(ms),
                 "collisions": sum(m["collided"] for m in ms), "diverged": sum(m["diverged"] for m in ms),
                 "phase1_within_30": sum(0 < m["phase1_iterations"] <= 30 and not m["diverged"] for m in ms),
                 "min_clearance_m": [m["min_clearance_m"] for m in ms],
             }
-            tick(f"Table I: {method} at actor learning rate {lr}")
     # paper defaults: beta_a = 0.4 (P-DHP), alpha_a = 0.2 (both)
     clear["pdhp"] = t1["pdhp"][0.4]["min_clearance_m"]
     clear["cs-rl"] = t1["cs-rl"][0.2]["min_clearance_m"]
@@ -388,7 +394,7 @@ def _jsonable(o):
 
 
 def reproduce_command(args) -> int:
-    from .runs import Progress
+    from .progress import Progress
 
     out = Path(args.out)
     R = reproduce(out, quick=args.quick, progress=Progress())

@@ -8,48 +8,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .config import Scenario
+from .progress import Progress
 from .evaluate import rollout_metrics, simulate
 from .scenario_io import resolve_scenario
 
-__all__ = ["train", "summarise", "write_metrics", "train_command", "eval_command", "Progress"]
-
-
-class Progress:
-    """A one-line text progress bar on stderr (quiet when not a terminal and quiet=True)."""
-
-    def __init__(self, stream=None, quiet: bool = False, width: int = 28):
-        self.stream = stream or sys.stderr
-        self.quiet = quiet
-        self.width = width
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._last = 0.0
-
-    def update(self, frac: float, text: str, force: bool = False) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if not force and now - self._last < (0.1 if self.tty else 2.0):
-            return
-        self._last = now
-        n = int(round(self.width * min(max(frac, 0.0), 1.0)))
-        line = f"[{'#' * n}{'.' * (self.width - n)}] {100 * frac:5.1f}%  {text}"
-        if self.tty:
-            self.stream.write("\r" + line[:150].ljust(100))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if not self.quiet and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+__all__ = ["train", "summarise", "write_metrics", "train_command", "eval_command"]
 
 
 def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:

@@ -33,8 +33,8 @@ fi
 export PATH="$VENV/bin:$PATH"
 PY="$VENV/bin/python"
 
-echo "test.sh: pip install -e '.[test]' into $VENV"
-"$PY" -m pip install --quiet --disable-pip-version-check -e '.[test]'
+echo "test.sh: pip install -e '.[test,cluster]' into $VENV"
+"$PY" -m pip install --quiet --disable-pip-version-check -e '.[test,cluster]'
 
 echo "test.sh: python -m pytest"
 set +e

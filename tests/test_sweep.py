@@ -1,0 +1,305 @@
+"""`pdhp-lab sweep`: the spec and its errors, cells and their scenarios, the local and the Ray
+engines, results.csv written as cells finish, resume after a stop or Ctrl-C, summary and figures."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pdhp_lab.learn import Learner, Variant
+from pdhp_lab.scenario_io import save_scenario
+from pdhp_lab.sweep import SpecError, SweepError, load_spec, parse_spec, read_results, run_cell, run_sweep, wilson
+from pdhp_lab.sweep.engine import TIMING_COLUMNS, cell_docs
+from pdhp_lab.sweep.spec import cell_scenario, cell_variant
+
+from scenarios import small
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def base(tmp_path) -> str:
+    """A 12 m scenario file (240 steps, one obstacle): quick cells."""
+    p = tmp_path / "small.yaml"
+    save_scenario(small(iters=3), p)
+    return str(p)
+
+
+def spec_of(base_file: str, **kw) -> dict:
+    d = {"name": "t", "base": base_file, "methods": ["pdhp"], "seeds": 3,
+         "axes": [{"name": "mu", "values": [0.5, 2.0]}, {"name": "beta_a", "values": [0.1, 0.4]}]}
+    d.update(kw)
+    return d
+
+
+def comparable(rows):
+    return sorted(({k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows),
+                  key=lambda r: (r["cell"], -1 if r["seed"] is None else r["seed"]))
+
+
+# -- the spec -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("edit, says", [
+    ({"colour": 1}, "spec.colour: unknown key"),
+    ({"axes": [{"name": "muu", "values": [1]}]}, "spec.axes[0].name: unknown axis 'muu'"),
+    ({"axes": [{"name": "obstacles[3].x", "values": [1]}]}, "the base scenario has 1 obstacle(s)"),
+    ({"axes": [{"name": "mu", "logspace": {"start": 0, "stop": 1, "num": 3}}]}, "spec.axes[0].logspace: start and stop must be > 0"),
+    ({"axes": [{"name": "mu", "values": [1], "linspace": {"start": 0, "stop": 1, "num": 2}}]}, "exactly one of values"),
+    ({"axes": [{"name": "mu", "linspace": {"start": 0, "stop": 1}}]}, "spec.axes[0].linspace.num: missing"),
+    ({"axes": []}, "spec.axes: a list of 1 to 3 axes"),
+    ({"axes": [{"name": "mu", "values": [1]}, {"name": "mu", "values": [2]}]}, "'mu' appears twice"),
+    ({"methods": ["pdhp", "dqn"]}, "spec.methods[1]: 'dqn' is not one of"),
+    ({"seeds": 0}, "spec.seeds: must be 1..10000"),
+    ({"seeds": 2.5}, "spec.seeds: must be an integer"),
+    ({"variant": {"side_bias": 3}}, "spec.variant.side_bias: unknown key"),
+    ({"variant": {"switch_off": "sometimes"}}, "Variant.switch_off must be one of"),
+    ({"axes": [{"name": "variant.side", "values": [1]}]}, "not a numeric Variant field"),
+    ({"axes": [{"name": "v_r", "values": [0.0, 1.0]}]}, "the cell {'v_r': 0.0}"),
+    ({"axes": [{"name": "path.amplitude", "values": [1.0]}]}, "only a sine path has an amplitude"),
+    ({"cells": {"random": 0}}, "spec.cells.random: must be 1.."),
+    ({"axes": [{"name": "mu", "linspace": {"start": 0, "stop": 1, "num": 10000}},
+               {"name": "beta_a", "linspace": {"start": 0, "stop": 1, "num": 10000}}]}, "cells is too many"),
+    ({"base": "no-such-preset"}, "spec.base:"),
+])
+def test_a_bad_spec_is_refused_naming_the_field(base, edit, says):
+    with pytest.raises(SpecError) as e:
+        parse_spec(spec_of(base, **edit))
+    assert says in str(e.value), str(e.value)
+
+
+def test_the_preset_specs_parse_and_a_name_finds_them():
+    names = sorted(p.stem for p in (ROOT / "presets" / "sweeps").glob("*.yaml"))
+    assert {"mu-beta_a", "obstacle-offset", "speed"} <= set(names)
+    for n in names:
+        spec = load_spec(n)
+        assert spec.name == n and spec.cells_list()
+    s = load_spec("mu-beta_a")
+    assert len(s.cells_list()) == 64 and s.seeds == 20 and s.axes[0].kind == "logspace"
+    np.testing.assert_allclose((s.axes[0].values[0], s.axes[0].values[-1]), (0.01, 100.0))
+    with pytest.raises(SpecError, match="no such file"):
+        load_spec("not-a-sweep")
+
+
+def test_grid_and_random_cells(base):
+    s = parse_spec(spec_of(base, methods=["pdhp", "cs-rl"]))
+    cells = s.cells_list()
+    assert len(cells) == 8 and [c.index for c in cells] == list(range(8))
+    assert {c.value_dict()["mu"] for c in cells} == {0.5, 2.0} and {c.method for c in cells} == {"pdhp", "cs-rl"}
+    r = parse_spec(spec_of(base, axes=[{"name": "mu", "logspace": {"start": 0.01, "stop": 100, "num": 3}},
+                                       {"name": "beta_a", "values": [0.1, 0.2]}], cells={"random": 400, "seed": 3}))
+    pts = r.points()
+    assert len(pts) == 400 and pts == r.points()                     # reproducible from the seed
+    mu = np.array([p[0] for p in pts])
+    assert mu.min() >= 0.01 and mu.max() <= 100 and set(p[1] for p in pts) == {0.1, 0.2}
+    assert 0.4 < np.mean(np.log10(mu) < 0) < 0.6                       # log-uniform: half below 1
+    assert r.to_dict()["cells"] == {"random": 400, "seed": 3}
+    assert parse_spec(r.to_dict()) == r                                # a spec round-trips through its dict
+
+
+def test_cell_scenarios_apply_every_kind_of_edit(base):
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    s = parse_spec(spec_of(base, axes=[{"name": "v_r", "values": [1.3]}, {"name": "obstacles[0].offset",
+                                                                          "values": [0.7]},
+                                       {"name": "variant.critic_margin", "values": [1.0]}]))
+    c = s.cells_list()[0]
+    sc = cell_scenario(s, c.values)
+    assert sc.v_r == 1.3 and abs(sc.obstacles[0].y - 0.7) < 1e-12 and abs(sc.obstacles[0].x - 6.0) < 1e-9
+    assert cell_variant(s, c.values) == Variant(critic_margin=1.0)
+    curved = resolve_scenario("s-curve")
+    s2 = parse_spec({"base": "s-curve", "axes": [{"name": "obstacles[0].offset", "values": [-1.0]}]})
+    o = cell_scenario(s2, s2.cells_list()[0].values).obstacles[0]
+    d, pt, _ = curved.path.closest(np.array([[o.x, o.y]]))
+    assert abs(np.hypot(o.x - np.atleast_2d(pt)[0, 0], o.y - np.atleast_2d(pt)[0, 1]) - 1.0) < 0.02
+    s3 = parse_spec({"base": "circle", "axes": [{"name": "path.length", "values": [20.0]},
+                                                {"name": "Q2", "values": [0.01]}]})
+    sc3 = cell_scenario(s3, s3.cells_list()[0].values)
+    assert abs(sc3.path.length - 20.0) < 1e-6 and sc3.params.Q2 == (0.01,) * 5
+
+
+# -- running ---------------------------------------------------------------------------------
+def test_a_cell_equals_a_direct_training_and_a_bad_cell_is_a_row_with_its_error(base):
+    # the corners of an axis are checked when the spec is read, the cells between them when they run
+    s = parse_spec(spec_of(base, axes=[{"name": "obstacles[0].x", "values": [6.0, 0.1, -3.0]}]))
+    docs = cell_docs(s, s.cells_list())
+    rows = run_cell(docs[0])
+    L = Learner(cell_scenario(s, s.cells_list()[0].values), "pdhp", seeds=[0, 1, 2])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    ms = L.result().metrics
+    assert [r["seed"] for r in rows] == [0, 1, 2] and all(r["error"] == "" for r in rows)
+    for r, m in zip(rows, ms):
+        for k in ("success", "min_clearance_m", "J_e", "path_length_m", "J_r1", "eta_per_iteration"):
+            assert r[k] == m[k], k
+    bad = run_cell(docs[1])                       # the obstacle at x = 0.1 overlaps the robot's start
+    assert len(bad) == 1 and "overlaps the robot's start" in bad[0]["error"] and bad[0]["seed"] is None
+
+
+def test_local_sweep_writes_results_summary_figures_and_spec(base, tmp_path):
+    s = parse_spec(spec_of(base))
+    out = tmp_path / "out"
+    run = run_sweep(s, out)
+    assert run.cells_done == 4 and not run.interrupted and run.cells_failed == 0
+    cols, rows = read_results(out / "results.csv")
+    assert cols[:5] == ["cell", "method", "mu", "beta_a", "seed"] and len(rows) == 12
+    assert comparable(rows) == comparable(run.rows)
+    summary = list(__import__("csv").DictReader(open(out / "summary.csv")))
+    assert len(summary) == 4 and {"success_wilson_low", "J_e_median", "min_clearance_m_q3"} <= set(summary[0])
+    for srow in summary:
+        cell_rows = [r for r in rows if r["cell"] == int(srow["cell"])]
+        assert int(srow["successes"]) == sum(r["success"] for r in cell_rows)
+        assert float(srow["J_e_median"]) == pytest.approx(np.median([r["J_e"] for r in cell_rows]))
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs == ["pdhp_J_e_median.png", "pdhp_min_clearance_m_median.png", "pdhp_path_length_m_median.png",
+                    "pdhp_success_rate.png"]
+    doc = yaml.safe_load((out / "spec.yaml").read_text())
+    assert doc.pop("pdhp_lab_version") == __import__("pdhp_lab").__version__ and doc == s.to_dict()
+
+
+@pytest.mark.parametrize("axes, cells", [
+    ([{"name": "mu", "values": [0.5, 2.0, 8.0]}], "grid"),
+    ([{"name": "mu", "values": [0.5, 2.0]}, {"name": "beta_a", "values": [0.1, 0.4]},
+      {"name": "v_r", "values": [0.8, 1.0, 1.2]}], "grid"),
+    ([{"name": "mu", "logspace": {"start": 0.1, "stop": 10, "num": 2}},
+      {"name": "beta_a", "linspace": {"start": 0.1, "stop": 0.4, "num": 2}}], {"random": 5, "seed": 1}),
+], ids=["one-axis-lines", "three-axes-small-multiples", "random-scatter"])
+def test_figures_for_one_three_axes_and_random_cells(base, tmp_path, axes, cells):
+    s = parse_spec(spec_of(base, seeds=1, axes=axes, cells=cells))
+    out = tmp_path / "o"
+    run_sweep(s, out, workers=1)
+    figs = list((out / "figures").glob("*.png"))
+    assert len(figs) == 4 and all(p.stat().st_size > 5000 for p in figs)
+
+
+def test_wilson_interval_known_values():
+    assert wilson(0, 10) == pytest.approx((0.0, 0.27753), abs=1e-5)
+    assert wilson(10, 10) == pytest.approx((0.72247, 1.0), abs=1e-5)
+    assert wilson(5, 10) == pytest.approx((0.23659, 0.76341), abs=1e-5)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_a_stopped_sweep_resumes_to_the_same_results_as_an_uninterrupted_one(base, tmp_path):
+    s = parse_spec(spec_of(base, seeds=2, axes=[{"name": "mu", "values": [0.5, 1.0, 2.0, 4.0, 8.0]}]))
+    whole = run_sweep(s, tmp_path / "whole", figures=False)
+    stop = threading.Event()
+    seen = []
+
+    def on_cell(cell, rows):
+        seen.append(cell.index)
+        if len(seen) == 2:
+            stop.set()
+
+    out = tmp_path / "part"
+    part = run_sweep(s, out, stop=stop, on_cell=on_cell, figures=False)
+    assert part.interrupted and part.cells_done == 2
+    with open(out / "results.csv", "ab") as f:          # a write cut short by a crash
+        f.write(b"3,pdhp,4.0,0,True,Fal")
+    with pytest.raises(SweepError, match="--resume continues it"):
+        run_sweep(s, out)
+    rest = run_sweep(s, out, resume=True, figures=False)
+    assert rest.resumed == 2 and rest.cells_done == 5 and not rest.interrupted
+    _, rows = read_results(out / "results.csv")
+    assert comparable(rows) == comparable(whole.rows)    # no cell lost or repeated
+    other = parse_spec(spec_of(base, seeds=2, axes=[{"name": "mu", "values": [0.5]}]))
+    with pytest.raises(SweepError, match="another spec"):
+        run_sweep(other, out, resume=True)
+
+
+def test_ctrl_c_then_resume_on_the_command_line(base, tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(yaml.safe_dump(spec_of(base, seeds=2, axes=[{"name": "mu", "linspace": {"start": 0.2, "stop": 5.0,
+                                                                                           "num": 24}}])))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "pdhp_lab.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 120
+    while time.monotonic() < t_end:
+        if (out / "results.csv").exists() and len((out / "results.csv").read_text().splitlines()) > 5:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "--resume" in err and "Traceback" not in err
+    _, partial = read_results(out / "results.csv")
+    assert 0 < len({r["cell"] for r in partial}) < 24
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "from an earlier run" in r.stdout
+    whole = run_sweep(load_spec(str(spec)), tmp_path / "whole", figures=False)
+    _, rows = read_results(out / "results.csv")
+    assert comparable(rows) == comparable(whole.rows)
+
+
+def test_the_command_line_refuses_a_bad_spec_in_one_line(tmp_path):
+    bad = tmp_path / "b.yaml"
+    bad.write_text("base: single-obstacle\naxes: [{name: speed, values: [1]}]\n")
+    r = subprocess.run([sys.executable, "-m", "pdhp_lab.cli", "sweep", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown axis 'speed'" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_mpc_cells_run_in_the_process_pool(base, tmp_path):
+    s = parse_spec(spec_of(base, methods=["pdhp", "mpc-lc"], seeds=2, axes=[{"name": "v_r", "values": [1.0, 1.2]}]))
+    run = run_sweep(s, tmp_path / "o", workers=2, figures=False)
+    mpc = [r for r in run.rows if r["method"] == "mpc-lc"]
+    assert len(mpc) == 2 and all(r["seed"] is None and r["error"] == "" for r in mpc)
+    assert all(isinstance(r["solver_failures"], int) for r in mpc)
+    assert len([r for r in run.rows if r["method"] == "pdhp"]) == 4
+
+
+def test_small_cells_run_in_worker_processes_and_equal_the_in_process_results(base, tmp_path):
+    """One seed per cell: parallel across cells (worker processes, one kernel thread each); the
+    rows are the same as run here."""
+    s = parse_spec(spec_of(base, seeds=1))
+    here = run_sweep(s, None, workers=1)
+    pool = run_sweep(s, None, workers=2)
+    assert comparable(pool.rows) == comparable(here.rows)
+
+
+# -- Ray (the test command installs the cluster extra: these fail, not skip, without it) --------
+def test_ray_engine_equals_the_local_engine(base, tmp_path):
+    s = parse_spec(spec_of(base, seeds=2))
+    local = run_sweep(s, None, workers=1)
+    r = run_sweep(s, tmp_path / "ray", ray="", workers=2, figures=False)
+    assert r.engine == "ray" and r.cells_done == 4 and r.cells_failed == 0
+    assert comparable(r.rows) == comparable(local.rows)
+
+
+def test_a_ray_worker_killed_mid_sweep_loses_no_cell(base, tmp_path):
+    """SIGKILL one Ray worker while it runs a cell: Ray retries the task, every cell is written."""
+    s = parse_spec(spec_of(base, seeds=2, axes=[{"name": "mu", "values": [0.25 * 2 ** i for i in range(10)]}]))
+    killed = []
+
+    def killer():
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not killed:
+            for pid in os.listdir("/proc"):
+                if not pid.isdigit():
+                    continue
+                try:
+                    cmd = open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")
+                except OSError:
+                    continue
+                if "_run_cell_one_thread" in cmd:
+                    os.kill(int(pid), signal.SIGKILL)
+                    killed.append(int(pid))
+                    return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    run = run_sweep(s, tmp_path / "ray", ray="", workers=2, figures=False)
+    th.join(5)
+    assert killed, "no Ray worker was found running a cell"
+    assert run.cells_done == 10 and run.cells_failed == 0
+    assert sorted({r["cell"] for r in run.rows}) == list(range(10)) and len(run.rows) == 20
