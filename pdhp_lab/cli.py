@@ -10,12 +10,12 @@ import argparse
 import sys
 
 from . import __version__
+from .errors import UserError
 
 EXIT_BAD_INPUT = 2
 
 
-class CliError(Exception):
-    """A user-facing failure: printed as one line, exit code 2."""
+CliError = UserError           # (the name the commands raise; errors.py is the leaf that defines it)
 
 
 def _scenario(arg: str):
@@ -84,7 +84,8 @@ def cmd_serve(args) -> int:
               "printed below", file=sys.stderr)
     return serve(host=args.host, port=args.port, preset=args.preset, open_browser=False,
                  autosave=not args.no_autosave, token=args.token, no_token=args.no_token,
-                 allow_origins=args.allow_origin, allow_hosts=args.allow_host)
+                 allow_origins=args.allow_origin, allow_hosts=args.allow_host,
+                 retrain_on_change=not args.no_retrain_on_change)
 
 
 def cmd_train(args) -> int:
@@ -149,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-autosave", action="store_true",
                    help="do not save the scenario and weights to the per-user data folder "
                         "($PDHP_LAB_DATA, else ~/.local/share/pdhp-lab) nor offer to restore them")
+    p.add_argument("--no-retrain-on-change", action="store_true",
+                   help="start with 'Retrain on change' off (edits then only re-run the trained policy; "
+                        "the checkbox turns it on)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("presets", help="list the preset scenarios",

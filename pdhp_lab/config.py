@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Literal
 
 from .paths import LinePath, Path
 
 __all__ = ["Robot", "Obstacle", "Params", "Scenario", "METHODS", "replace"]
 
-METHODS = ("pdhp", "cs-rl", "mpc-lc", "mpc-dc")   # learners, then the MPC baselines
+METHODS = ("pdhp", "cs-rl", "mpc-lc", "mpc-dc")   # learners, then the MPC baselines (methods.METHODS has
+#                                                   their labels; the same keys)
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,12 @@ from typing import Optional, Protocol
 import numpy as np
 
 from .config import Scenario
+from .fields import barrier_field
 from .model import global_step, tracking_error
 from .paths import Leader, leader
 
 __all__ = ["Controller", "Rollout", "simulate", "rollout_metrics", "leader_of",
-           "obstacle_arrays", "SUCCESS_TOL_M", "DIVERGED_STATE"]
+           "obstacle_arrays", "cost_breakdown", "passing_sides", "SUCCESS_TOL_M", "DIVERGED_STATE"]
 
 SUCCESS_TOL_M = 0.1      # back on the path: final position error below this [m]
 DIVERGED_STATE = 1e3     # an |e| component beyond this means the rollout diverged
@@ -177,3 +178,41 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
             "success": bool((not div) and (not collided) and passed[j] and final_err[j] < SUCCESS_TOL_M),
         })
     return out
+
+
+def cost_breakdown(sc: Scenario, ro: Rollout, j: int = 0, lead: Leader | None = None) -> dict:
+    """The stage cost r = ||e||^2_Q1 + ||u - u_r||^2_R1 + mu B_o (9) summed over robot j's
+    rollout, term by term: "tracking", "input", "barrier" (B_o of eq. (11) with support r + r_o,
+    relaxed by (36)), and their "total". Undiscounted sums over the K steps."""
+    lead = lead or leader_of(sc)
+    P = sc.params
+    Q, R = np.asarray(P.Q1, dtype=float), np.asarray(P.R1, dtype=float)
+    e = np.asarray(ro.e)[:-1, j, :]
+    du = np.asarray(ro.u)[:, j, :] - lead.u_r[: len(e)]
+    tracking = float(np.sum(e * e * Q))
+    inputs = float(np.sum(du * du * R))
+    q_o, r_o = obstacle_arrays(sc)
+    barrier = 0.0
+    if len(q_o):
+        B, _ = barrier_field(np.asarray(ro.q)[:-1, j, :], q_o, r_o, sc.robot.radius, P.kappa_o, P.delta_o)
+        barrier = float(P.mu * np.sum(B))
+    return {"tracking": tracking, "input": inputs, "barrier": barrier,
+            "total": tracking + inputs + barrier}
+
+
+def passing_sides(sc: Scenario, q: np.ndarray) -> np.ndarray:
+    """The side a driven trajectory q (n, 2) [m] passes each obstacle on: +1 left, -1 right of
+    the path direction at the obstacle (the sign of t x (q - q_o) at the closest approach)."""
+    q_o, _ = obstacle_arrays(sc)
+    q = np.asarray(q, dtype=float).reshape(-1, 2)
+    if not len(q_o) or not len(q):
+        return np.zeros(len(q_o))
+    s = np.atleast_1d(sc.path.closest(q_o)[0])
+    _, heading, _ = sc.path.sample(s)
+    out = np.empty(len(q_o))
+    for i in range(len(q_o)):
+        k = int(np.argmin(np.linalg.norm(q - q_o[i], axis=1)))
+        d = q[k] - q_o[i]
+        out[i] = 1.0 if np.cos(heading[i]) * d[1] - np.sin(heading[i]) * d[0] >= 0 else -1.0
+    return out
+

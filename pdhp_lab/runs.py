@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Scenario
+from .errors import UserError as CliError
 from .progress import Progress
 from .evaluate import rollout_metrics, simulate
 from .scenario_io import resolve_scenario
@@ -89,8 +90,6 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
 
 
 def _out_dir(arg: str) -> Path:
-    from .cli import CliError
-
     out = Path(arg)
     try:
         (out / "weights").mkdir(parents=True, exist_ok=True)
@@ -100,7 +99,6 @@ def _out_dir(arg: str) -> Path:
 
 
 def train_command(args) -> int:
-    from .cli import CliError
     from .weights import make_weights, save_weights
 
     sc = resolve_scenario(args.scenario)
@@ -124,7 +122,6 @@ def train_command(args) -> int:
 
 
 def eval_command(args) -> int:
-    from .cli import CliError
     from .weights import WeightsError, load_weights_file, policy_from_weights
 
     sc = resolve_scenario(args.scenario)

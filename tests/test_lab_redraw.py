@@ -1,4 +1,4 @@
-"""The lab re-sends a 3D drawing only when what it shows changed (Lab._already_drawn).
+"""The lab re-sends a 3D drawing only when what it shows changed (renderer._already_drawn).
 
 Every 3D update makes the browser render for 250 ms, which a software-rendered
 browser pays in CPU the trainer then lacks (docs/lab-performance.md).
@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import pytest
 
-import pdhp_lab.app.lab as labmod
 from pdhp_lab.app import scene as draw
 from pdhp_lab.app.lab import Lab
 
@@ -24,7 +23,7 @@ def counted(monkeypatch):
         def g(*a, **k):
             calls[key] += 1
             return f(*a, **k)
-        monkeypatch.setattr(labmod.draw, name, g)
+        monkeypatch.setattr(draw, name, g)      # (the renderer calls draw.<name> at run time)
     wrap("draw_obstacles", "obstacles")
     wrap("draw_static", "static")
     wrap("draw_trajectories", "traj")

@@ -48,11 +48,12 @@ def _bind_problem(host: str, port: int) -> str | None:
 
 def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obstacle",
           open_browser: bool = False, autosave: bool = True, token: str | None = None,
-          no_token: bool = False, allow_origins=(), allow_hosts=()) -> int:
+          no_token: bool = False, allow_origins=(), allow_hosts=(), retrain_on_change: bool = True) -> int:
     """Run the lab until interrupted; returns the exit code (0). With autosave
     (the default) the scenario and the last trained weights are kept in the
     per-user data directory (``$PDHP_LAB_DATA``, see ``pdhp_lab.autosave``) and
-    offered for restoring at the next start.
+    offered for restoring at the next start. ``retrain_on_change`` (the default): every edit
+    trains afresh while a training takes under a second (``live``).
 
     Connections are checked (``security``): only the lab's own page, under one of its names.
     Bound to anything but loopback the lab also needs a token (a random one unless ``token``
@@ -70,7 +71,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
     is_preset = preset in preset_names()
     problem = _bind_problem(host, port)
     if problem:
-        from ..cli import CliError
+        from ..errors import UserError as CliError
 
         raise CliError(problem)
     from ..learn import warm_in_background
@@ -84,7 +85,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, preset: str = "single-obsta
     lab = None
     try:
         kw = dict(host=host, port=port, autosave=autosave, token=token, allow_origins=tuple(allow_origins),
-                  allow_hosts=tuple(allow_hosts))
+                  allow_hosts=tuple(allow_hosts), retrain_on_change=retrain_on_change)
         lab = Lab(preset=preset, **kw) if is_preset else Lab(scenario=scenario, **kw)
         print(f"pdhp-lab lab running at {lab.token_url}  (scenario: {scenario.name}; Ctrl-C to stop)", flush=True)
         if token and host in ("0.0.0.0", "::", ""):

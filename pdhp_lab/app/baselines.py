@@ -30,10 +30,11 @@ import numpy as np
 
 from ..config import Scenario
 from ..learn import ErrorEvent
+from ..methods import MPCS
 
 __all__ = ["MpcRun", "StepEvent", "MpcDoneEvent", "MPC_METHODS"]
 
-MPC_METHODS = ("mpc-lc", "mpc-dc")
+MPC_METHODS = MPCS
 LIVE_POINTS = 300          # positions sent with a StepEvent (downsampled)
 
 

@@ -29,6 +29,7 @@ from typing import Sequence
 import numpy as np
 
 from ..config import Scenario
+from ..methods import METHOD_LABELS
 
 __all__ = ["COLORS", "draw_static", "draw_obstacles", "draw_robot", "draw_path",
            "trajectory_segments", "draw_trajectories", "draw_nominal", "draw_bundle",
@@ -54,6 +55,11 @@ COLORS = {
     "draft": (150, 60, 200),
     "stale": (170, 170, 170),
     "replay": (230, 90, 20),
+    "whatif": (0, 150, 200),           # the deployed policy on the edited scene
+    "side": (90, 90, 100),             # passing-side marks
+    "u_bar": (40, 90, 220),            # replay arrows: actor-1's input u_bar
+    "u_field": (235, 120, 0),          #   the field term eta phi
+    "u_total": (25, 25, 25),           #   the applied input u
 }
 # one colour per method for the comparison overlay (Okabe-Ito, colour-blind safe)
 METHOD_COLORS = {
@@ -426,8 +432,14 @@ def legend_html() -> str:
         (sw(COLORS["success"]) + sw(COLORS["failure"]), "final runs of all seeds: success / fail"),
         (sw(COLORS["replay"], "disc"), "replay of the deployed policy"),
     ]
-    from .lab import METHOD_LABELS
+    rows += [
+        (sw(COLORS["whatif"]), "deployed on the edited scene (what-if)"),
+        (sw(COLORS["side"]), "passing side: ↺ left / ↻ right of the obstacle"),
+        (sw(COLORS["u_bar"]) + sw(COLORS["u_field"]) + sw(COLORS["u_total"]),
+         "replay input: ū, field term ηφ, total u (forward a<sub>v</sub>, sideways a<sub>ω</sub>·r)"),
+    ]
     rows += [(sw(METHOD_COLORS[m]), f"kept result: {METHOD_LABELS[m]}") for m in METHOD_COLORS]
     rows.append((sw(stale_color(METHOD_COLORS["pdhp"]), "dashed"), "kept result, stale (scenario changed)"))
     body = "".join(f'<div style="font-size:0.8em;line-height:1.5">{a}{b}</div>' for a, b in rows)
     return f'<div style="padding:2px 4px">{body}</div>'
+

@@ -75,7 +75,7 @@ def warm() -> float:
             for _ in L.iterate(ph):
                 pass
         pol = L.policy()
-        pol.rollout(1)
+        pol.parts(pol.rollout(1))
         pol.reset(1)
         pol(0, L.lead_k[:1, :5], L.lead_k[:1, :5])
     return time.perf_counter() - t0

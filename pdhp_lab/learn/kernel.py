@@ -752,6 +752,16 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
 
 
 @njit(**JIT)
+def actor_inputs(lead, cv, W_a, E, out):
+    """u_bar(k) = W_a^T h(e(k)) (+ u_r(k)) of actor-1 (25) along a recorded rollout: E (K+1, 5)
+    errors of one robot, W_a (5, 2), out (K, 2). The deployed input minus this is the field
+    term sum_o eta_o phi_o after its bound (the lab draws the parts)."""
+    c = unpack(cv)
+    for k in range(out.shape[0]):
+        out[k, 0], out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
+
+
+@njit(**JIT)
 def tracking_error(pr, x, y, c, s, th, v, om):
     """e = T(lead - p) of eqs. (3)-(4) with c, s = cos theta, sin theta, e_theta wrapped to
     [-pi, pi) (model.tracking_error)."""

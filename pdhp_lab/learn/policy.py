@@ -108,3 +108,17 @@ class PDHPPolicy:
             dt = time.perf_counter() - t0
         return Rollout(p=P, e=E, u=U, step_time_s=np.full(Kp, dt / max(Kp, 1)),
                        diverged=met[:, K.R_DIVERGED] > 0, stats=met, q_end=q_end)
+
+    def parts(self, ro: Rollout, j: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_bar, field, u) of robot j of a rollout of this policy, each (K, 2) [m/s^2, rad/s^2]:
+        actor-1's input W_a^T h(e) + u_r (25), the field term sum_o eta_o phi_o after its bound,
+        and the deployed input (35). (Without a field term, CS-based RL included, u_bar = u.)"""
+        U = np.asarray(ro.u)[:, j, :]
+        if self.learn_online or not self.use_field:      # no field term: u is actor-1's input
+            return np.array(U), np.zeros_like(U), np.array(U)
+        E = np.ascontiguousarray(np.asarray(ro.e)[:, j, :], dtype=float)
+        W_a = np.ascontiguousarray(self.W_a0[0 if len(self.W_a0) == 1 else j])
+        ubar = np.empty((len(U), 2))
+        K.actor_inputs(self.lead_k, self.cv, W_a, E, ubar)
+        return ubar, U - ubar, np.array(U)
+

@@ -8,7 +8,7 @@ __all__ = ["sweep_command"]
 
 
 def sweep_command(args) -> int:
-    from ..cli import CliError
+    from ..errors import UserError as CliError
     from ..progress import Progress
     from .engine import SweepError, run_sweep
     from .spec import SpecError, load_spec
@@ -21,7 +21,7 @@ def sweep_command(args) -> int:
         raise CliError(f"--workers must be 1..1024, got {args.workers}")
     n = len(spec.cells_list())
     runs = sum(len(spec.seed_list(m)) for m in spec.methods) * (n // len(spec.methods))
-    print(f"sweep {spec.name}: {n} cells ({runs} runs) on {spec.base}, engine "
+    print(f"sweep {spec.name}: {n} cells ({runs} runs) on {spec.base_name}, engine "
           f"{'ray' if args.ray is not None else 'local'} -> {args.out}", file=sys.stderr)
     try:
         run = run_sweep(spec, Path(args.out), workers=args.workers, resume=args.resume, ray=args.ray,

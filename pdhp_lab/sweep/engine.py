@@ -56,9 +56,9 @@ def result_columns(spec: SweepSpec) -> list[str]:
 # -- one cell, anywhere ----------------------------------------------------------------------
 def cell_docs(spec: SweepSpec, cells: list[Cell]) -> list[dict]:
     """The plain-dict description of each cell (what a worker or a Ray task receives)."""
-    from ..scenario_io import resolve_scenario, scenario_to_dict
+    from ..scenario_io import scenario_to_dict
 
-    base = resolve_scenario(spec.base)
+    base = spec.base_scenario()
     out = []
     for c in cells:
         doc = {"cell": c.index, "method": c.method, "values": list(c.values), "seeds": spec.seed_list(c.method)}

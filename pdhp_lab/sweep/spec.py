@@ -81,13 +81,23 @@ class Cell:
 class SweepSpec:
     name: str = "sweep"
     description: str = ""
-    base: str = "single-obstacle"            # preset name or scenario file
+    base: Any = "single-obstacle"            # preset name, scenario file, or the scenario as a mapping
     methods: tuple[str, ...] = ("pdhp",)
     seeds: int = 10                          # per cell (the MPCs are deterministic: one run per cell)
     first_seed: int = 0
     variant: tuple[tuple[str, Any], ...] = ()   # Variant fields for every cell
     axes: tuple[Axis, ...] = ()
     cells: Sampling = field(default_factory=Sampling)
+
+    def base_scenario(self) -> Scenario:
+        """The base scenario (a preset, a file, or inline)."""
+        if isinstance(self.base, dict):
+            return parse_scenario(self.base, "spec.base")
+        return resolve_scenario(self.base)
+
+    @property
+    def base_name(self) -> str:
+        return self.base if isinstance(self.base, str) else str(self.base.get("name", "inline scenario"))
 
     def variant_obj(self) -> Variant:
         return Variant(**dict(self.variant))
@@ -214,12 +224,20 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
     desc = d.get("description", "")
     if not isinstance(desc, str):
         raise SpecError(f"{source}.description: must be text")
-    if not isinstance(d["base"], str):
-        raise SpecError(f"{source}.base: a preset name or a scenario file, got {d['base']!r}")
-    try:
-        base = resolve_scenario(d["base"])
-    except ScenarioError as exc:
-        raise SpecError(f"{source}.base: {exc}") from None
+    if isinstance(d["base"], dict):              # the scenario itself, inline (the lab exports so)
+        try:
+            base = parse_scenario(d["base"], f"{source}.base")
+        except ScenarioError as exc:
+            raise SpecError(str(exc)) from None
+        base_value = scenario_to_dict(base)
+    elif isinstance(d["base"], str):
+        try:
+            base = resolve_scenario(d["base"])
+        except ScenarioError as exc:
+            raise SpecError(f"{source}.base: {exc}") from None
+        base_value = d["base"]
+    else:
+        raise SpecError(f"{source}.base: a preset name, a scenario file or a scenario mapping, got {d['base']!r}"[:200])
     methods = d.get("methods", ["pdhp"])
     if isinstance(methods, str):
         methods = [methods]
@@ -258,7 +276,7 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
         if not 1 <= n <= MAX_CELLS:
             raise SpecError(f"{source}.cells.random: must be 1..{MAX_CELLS}, got {n}")
         sampling = Sampling("random", n, _num(c.get("seed", 0), f"{source}.cells.seed", integer=True))
-    spec = SweepSpec(name=name, description=desc, base=d["base"], methods=tuple(methods), seeds=seeds,
+    spec = SweepSpec(name=name, description=desc, base=base_value, methods=tuple(methods), seeds=seeds,
                      first_seed=first, variant=tuple(sorted((k, v) for k, v in asdict(variant).items()
                                                           if v != getattr(Variant(), k))),
                      axes=axes, cells=sampling)
@@ -301,7 +319,7 @@ def load_spec(path_or_name: str) -> SweepSpec:
 # -- a cell's scenario ----------------------------------------------------------------------
 def cell_scenario(spec: SweepSpec, values, base: Optional[Scenario] = None, where: str = "cell") -> Scenario:
     """The base scenario with the cell's edits (``values``: (axis, value) pairs), validated."""
-    base = base if base is not None else resolve_scenario(spec.base)
+    base = base if base is not None else spec.base_scenario()
     d = scenario_to_dict(base)
     for name, v in values:
         if name.startswith("variant."):

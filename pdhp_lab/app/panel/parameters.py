@@ -1,0 +1,177 @@
+"""The Parameters tab: every learner parameter of Section 4.1.1.
+
+Positive scale parameters (μ, μ_c, κ_o, κ̄_o, the tolerances, the initial-weight scale and the
+diagonal weights Q₁, R₁, Q₂, R₂ as s·I) get a slider on a log scale (its position is log₁₀ of
+the value, marked at the powers of ten) with the number box under it: the slider sets the
+value rounded to three significant digits, a typed value is kept exactly. Rates and distances
+keep linear sliders; iteration counts are integer boxes.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = ["ParametersPanel", "PARAM_SPECS", "DIAG_SPECS", "PARAM_NOTE", "log_position", "log_value"]
+
+# (field, label, widget, min, max, step, hint); widget "log": min/max are the slider's value range
+PARAM_SPECS = {
+    "Phase 1 · path following": [
+        ("gamma", "γ (discount)", "slider", 0.5, 0.999, 0.001, "discount factor γ"),
+        ("alpha_a", "α_a (actor-1 rate)", "slider", 0.0, 1.0, 0.01, "actor-1 learning rate, eq. (27)"),
+        ("alpha_c", "α_c (critic-1 rate)", "slider", 0.0, 1.0, 0.01, "critic-1 learning rate, eq. (24)"),
+    ],
+    "Phase 2 · obstacle avoidance": [
+        ("mu", "μ (weight of B_o)", "log", 1e-3, 1e3, 0.01, "weight of the barrier B_o in r_2"),
+        ("mu_c", "μ_c (sub-critic W_c)", "log", 1e-5, 1.0, 0.0001, "weight of W_c in the sub-critic, eq. (28)"),
+        ("beta_a", "β_a (sub-actor rate)", "slider", 0.0, 1.0, 0.01, "sub-actor learning rate, eq. (34)"),
+        ("beta_c", "β_c (sub-critic rate)", "slider", 0.0, 1.0, 0.01, "sub-critic learning rate, eq. (30)"),
+    ],
+    "Potential fields": [
+        ("kappa_o", "κ_o (gain of B_o)", "log", 0.01, 1000.0, 0.1, "gain of B_o, eq. (11)"),
+        ("kappa_bar_o", "κ̄_o (gain of B̄_o)", "log", 0.1, 100000.0, 1.0, "gain of the expanded field, eq. (37)"),
+        ("delta_o", "δ_o [m]", "slider", 0.05, 3.0, 0.05, "relaxation distance of B_o, eq. (36); below r + r_o"),
+        ("delta_bar_o", "δ̄_o [m]", "slider", 0.1, 20.0, 0.1, "relaxation distance of B̄_o; below r_d"),
+        ("r_d", "r_d (detection) [m]", "slider", 1.0, 20.0, 0.5, "detection radius, Assumption 1"),
+        ("detect_half_angle_deg", "sector half-angle [°]", "slider", 10.0, 180.0, 5.0,
+         "half-angle of the detection sector"),
+    ],
+    "Iterations": [
+        ("max_iter_phase1", "iterations, phase 1", "int", 0, 500, 1, "maximum passes of phase 1"),
+        ("max_iter_phase2", "iterations, phase 2", "int", 0, 500, 1, "maximum passes of phase 2 (0: phase 1 only)"),
+        ("eps1", "tolerance ε_1", "log", 1e-6, 0.1, 0.0001, "stop phase 1 when |ΔJ_r1| ≤ ε_1 |J_r1|"),
+        ("eps2", "tolerance ε_2", "log", 1e-6, 0.1, 0.0001, "stop phase 2 when |ΔJ_r2| ≤ ε_2 |J_r2|"),
+        ("init_scale", "initial weights ±", "log", 1e-3, 10.0, 0.01, "weights ~ U(−s, s)"),
+    ],
+}
+# number boxes accept more than the slider shows: (min, max) of the value typed
+_NUMBER_RANGE = {"mu": (0.0, 1e6), "mu_c": (0.0, 1.0), "kappa_o": (0.01, 1e6), "kappa_bar_o": (0.1, 1e7),
+                 "eps1": (0.0, 1.0), "eps2": (0.0, 1.0), "init_scale": (0.0, 10.0)}
+# diagonal matrices: (field, label, n, step, group, slider range of s)
+DIAG_SPECS = [
+    ("Q1", "Q₁", 5, 0.01, "Phase 1 · path following", (1e-4, 1e2)),
+    ("R1", "R₁", 2, 0.001, "Phase 1 · path following", (1e-5, 1e1)),
+    ("Q2", "Q₂", 5, 0.0001, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
+    ("R2", "R₂", 2, 0.0001, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
+]
+_E = ("e_x", "e_y", "e_θ", "e_v", "e_ω")
+_U = ("a_v", "a_ω")
+
+PARAM_NOTE = ("Changes apply to the **next run**: a running training keeps the values it "
+              "started with (press Stop, then Train). With **Retrain on change** ticked, every change "
+              "trains afresh at once. Scenario edits (path, obstacles, robot, v_r) are locked while "
+              "Train runs. Sliders marked *log* move by factors of ten; the box under each takes any value.")
+
+
+def log_position(v: float, lo: float, hi: float) -> float:
+    """The slider position of value v: log10(v), clamped to [log10 lo, log10 hi]."""
+    a, b = math.log10(lo), math.log10(hi)
+    if not (isinstance(v, (int, float)) and math.isfinite(v)) or v <= 0:
+        return a
+    return float(min(max(math.log10(v), a), b))
+
+
+def log_value(x: float) -> float:
+    """The value of slider position x: 10^x with three significant digits."""
+    v = 10.0 ** float(x)
+    return float(f"{v:.3g}")
+
+
+def _marks(lo: float, hi: float) -> tuple:
+    a, b = math.ceil(math.log10(lo) - 1e-9), math.floor(math.log10(hi) + 1e-9)
+    step = 1 if b - a <= 4 else 2
+    return tuple((float(e), f"1e{e}" if e not in (0, 1, 2) else ("1", "10", "100")[e]) for e in range(a, b + 1, step))
+
+
+class ParametersPanel:
+    def _build_parameters_tab(self) -> None:
+        gui, lab = self.gui, self.lab
+        gui.add_markdown(PARAM_NOTE)
+        self.gui_reset_params = gui.add_button("Reset to paper values",
+                                               hint="Section 4.1.1 of the paper (keeps the seed)")
+        self.gui_reset_params.on_click(lambda ev: self._call(ev, lab.reset_params))
+        self._param_widgets: dict[str, Any] = {}        # field -> its number box (or linear slider)
+        self._log_sliders: dict[str, tuple] = {}        # field -> (slider, lo, hi)
+        self._diag_widgets: dict[str, tuple] = {}       # field -> (number box of s, entries)
+        p = lab.scenario.params
+        with gui.add_folder("Run"):
+            gui.add_markdown("The method is chosen above **Train**. The MPCs use Q₁, R₁ as their "
+                             "stage cost and ignore the seeds (one deterministic run).")
+            self.gui_nseeds = gui.add_number("Number of seeds", lab.n_seeds, min=1, max=100, step=1,
+                                             hint="Random initialisations trained at once (Fig. 8)")
+            self.gui_seed = gui.add_number("Seed", int(p.seed), min=0, max=2**31 - 1, step=1)
+            self.gui_nseeds.on_update(lambda ev: self._input(
+                ev, lambda: lab.set_run_options(n_seeds=int(self.gui_nseeds.value)), revert=True))
+            self.gui_seed.on_update(lambda ev: self._input(
+                ev, lambda: lab.set_params(seed=int(self.gui_seed.value)), revert=True))
+        for group, specs in PARAM_SPECS.items():
+            with gui.add_folder(group, expand_by_default=group.startswith("Phase")):
+                for name, label, kind, lo, hi, step, hint in specs:
+                    self._param_widget(name, label, kind, lo, hi, step, hint, getattr(p, name))
+                for name, label, n, step, g, rng in DIAG_SPECS:
+                    if g == group:
+                        self._diag_widget(name, label, n, step, rng, getattr(p, name))
+
+    def _param_widget(self, name, label, kind, lo, hi, step, hint, v) -> None:
+        gui, lab = self.gui, self.lab
+        if kind == "slider":
+            h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
+        elif kind == "log":
+            s = gui.add_slider(f"{label.split(' (')[0]} · log", math.log10(lo), math.log10(hi), 0.01,
+                               log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
+            nlo, nhi = _NUMBER_RANGE.get(name, (0.0, hi))
+            h = gui.add_number(label, float(min(max(v, nlo), nhi)), min=nlo, max=nhi, step=step, hint=hint)
+            s.on_update(lambda ev, name=name, s=s: self._input(
+                ev, lambda: lab.set_params(**{name: log_value(s.value)}), revert=True))
+            self._log_sliders[name] = (s, lo, hi)
+        else:
+            v = min(max(v, lo), hi)      # a YAML file may hold any value (shown clamped)
+            h = gui.add_number(label, int(v) if kind == "int" else float(v), min=lo, max=hi, step=step, hint=hint)
+        h.on_update(lambda ev, name=name, h=h, kind=kind: self._input(
+            ev, lambda: lab.set_params(**{name: int(h.value) if kind == "int" else float(h.value)}),
+            revert=True))
+        self._param_widgets[name] = h
+
+    def _diag_widget(self, name, label, n, step, rng, vals) -> None:
+        gui, lab = self.gui, self.lab
+        names = _E if n == 5 else _U
+        lo, hi = rng
+        s = gui.add_slider(f"{label} · log", math.log10(lo), math.log10(hi), 0.01, log_position(vals[0], lo, hi),
+                           marks=_marks(lo, hi), hint=f"{label} = s·I: s on a log scale")
+        scal = gui.add_number(f"{label} = s·I, s", float(vals[0]), min=0.0, step=step,
+                              hint=f"set every diagonal entry of {label}")
+        with gui.add_folder(f"{label} diagonal", expand_by_default=False):
+            entries = tuple(gui.add_number(f"{label}[{names[k]}]", float(vals[k]), min=0.0, step=step)
+                            for k in range(n))
+        s.on_update(lambda ev: self._input(
+            ev, lambda: lab.set_params(**{name: (log_value(s.value),) * n}), revert=True))
+        scal.on_update(lambda ev: self._input(
+            ev, lambda: lab.set_params(**{name: (float(scal.value),) * n}), revert=True))
+        for k, eh in enumerate(entries):
+            eh.on_update(lambda ev, k=k, eh=eh: self._input(
+                ev, lambda: lab.set_params(**{name: self._diag_with(name, k, eh.value)}), revert=True))
+        self._diag_widgets[name] = (scal, entries)
+        self._log_sliders[name] = (s, lo, hi)
+
+    def _diag_with(self, name: str, k: int, v: float) -> tuple:
+        cur = list(getattr(self.lab.scenario.params, name))
+        cur[k] = float(v)
+        return tuple(cur)
+
+    # ------------------------------------------------------------ refresh (view thread)
+    def _refresh_parameters(self, snap) -> None:
+        p = snap["scenario"].params
+        for name, h in self._param_widgets.items():
+            v = getattr(p, name)
+            self._set(h, "value", int(v) if isinstance(v, int) and not isinstance(v, bool) else float(v))
+        for name, (scal, entries) in self._diag_widgets.items():
+            vals = getattr(p, name)
+            self._set(scal, "value", float(vals[0]))
+            for eh, v in zip(entries, vals):
+                self._set(eh, "value", float(v))
+        for name, (s, lo, hi) in self._log_sliders.items():
+            v = getattr(p, name)
+            v = v[0] if isinstance(v, tuple) else v
+            self._set(s, "value", round(log_position(float(v), lo, hi), 2))
+        self._set(self.gui_nseeds, "value", int(snap["n_seeds"]))
+        self._set(self.gui_seed, "value", int(p.seed))
+

@@ -1,0 +1,287 @@
+"""The Sweep tab: one or two axes of the scenario being edited, a heatmap (two axes) or a line
+with its quartiles (one axis) filling in cell by cell, a button per cell to load it, CSV and
+YAML export, and the paper's Table I in one click. The engine side is ``app.sweeps``."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...methods import METHOD_LABELS
+from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES
+from .base import REFUSALS, fmt
+
+__all__ = ["SweepPanel", "heatmap_html", "SWEEP_METRICS", "cell_labels"]
+
+# label -> (summary column, quartile columns or None, fixed range or None, higher is better)
+SWEEP_METRICS = {
+    "success rate": ("success_rate", ("success_wilson_low", "success_wilson_high"), (0.0, 1.0), True),
+    "min clearance, median [m]": ("min_clearance_m_median", ("min_clearance_m_q1", "min_clearance_m_q3"), None, True),
+    "J_e, median": ("J_e_median", ("J_e_q1", "J_e_q3"), None, False),
+    "path length, median [m]": ("path_length_m_median", ("path_length_m_q1", "path_length_m_q3"), None, False),
+}
+MAX_ROWS = 12          # rows of cell buttons (the second axis' values); more cells: load them from the CSV
+_NONE = "(none)"
+_E0 = np.zeros(1)
+# viridis-like ramp (dark = low) for the cell colours
+_RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+
+
+def _colour(t: float, good_high: bool) -> tuple[int, int, int]:
+    t = min(max(t if good_high else 1.0 - t, 0.0), 1.0) * (len(_RAMP) - 1)
+    i = min(int(t), len(_RAMP) - 2)
+    c = _RAMP[i] + (t - i) * (_RAMP[i + 1] - _RAMP[i])
+    return tuple(int(v) for v in c)
+
+
+def cell_labels(values) -> tuple[str, ...]:
+    """Unique short labels of an axis' values (for the cell buttons)."""
+    labels = [f"{v:.3g}" for v in values]
+    if len(set(labels)) < len(labels):
+        labels = [f"{k + 1}: {lab}" for k, lab in enumerate(labels)]
+    return tuple(labels)
+
+
+def heatmap_html(spec, summary: list, metric: str) -> str:
+    """An HTML table of the grid: the first axis across, the second down (one row for one
+    axis), each finished cell coloured by ``metric`` and printed; the others wait ("…")."""
+    key, _, rng, good_high = SWEEP_METRICS[metric]
+    axes = spec.axes
+    a1 = axes[0]
+    a2 = axes[1] if len(axes) > 1 else None
+    by = {}
+    for s in summary:
+        by[(s[a1.name], s[a2.name] if a2 else None)] = s
+    vals = [s[key] for s in summary if isinstance(s.get(key), float) and math.isfinite(s[key])]
+    lo, hi = rng if rng else ((min(vals), max(vals)) if vals else (0.0, 1.0))
+    span = hi - lo if hi > lo else 1.0
+    head = "".join(f'<th style="padding:1px 3px;font-weight:500">{v:.3g}</th>' for v in a1.values)
+    rows = []
+    for v2 in (a2.values if a2 else (None,)):
+        tds = []
+        for v1 in a1.values:
+            s = by.get((v1, v2))
+            if s is None:
+                tds.append('<td style="background:#eee;color:#888;text-align:center">…</td>')
+                continue
+            v = s.get(key)
+            if not (isinstance(v, float) and math.isfinite(v)):
+                tds.append(f'<td style="background:#ddd;text-align:center" title="{s.get("error", "")[:80]}">–</td>')
+                continue
+            c = _colour((v - lo) / span, good_high)
+            ink = "#000" if sum(c) > 380 else "#fff"
+            text = f"{s['successes']}/{s['runs']}" if key == "success_rate" else fmt(v, digits=3)
+            tds.append(f'<td style="background:rgb{c};color:{ink};text-align:center;padding:2px 1px">{text}</td>')
+        label = f"{v2:.3g}" if a2 else ""
+        rows.append(f'<tr><th style="padding:1px 4px;font-weight:500;text-align:right">{label}</th>{"".join(tds)}</tr>')
+    corner = f"{a2.name} ↓ · {a1.name} →" if a2 else f"{a1.name} →"
+    return ('<table style="font-size:0.72em;border-collapse:collapse;width:100%;table-layout:fixed">'
+            f'<tr><th style="padding:1px 4px;font-weight:600;text-align:right">{corner}</th>{head}</tr>'
+            f'{"".join(rows)}</table>'
+            f'<div style="font-size:0.75em;opacity:0.75;padding:2px 4px">{metric}: colour from {fmt(lo)} to '
+            f'{fmt(hi)} ({"brighter is better" if good_high else "brighter is lower"}).</div>')
+
+
+def table1_html(view) -> str:
+    """Table I as the paper prints it: successes of ``seeds`` per actor learning rate, with the
+    paper's counts beside them."""
+    from ...reproduce import LRS, PAPER
+
+    got = {}
+    for spec, rows in zip(view.specs, view.rows):
+        m = spec.methods[0]
+        rate = spec.axes[0].name
+        for lr in LRS:
+            rs = [r for r in rows if r.get(rate) == lr and not r.get("error")]
+            got[(m, lr)] = (sum(bool(r.get("success")) for r in rs), len(rs))
+    n = view.specs[0].seeds
+    tr = []
+    for lr in LRS:
+        cells = []
+        for m in ("pdhp", "cs-rl"):
+            k, done = got.get((m, lr), (0, 0))
+            paper = PAPER["table1"][m][lr]
+            ours = f"{k}/{done}" if done == n else (f"{k}/{done} …" if done else "…")
+            cells.append(f'<td style="text-align:center">{ours}</td><td style="text-align:center;opacity:0.6">{paper}</td>')
+        tr.append(f'<tr><th style="font-weight:500">{lr}</th>{"".join(cells)}</tr>')
+    return ('<table style="font-size:0.8em;border-collapse:collapse;width:100%">'
+            '<tr><th>rate</th><th colspan="2">P-DHP (β_a)</th><th colspan="2">CS-based RL (α_a)</th></tr>'
+            '<tr><th></th><th>here</th><th>paper</th><th>here</th><th>paper</th></tr>'
+            f'{"".join(tr)}</table><div style="font-size:0.75em;opacity:0.75">Successes of {n} seeds on '
+            'single-obstacle (the paper: of 100).</div>')
+
+
+class SweepPanel:
+    def _build_sweep_tab(self) -> None:
+        gui, lab = self.gui, self.lab
+        gui.add_markdown("Sweep one or two quantities over the **current scenario** (as edited), "
+                         "with several seeds per cell, on this machine. Cells fill in as they finish; "
+                         "**Stop** keeps the finished ones. A cell's button loads it and trains its seeds.")
+        labels = tuple(SWEEP_AXES)
+        self.gui_sw_method = gui.add_dropdown("Sweep method", tuple(METHOD_LABELS.values()),
+                                              initial_value=METHOD_LABELS["pdhp"],
+                                              hint="The method every cell runs (an MPC cell is one run)")
+        self._axis_widgets = []
+        for k, (name, lo, hi, n) in enumerate((("μ (weight of B_o)", 0.01, 100.0, 8),
+                                                ("β_a (sub-actor rate)", 0.01, 1.0, 8))):
+            a = f"Axis {k + 1}"
+            opts = labels if k == 0 else (_NONE,) + labels
+            w = (gui.add_dropdown(a, opts, initial_value=name,
+                                  hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
+                 gui.add_number(f"{a} from", lo, step=0.01),
+                 gui.add_number(f"{a} to", hi, step=0.01),
+                 gui.add_number(f"{a} cells", n, min=1, max=40, step=1),
+                 gui.add_checkbox(f"{a} log spacing", initial_value=True))
+            self._axis_widgets.append(w)
+        self.gui_sw_seeds = gui.add_number("Seeds per cell", 20, min=1, max=LAB_MAX_SEEDS, step=1)
+        self.gui_sw_metric = gui.add_dropdown("Show", tuple(SWEEP_METRICS), initial_value="success rate")
+        self.gui_sw_metric.on_update(lambda ev: self.lab.mark("sweep"))
+        self.gui_sw_run = gui.add_button("Run sweep", color="green")
+        self.gui_sw_stop = gui.add_button("Stop sweep", color="red", disabled=True)
+        self.gui_sw_table1 = gui.add_button("Table I (100 seeds)",
+                                            hint="The paper's Table I: P-DHP at β_a and CS-based RL at α_a = "
+                                                 "0.05 … 0.4 on single-obstacle")
+        self.gui_sw_run.on_click(lambda ev: self._call(ev, self._start_sweep))
+        self.gui_sw_stop.on_click(lambda ev: self._call(ev, lab.stop_sweep))
+        self.gui_sw_table1.on_click(lambda ev: self._call(ev, lab.start_table1))
+        self.gui_sw_progress = gui.add_progress_bar(0.0, animated=False)
+        self.gui_sw_status = gui.add_markdown("No sweep yet.")
+        self.gui_sw_map = gui.add_html("")
+        self.gui_sw_line = gui.add_uplot(
+            (_E0,) * 4, ({"label": "x"}, {"label": "median", "stroke": "#1f77b4", "width": 2},
+                         {"label": "q1 / low", "stroke": "#1f77b4", "dash": (4, 4), "width": 1},
+                         {"label": "q3 / high", "stroke": "#1f77b4", "dash": (4, 4), "width": 1}),
+            title="one axis: median with its quartiles (success: the 95 % Wilson interval)",
+            scales={"x": {"time": False}}, axes=({"label": ""}, {"label": ""}), height=170, visible=False)
+        self.gui_sw_cells_md = gui.add_markdown("", visible=False)
+        self.gui_sw_cells = []
+        for r in range(MAX_ROWS):
+            h = gui.add_button_group(f"row {r + 1}", ("–",), visible=False)
+            h.on_click(lambda ev, r=r: self._call(ev, lambda: self._on_cell(ev, r)))
+            self.gui_sw_cells.append(h)
+        self._cell_rows: list = []        # per row: (part, [cell index per column])
+        self.gui_sw_csv = gui.add_button("Export results (CSV)", disabled=True)
+        self.gui_sw_yaml = gui.add_button("Export spec (YAML)", disabled=True,
+                                          hint="`pdhp-lab sweep FILE --out DIR` runs it from a terminal")
+        self.gui_sw_csv.on_click(lambda ev: self._export(ev, lab.sweep_csv))
+        self.gui_sw_yaml.on_click(lambda ev: self._export(ev, lab.sweep_yaml))
+        self._sweep_shown = (None, -1, None)
+
+    # ------------------------------------------------------------ callbacks
+    def _axis_spec(self, k: int):
+        q, lo, hi, n, log = self._axis_widgets[k]
+        if q.value == _NONE:
+            return None
+        name = SWEEP_AXES[q.value]
+        n = int(n.value)
+        if n == 1:
+            return {"name": name, "values": [float(lo.value)]}
+        return {"name": name, ("logspace" if log.value else "linspace"):
+                {"start": float(lo.value), "stop": float(hi.value), "num": n}}
+
+    def _start_sweep(self) -> None:
+        axes = [a for a in (self._axis_spec(0), self._axis_spec(1)) if a is not None]
+        method = self._method_of.get(self.gui_sw_method.value, "pdhp")
+        self.lab.start_sweep(axes, seeds=int(self.gui_sw_seeds.value), method=method)
+
+    def _on_cell(self, ev, r: int) -> None:
+        if r >= len(self._cell_rows):
+            return
+        part, cells, labels = self._cell_rows[r]
+        v = self.gui_sw_cells[r].value
+        if v not in labels:
+            return
+        self.lab.load_sweep_cell(cells[labels.index(v)], part)
+
+    def _export(self, ev, fn) -> None:
+        try:
+            name, text = fn()
+        except REFUSALS as exc:
+            self.refuse(getattr(ev, "client", None), str(exc))
+            return
+        if self._download(ev, name, text.encode("utf-8")):
+            self._set(self.gui_sw_status, "content", f"Downloaded `{name}`.")
+
+    # ------------------------------------------------------------ refresh (view thread)
+    def _refresh_sweep(self, snap, dirty) -> None:
+        view = snap["sweep"]
+        running = view is not None and view.running
+        self._set(self.gui_sw_run, "disabled", running or snap["busy"])
+        self._set(self.gui_sw_table1, "disabled", running or snap["busy"])
+        self._set(self.gui_sw_stop, "disabled", not running)
+        if view is None or not dirty & {"sweep", "gui"}:
+            return
+        metric = self.gui_sw_metric.value
+        if self._sweep_shown == (id(view), view.version, metric):
+            return
+        self._sweep_shown = (id(view), view.version, metric)
+        done, total = view.cells_done, view.cells_total
+        self._set(self.gui_sw_progress, "value", 100.0 * done / max(total, 1))
+        state = ("running" if running else "stopped" if view.stopped else "error" if view.error else "done")
+        rate = f" · {view.elapsed_s / done:.2f} s per cell" if done else ""
+        status = f"**Sweep {state}** · {done}/{total} cells · {view.elapsed_s:.1f} s{rate}"
+        if view.error:
+            status += f"  \n❌ {view.error}"
+        self._set(self.gui_sw_status, "content", status)
+        self._set(self.gui_sw_csv, "disabled", done == 0)
+        self._set(self.gui_sw_yaml, "disabled", False)
+        if view.kind == "table1":
+            self._set(self.gui_sw_map, "content", table1_html(view))
+            self._set(self.gui_sw_line, "visible", False)
+        else:
+            from ...sweep import summarise_cells
+
+            spec = view.specs[0]
+            summary = summarise_cells(spec, view.rows[0])
+            self._set(self.gui_sw_map, "content", heatmap_html(spec, summary, metric))
+            one = len(spec.axes) == 1
+            self._set(self.gui_sw_line, "visible", one)
+            if one:
+                self._update_line(spec, summary, metric)
+        self._update_cell_buttons(view)
+
+    def _update_line(self, spec, summary, metric) -> None:
+        key, (klo, khi), _, _ = SWEEP_METRICS[metric]
+        a = spec.axes[0]
+        S = sorted((s for s in summary if isinstance(s.get(key), float) and math.isfinite(s[key])),
+                   key=lambda s: s[a.name])
+        if not S:
+            self.gui_sw_line.data = (_E0,) * 4
+            return
+        x = np.array([s[a.name] for s in S], float)
+        if a.kind == "logspace":
+            x = np.log10(x)             # (a log axis is drawn as log10 of the value)
+        cols = [np.array([s[k] for s in S], float) for k in (key, klo, khi)]
+        self.gui_sw_line.data = (x, *cols)
+
+    def _update_cell_buttons(self, view) -> None:
+        rows = []
+        if view.kind == "table1":
+            for part, spec in enumerate(view.specs):
+                cells = spec.cells_list()
+                rows.append((part, f"{METHOD_LABELS[spec.methods[0]]}, {spec.axes[0].name}",
+                             [c.index for c in cells], cell_labels(spec.axes[0].values)))
+        else:
+            spec = view.specs[0]
+            cells = spec.cells_list()
+            a1 = spec.axes[0]
+            a2 = spec.axes[1] if len(spec.axes) > 1 else None
+            labels = cell_labels(a1.values)
+            idx = {tuple(v for _, v in c.values): c.index for c in cells}
+            for v2 in (a2.values if a2 else (None,)):
+                row = [idx[(v1, v2) if a2 else (v1,)] for v1 in a1.values]
+                rows.append((0, f"{a2.name} = {v2:.3g}" if a2 else a1.name, row, labels))
+        self._cell_rows = [(p, r, lab) for p, _, r, lab in rows[:MAX_ROWS]]
+        for k, h in enumerate(self.gui_sw_cells):
+            if k < len(rows) and k < MAX_ROWS:
+                _, label, _, labs = rows[k]
+                self._set(h, "label", label)
+                self._set(h, "options", labs)
+                self._set(h, "visible", True)
+            else:
+                self._set(h, "visible", False)
+        note = "**Load a cell** (its scenario, method and seeds; its runs are trained at once):"
+        if len(rows) > MAX_ROWS:
+            note += f" the first {MAX_ROWS} rows have buttons."
+        self._set(self.gui_sw_cells_md, "content", note)
+        self._set(self.gui_sw_cells_md, "visible", bool(rows))
