@@ -35,6 +35,21 @@ Targets:
                    browser open: steps per second against the bare simulator,
                    the round trip of a GUI command during the run (stays
                    responsive: max < 0.5 s) and how long Stop takes (< 1 s)
+
+Issue 13 ("the lab as a what-if instrument"), in the software-compositing browser:
+  whatif_ms        an obstacle's y typed into the page (the input event) -> the first
+                   animation frame that draws the new what-if trajectory (its scene
+                   node replaced in the page's scene tree), page clock: median
+                   <= 100 ms, p90 <= 200 ms
+  retrain_s        the log10 mu slider dragged and released in the page, with
+                   "Retrain on change" ticked -> the retrained result in the page
+                   (its "Retrained on change N" in the DOM), 1 seed: median <= 0.5 s
+                   on single-obstacle, <= 1 s on three-obstacles
+  sweep            the Sweep tab's default sweep (mu x beta_a, 8 x 8 cells, 20
+                   seeds each) on single-obstacle, started from the page: <= 60 s;
+                   meanwhile page round trips (a GUI change in the page -> the
+                   server's answer in the DOM) <= 100 ms
+  page_load_s      as above, for issue 13's "page interactive <= 2 s"
 """
 from __future__ import annotations
 
@@ -251,6 +266,202 @@ def throughput(browser, lab, sc, reps: int, n_seeds: int) -> dict:
     }
 
 
+WHATIF_JS = r"""
+() => {
+  window.__marks = {};
+  const res = [/what-if (\d+)\)/g, /Retrained on change (\d+)\*?/g, /(J_e, median|success rate): colour from/g];
+  const look = (node) => {
+    const t = node && node.textContent;
+    if (!t || t.length > 20000) return;
+    for (const re of res) {
+      re.lastIndex = 0;
+      let m;
+      while ((m = re.exec(t)) !== null) {
+        const k = re.source.slice(0, 6) + ":" + m[1];
+        if (!(k in window.__marks)) window.__marks[k] = Date.now();
+      }
+    }
+  };
+  new MutationObserver((muts) => {
+    for (const m of muts) { look(m.target); for (const n of m.addedNodes) look(n); }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+}
+"""
+
+
+TIMED_JS = r"""
+(el, a) => new Promise((resolve) => {
+  // page clock: from this action to the first DOM change that shows `a.want`
+  const t0 = performance.now();
+  if (a.node) {                         // watch a scene node: the first animation frame that draws its new version
+    const tree = window.__viserSceneTree;
+    const before = tree.getState()[a.node];
+    const tick = () => {
+      const now = tree.getState()[a.node];
+      if (now && now !== before) { resolve(performance.now() - t0); return; }
+      if (performance.now() - t0 > 10000) { resolve(null); return; }
+      requestAnimationFrame(tick);
+    };
+    requestAnimationFrame(tick);
+  }
+  const seen = (n) => n && n.textContent && n.textContent.length < 20000 && n.textContent.includes(a.want);
+  const obs = new MutationObserver((muts) => {
+    if (a.node) return;
+    for (const m of muts) {
+      if (seen(m.target) || [...m.addedNodes].some(seen)) { obs.disconnect(); resolve(performance.now() - t0); return; }
+    }
+  });
+  obs.observe(document.body, {subtree: true, childList: true, characterData: true});
+  setTimeout(() => { obs.disconnect(); resolve(null); }, 10000);
+  if (a.value !== undefined) {          // type a value as the keyboard would (React's own setter), then Enter
+    const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, "value").set;
+    set.call(el, a.value);
+    el.dispatchEvent(new Event("input", {bubbles: true}));
+    el.dispatchEvent(new KeyboardEvent("keydown", {key: "Enter", bubbles: true}));
+  } else {
+    el.click();
+  }
+})
+"""
+
+
+def _mark(page, kind: str, n) -> float | None:
+    key = {"whatif": "what-i", "retrain": "Retrai", "metric": "(J_e, "}[kind] + ":" + str(n)
+    return page.evaluate(f"window.__marks[{json.dumps(key)}] || null")
+
+
+def _wait(cond, timeout: float = 30.0):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.005)
+    return None
+
+
+def whatif_latency(browser, reps: int) -> dict:
+    """Typed obstacle position -> the what-if rollout shown in the page (page clock)."""
+    from pdhp_lab.app.lab import Lab
+
+    lab = Lab(port=0, preset="single-obstacle", pace="as fast as possible")
+    try:
+        lab.train()
+        lab.wait(timeout=300)
+        ctx, page = _open(browser, lab)
+        page.evaluate(WHATIF_JS)
+        page.get_by_role("tab", name="Scenario").click()
+        lab.select_obstacle(0)
+        box = page.get_by_label("y [m]", exact=True)
+        _wait(box.is_enabled)
+        y0 = lab.scenario.obstacles[0].y
+        ms = []
+        for k in range(reps):
+            v = box.evaluate(TIMED_JS, {"value": f"{y0 + (0.5 if k % 2 == 0 else -0.5) + 0.01 * k:.2f}",
+                                        "want": "", "node": "/whatif/trajectory"})
+            if v is not None:
+                ms.append(v)
+            time.sleep(0.2)
+        ctx.close()
+    finally:
+        lab.close()
+    return {"runs": len(ms), "median_ms": round(statistics.median(ms), 1) if ms else None,
+            "p90_ms": round(_pct(ms, 90), 1) if ms else None, "max_ms": round(max(ms), 1) if ms else None,
+            "target": "median <= 100 ms, p90 <= 200 ms",
+            "ok": bool(ms) and statistics.median(ms) <= 100 and _pct(ms, 90) <= 200}
+
+
+def retrain_latency(browser, preset: str, reps: int, target_s: float) -> dict:
+    """The log10 mu slider released in the page -> the retrained result in the page (1 seed)."""
+    import re
+
+    from pdhp_lab.app.lab import Lab
+
+    lab = Lab(port=0, preset=preset, pace="as fast as possible", retrain_on_change=True)
+    try:
+        ctx, page = _open(browser, lab)
+        page.evaluate(WHATIF_JS)
+        page.get_by_role("tab", name="Parameters").click()
+        lab_el = page.locator("label", has_text=re.compile("^log₁₀ μ$")).first
+        thumb = page.locator(f"[id='{lab_el.get_attribute('for')}']").locator("[role=slider]").first
+        thumb.scroll_into_view_if_needed()
+        time.sleep(0.5)
+        s = []
+        train_s = []
+        for k in range(reps):
+            box = thumb.bounding_box()
+            x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+            before = lab.snapshot()["result"]
+            page.mouse.move(x, y)
+            page.mouse.down()
+            page.mouse.move(x + (25 if k % 2 == 0 else -25), y, steps=5)
+            t0 = page.evaluate("Date.now()")
+            page.mouse.up()
+            res = _wait(lambda: (lab.result if lab.result is not before and lab.result is not None
+                                 and lab.result.live and not lab.snapshot()["live"]["running"] else None), 30)
+            if res is None:
+                continue
+            t1 = _wait(lambda: _mark(page, "retrain", res.run), 10)
+            if t1:
+                s.append((t1 - t0) / 1e3)
+                train_s.append(lab.snapshot()["live"]["last"].get("seconds", float("nan")))
+            time.sleep(0.3)
+        ctx.close()
+    finally:
+        lab.close()
+    return {"preset": preset, "runs": len(s), "median_s": round(statistics.median(s), 3) if s else None,
+            "max_s": round(max(s), 3) if s else None,
+            "training_s_median": round(statistics.median(train_s), 3) if train_s else None,
+            "target_median_s": target_s, "ok": bool(s) and statistics.median(s) <= target_s}
+
+
+def sweep_in_lab(browser, smoke: bool) -> dict:
+    """The Sweep tab's default sweep started in the page, with page round trips meanwhile."""
+    from pdhp_lab.app.lab import Lab
+
+    lab = Lab(port=0, preset="single-obstacle", pace="as fast as possible")
+    try:
+        ctx, page = _open(browser, lab)
+        page.evaluate(WHATIF_JS)
+        page.get_by_role("tab", name="Sweep").click()
+        if smoke:
+            for label, v in (("Axis 1 cells", "2"), ("Axis 2 cells", "2"), ("Seeds per cell", "2")):
+                b = page.get_by_label(label, exact=True)
+                b.fill(v)
+                b.press("Enter")
+            time.sleep(0.3)
+        t0 = time.perf_counter()
+        page.get_by_role("button", name="Run sweep").click()
+        _wait(lambda: lab.sweep is not None, 10)
+        rtt = []
+        k = 0
+        show = page.get_by_label("Show", exact=True)
+        while lab.sweep.running and time.perf_counter() - t0 < 600:
+            # a page round trip: choose another metric; the server redraws the heatmap's legend
+            target = "J_e, median" if k % 2 == 0 else "success rate"
+            show.click()
+            opt = page.get_by_role("option", name=target, exact=True)
+            opt.wait_for(timeout=5000)
+            v = opt.evaluate(TIMED_JS, {"want": target + ": colour from"})
+            if v is not None:
+                rtt.append(v)
+            k += 1
+            time.sleep(0.3)
+        lab.wait_sweep(600)
+        elapsed = time.perf_counter() - t0
+        v = lab.sweep
+        ctx.close()
+    finally:
+        lab.close()
+    return {"cells": v.cells_total, "seeds_per_cell": v.specs[0].seeds, "trainings": len(v.rows[0]),
+            "elapsed_s": round(elapsed, 1), "round_trips": len(rtt),
+            "round_trip_ms_median": round(statistics.median(rtt), 1) if rtt else None,
+            "round_trip_ms_p90": round(_pct(rtt, 90), 1) if rtt else None,
+            "round_trip_ms_max": round(max(rtt), 1) if rtt else None,
+            "target": "<= 60 s, round trips <= 100 ms",
+            "ok": elapsed <= 60 and bool(rtt) and _pct(rtt, 90) <= 100}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -266,6 +477,8 @@ def main() -> int:
                          "seed trains 60 passes of three-obstacles in ~0.06 s, less than the lab's fixed costs)")
     ap.add_argument("--mode", choices=("both", *BROWSER_MODES), default="both",
                     help="browser configuration(s) to measure")
+    ap.add_argument("--only-whatif", action="store_true",
+                    help="only issue 13's measurements (what-if, retrain, sweep, page load)")
     args = ap.parse_args()
     reps = 1 if args.smoke else 2 if args.quick else 5
     it = 3 if args.smoke else 8 if args.quick else 15           # passes per phase in the latency runs
@@ -283,6 +496,29 @@ def main() -> int:
                              "load_avg_1min": os.getloadavg()[0]},
                  "page_load_s": {}, "latency_ms": {}, "throughput": {}}
     sc = scenario(args.throughput_preset, it_thr, it_thr)
+    out["issue13"] = {}
+    out["targets_issue13"] = {}
+    with sync_playwright() as p:
+        for mode in modes:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_MODES[mode])
+            r: dict = {}
+            with redirect_stdout(StringIO()):
+                r["whatif_ms"] = whatif_latency(browser, 3 if args.smoke else 20)
+                r["retrain_s"] = {pre: retrain_latency(browser, pre, 2 if args.smoke else 8, t)
+                                  for pre, t in (("single-obstacle", 0.5), ("three-obstacles", 1.0))}
+                r["sweep"] = sweep_in_lab(browser, args.smoke)
+                lab = Lab(port=0, preset="single-obstacle")
+                pl = page_load(browser, lab, reps)
+                lab.close()
+            browser.close()
+            r["page_load_s"] = dict(pl, target_max=2.0, ok=pl["median"] <= 2.0)
+            out["issue13"][mode] = r
+            out["targets_issue13"][mode] = {"whatif_ms": r["whatif_ms"]["ok"],
+                                            **{f"retrain_s {k}": v["ok"] for k, v in r["retrain_s"].items()},
+                                            "sweep": r["sweep"]["ok"], "page_load_s": r["page_load_s"]["ok"]}
+    if args.only_whatif:
+        print(json.dumps(out, indent=1))
+        return 0
     with redirect_stdout(StringIO()):
         lab = Lab(port=0, scenario=sc)
     try:

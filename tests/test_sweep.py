@@ -69,6 +69,11 @@ def comparable(rows):
     ({"axes": [{"name": "mu", "linspace": {"start": 0, "stop": 1, "num": 10000}},
                {"name": "beta_a", "linspace": {"start": 0, "stop": 1, "num": 10000}}]}, "cells is too many"),
     ({"base": "no-such-preset"}, "spec.base:"),
+    ({"base": {"name": "x", "path": {"type": "line"}, "colour": 1}}, "spec.base: colour: unknown key"),
+    ({"deploy": "yes"}, "spec.deploy: true or false"),
+    ({"deploy": True}, "spec.axes[0].name: 'mu': with deploy, the axes are scenario edits"),
+    ({"deploy": True, "methods": ["mpc-lc"], "axes": [{"name": "v_r", "values": [1.0]}]},
+     "spec.deploy: only a trained policy can be deployed (pdhp, cs-rl), not mpc-lc"),
 ])
 def test_a_bad_spec_is_refused_naming_the_field(base, edit, says):
     with pytest.raises(SpecError) as e:
@@ -303,3 +308,44 @@ def test_a_ray_worker_killed_mid_sweep_loses_no_cell(base, tmp_path):
     assert killed, "no Ray worker was found running a cell"
     assert run.cells_done == 10 and run.cells_failed == 0
     assert sorted({r["cell"] for r in run.rows}) == list(range(10)) and len(run.rows) == 20
+
+
+# -- deployed policies and inline bases ------------------------------------------------------
+def test_deploy_trains_once_on_the_base_and_rolls_out_on_each_cell(base):
+    """deploy: a cell at the base scenario's own values is the trained policy's own rollout; the
+    others are the same weights on the edited scene (deploy.what_if)."""
+    from pdhp_lab.deploy import Trained, what_if
+    from pdhp_lab.scenario_io import load_scenario
+
+    sc = load_scenario(base)
+    o = sc.obstacles[0]
+    spec = parse_spec(spec_of(base, deploy=True, seeds=2, axes=[
+        {"name": "obstacles[0].y", "values": [o.y, o.y + 1.0]}, {"name": "obstacles[0].radius", "values": [o.radius]}]))
+    run = run_sweep(spec, None, workers=1)
+    rows = {(r["cell"], r["seed"]): r for r in run.rows}
+    assert len(rows) == 4 and not any(r["error"] for r in run.rows)
+    L = Learner(sc, "pdhp", seeds=[0, 1])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    res = L.result()
+    for j, seed in enumerate((0, 1)):
+        m = res.metrics[j]
+        mine = rows[(0, seed)]
+        for k in ("success", "min_clearance_m", "path_length_m", "J_e", "phase1_iterations", "phase2_iterations"):
+            assert mine[k] == m[k], (seed, k)
+        t = Trained.from_result("pdhp", sc, res.weights[j], res.variant)
+        moved = cell_scenario(spec, spec.cells_list()[1].values)
+        assert rows[(1, seed)]["min_clearance_m"] == what_if(t, moved, (0,)).metrics["min_clearance_m"]
+
+
+def test_an_inline_base_runs_like_its_file(base):
+    from pdhp_lab.scenario_io import load_scenario, scenario_to_dict
+
+    inline = parse_spec(spec_of(scenario_to_dict(load_scenario(base)), seeds=2))
+    by_file = parse_spec(spec_of(base, seeds=2))
+    assert inline.base_scenario() == by_file.base_scenario() and inline.base_name == "small"
+    a, b = run_sweep(inline, None, workers=1), run_sweep(by_file, None, workers=1)
+    assert comparable(a.rows) == comparable(b.rows)
+    assert yaml.safe_load(yaml.safe_dump(json.loads(json.dumps(inline.to_dict()))))["base"]["name"] == "small"
+

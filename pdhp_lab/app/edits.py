@@ -38,6 +38,8 @@ class EditsMixin:
                 raise LabBusy(f"{what} refused: training is running — press Stop (or wait for it to end) "
                               "to edit the scenario")
             new = validated(fn(self._scenario))
+            if new == self._scenario and origin is None:
+                return new                  # nothing changed (a value sent twice: typed, then Enter)
             self._scenario = new
             if origin is not None:
                 self._origin = tuple(origin(self._origin))
@@ -50,9 +52,9 @@ class EditsMixin:
             if self._selected is not None and self._selected >= len(new.obstacles):
                 self._selected = None
             self._message = ""
+        self._after_edit("scene")
         self.mark(Part.SCENARIO, Part.TRAJ, Part.BUNDLE, Part.GUI, Part.COMPARE)
         self._autosave_scenario(new)
-        self._after_edit("scene")
         return new
 
     def load_scenario(self, sc: Scenario, frame: bool = True) -> None:

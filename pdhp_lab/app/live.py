@@ -4,10 +4,11 @@
 One live thread does both, newest request first:
 
 * **What-if.** After a training (or with uploaded weights) every scene edit re-simulates the
-  shown result's deployed policy (35) on the edited scene (``deploy.what_if``, ~2 ms) and the
-  view redraws it with its metrics. While an obstacle is dragged, ``preview_obstacle`` asks for
-  the same without committing the edit; requests that arrive while one is computed coalesce
-  (only the newest is run).
+  shown result's deployed policy (35) on the edited scene (``deploy.what_if``, 2-5 ms, in the
+  thread of the edit, so that the edit and its what-if are drawn in one frame) and the view
+  redraws it with its metrics. While an obstacle is dragged, ``preview_obstacle`` asks the live
+  thread for the same without committing the edit; previews that arrive while one is computed
+  coalesce (only the newest is run).
 * **Retrain on change.** With ``retrain_on_change`` on, every parameter or scene edit schedules
   a fresh training of the chosen learner, ``RETRAIN_DEBOUNCE_S`` after the last edit (a burst
   of edits coalesces). A newer edit stops the running training between two chunks of its pass.
@@ -57,6 +58,7 @@ class LiveMixin:
         self._live_last: dict = {}                    # what the last retrain did (panel, tests)
         self._live_thread: Optional[threading.Thread] = None
         self.whatif_times: list[tuple[float, float]] = []   # (t_request, t_done) perf_counter, instrumentation
+        self.retrain_runs = 0                               # trainings the live thread started (tests)
 
     # -- commands -------------------------------------------------------------------
     def set_retrain_on_change(self, on: bool) -> None:
@@ -87,19 +89,25 @@ class LiveMixin:
     # -- from the edits -----------------------------------------------------------
     def _after_edit(self, kind: str) -> None:
         """An edit was applied: "scene" (geometry) or "params" (learner parameters, run options)."""
+        job = None
         with self._lock:
             if self._state in BUSY:
                 return
             if kind == "scene" and self._trained is not None:
-                self._request_whatif(self._scenario, committed=True)
+                job = (self._scenario, self._origin, time.perf_counter(), True)
             if self.retrain_on_change and self.method in LEARNERS:
                 msg = self._retrain_too_slow()
                 if msg:
                     self.retrain_on_change = False
                     self._message, self._message_level = msg, "warning"
                     self.mark(Part.GUI, Part.SYNC)
-                    return
-                self._schedule_retrain()
+                else:
+                    self._schedule_retrain()
+        if job is not None:
+            # in the caller's thread (a few ms): the edit and its what-if reach the page in one frame
+            with self._live_cv:
+                self._whatif_req = None             # (a drag's preview still queued is older)
+            self._run_whatif(*job)
 
     def _schedule_retrain(self, force: bool = False) -> None:
         """A fresh unpaced training of the current scene after ``RETRAIN_DEBOUNCE_S``; a newer
@@ -250,6 +258,7 @@ class LiveMixin:
                 return
             self._live_trainer = trainer
             self._retraining = True
+            self.retrain_runs += 1
         self.mark(Part.GUI)
         t0 = time.perf_counter()
         try:
@@ -287,7 +296,7 @@ class LiveMixin:
             self._add_pass(ev)
         self._hist = hist                 # every pass's curves
         self._run_seeds = tuple(r.seeds)
-        self._install_training(r, sc)
+        self._install_training(r, sc, live=True)
         if passes:
             ph, it, mx, _ = self._progress
             self._progress = (ph, it, mx, seconds)

@@ -29,6 +29,7 @@ from .state import BUSY, PACES, THROTTLED, Evaluation, Mode, Part, WhatIf
 __all__ = ["RendererMixin", "MIN_FRAME_S"]
 
 MIN_FRAME_S = 0.05            # the view thread draws at most 20 times a second (status, progress)
+MIN_FRAME_EDIT_S = 0.015     # between runs (edits, what-ifs, a drag's previews at the browser's 50 ms): ~60 Hz
 MIN_FRAME_FAST_S = 0.25       # 4 times a second at "as fast as possible": each page update costs a
                               # browser without a GPU ~0.2 s of CPU (docs/lab-performance.md)
 SCENE_MIN_S = 0.2             # trajectories and plots at most 5 times a second while training,
@@ -83,6 +84,8 @@ class RendererMixin:
             if self._closed.is_set():
                 break
             frame = MIN_FRAME_S if PACES.get(self._pace) is not None else MIN_FRAME_FAST_S
+            if self._state not in BUSY and not self._playing:
+                frame = MIN_FRAME_EDIT_S        # an edit (a what-if) is drawn at once
             wait = last + frame - time.perf_counter()
             if wait > 0:
                 time.sleep(wait)
@@ -114,16 +117,24 @@ class RendererMixin:
                 try:
                     with self._lock:
                         shown = self._progress[:2]
-                    # the status line first, in its own batch: the browser applies a
-                    # batch in order, and rebuilding trajectory geometry (software
-                    # WebGL) would otherwise delay the status line
-                    with self.server.atomic():
-                        self.gui.refresh(dirty, part="status")
-                    self.server.flush()
-                    if dirty & THROTTLED:
-                        time.sleep(GUI_FIRST_S)
-                    with self.server.atomic():
-                        self._render(dirty)
+                        busy = self._state in BUSY
+                    if busy:
+                        # while training, the status line first, in its own batch: the browser
+                        # applies a batch in order, and rebuilding trajectory geometry (software
+                        # WebGL) would otherwise delay the status line
+                        with self.server.atomic():
+                            self.gui.refresh(dirty, part="status")
+                        self.server.flush()
+                        if dirty & THROTTLED:
+                            time.sleep(GUI_FIRST_S)
+                        with self.server.atomic():
+                            self._render(dirty)
+                    else:
+                        # an edit and its what-if: one batch, so that the browser draws them in
+                        # one frame (a frame of software WebGL takes 70-150 ms)
+                        with self.server.atomic():
+                            self.gui.refresh(dirty, part="status")
+                            self._render(dirty)
                     self.render_count += 1
                     self.render_times.append((shown, time.time()))
                     del self.render_times[:-1000]
@@ -158,19 +169,19 @@ class RendererMixin:
             compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay]
             whatif = self._whatif
         # every edit marks the scenario dirty; a parameter change leaves these drawings as they are
-        if Part.SCENARIO in dirty and not self._already_drawn(
-                "scenario", (sc.path, sc.robot, sc.obstacles, sc.params.r_d, sc.params.detect_half_angle_deg)):
-            draw.draw_static(scene, sc)
-            draw.draw_path(scene, sc)
-            draw.draw_robot(scene, sc)
         if Part.SCENARIO in dirty:
+            # each drawing only when what it shows changed (moving an obstacle redraws neither
+            # the path nor the robot, and the grid only when the bounds change)
+            if not self._already_drawn("grid", draw.grid_geometry(sc)):
+                draw.draw_static(scene, sc)
+            if not self._already_drawn("path", (sc.path,)):
+                draw.draw_path(scene, sc)
+            if not self._already_drawn("robot", (sc.robot, sc.params.r_d, sc.params.detect_half_angle_deg)):
+                draw.draw_robot(scene, sc)
             dirty.add(Part.OBSTACLES)
         # (Train, Stop and Reset mark the obstacles dirty; locking only changes a selected one)
-        if Part.OBSTACLES in dirty and not self._already_drawn(
-                "obstacles", (sc.obstacles, sc.robot.radius, sc.params.r_d, selected, busy and selected is not None)):
-            self._obstacle_handles = draw.draw_obstacles(
-                scene, sc, selected, locked=busy, on_click=self._on_obstacle_click,
-                on_drag=self._on_obstacle_drag)
+        if Part.OBSTACLES in dirty:
+            self._render_obstacles(scene, sc, selected, busy)
         if Part.FRAME in dirty:
             self._set_initial_camera(self.server, sc)
             for client in self.server.get_clients().values():
@@ -207,6 +218,24 @@ class RendererMixin:
             draw.draw_draft(scene, draft if mode == Mode.DRAW else [], preview)
         self.gui.refresh(dirty, part="rest")
 
+    def _render_obstacles(self, scene, sc, selected, busy) -> None:
+        """Redraw the obstacles when they changed; when only their centres moved (a drag, a
+        typed position), move their gizmos instead (nothing else is re-sent)."""
+        look = (tuple(o.radius for o in sc.obstacles), sc.robot.radius, sc.params.r_d, selected,
+                busy and selected is not None)
+        where = tuple((o.x, o.y) for o in sc.obstacles)
+        if self._already_drawn("obstacles", look + (where,)):
+            return
+        old = self._drawn.get("obstacle_look")
+        self._drawn["obstacle_look"] = look
+        if old == look and len(self._obstacle_handles) == len(where):
+            for h, (x, y) in zip(self._obstacle_handles, where):
+                if tuple(h.position[:2]) != (x, y):
+                    h.position = (x, y, 0.0)
+            return
+        self._obstacle_handles = draw.draw_obstacles(
+            scene, sc, selected, locked=busy, on_click=self._on_obstacle_click, on_drag=self._on_obstacle_drag)
+
     def _render_whatif(self, scene, sc, busy, whatif, replay_p, replay_sc, sides) -> None:
         """The deployed policy on the edited scene, and the passing sides of the replayed run
         (drawn while the replayed run drove on the scene as it is now, or on the dragged one)."""
@@ -219,7 +248,7 @@ class RendererMixin:
         shown_sc = w.scenario if w is not None else (replay_sc if replay_sc is not None else None)
         ok = (replay_p is not None and sides is not None and shown_sc is not None and
               (w is not None or _geometry(shown_sc) == _geometry(sc)))
-        key = (ok, id(sides), _geometry(shown_sc))
+        key = (ok, None if sides is None else tuple(sides), _geometry(shown_sc))
         if not self._already_drawn("sides", key):
             overlays.draw_sides(scene, shown_sc, sides if ok else None)
 
@@ -231,7 +260,7 @@ class RendererMixin:
             return
         self._drawn.pop("replay", None)
         k = int(min(len(replay_p) - 1, max(0, round(replay_t / dt))))
-        key = (id(replay_p), sc.robot.radius, sc.params.r_d, sc.params.detect_half_angle_deg)
+        key = (sc.robot.radius, sc.params.r_d, sc.params.detect_half_angle_deg)   # (a new replay moves it)
         node = self._replay_node
         if node is not None and node[0] == key:
             draw.set_pose(node[1], replay_p[k])       # playing: move it, do not redraw it

@@ -124,7 +124,7 @@ class RunMixin:
                 self._diverged_note = (f"Diverged: seed {', '.join(bad)} (phase {ev.phase}, "
                                        f"iteration {ev.iteration}); the others continue.")
 
-    def _install_training(self, r, sc: Scenario) -> list:
+    def _install_training(self, r, sc: Scenario, live: bool = False) -> list:
         """(under _lock) A finished training (``TrainResult`` on ``sc``) becomes the shown result:
         its weights documents, replay, kept result and deployed policy. Returns the documents."""
         from . import files
@@ -133,7 +133,7 @@ class RunMixin:
         docs = [files.weights_document(sc, r.method, s, w, m, variant)
                 for s, w, m in zip(r.seeds, r.weights, r.metrics or [{}] * len(r.seeds))]
         self._result = Evaluation("training", r.status, r.method, tuple(r.seeds),
-                                  list(r.metrics), docs, r.rollout, scenario=sc)
+                                  list(r.metrics), docs, r.rollout, scenario=sc, run=self._run_id, live=live)
         ok = [j for j, m in enumerate(r.metrics) if m.get("success")]
         j = ok[0] if ok else 0
         self._trained = (Trained.from_result(r.method, sc, r.weights[j], variant, self._preset or sc.name)
@@ -167,7 +167,7 @@ class RunMixin:
                 label = METHOD_LABELS[ev.method]
                 if ev.rollout is not None:
                     self._result = Evaluation("mpc", ev.status, ev.method, (0,), list(ev.metrics), [],
-                                              ev.rollout, scenario=sc)
+                                              ev.rollout, scenario=sc, run=self._run_id)
                     self._set_replay(ev.rollout, sc)
                     self._mpc_q = draw.downsample(np.asarray(ev.rollout.p)[:, 0, :2], MAX_TRAJ_POINTS)
                     self._keep_result(ev.method, ev.rollout, list(ev.metrics), sc, "run")

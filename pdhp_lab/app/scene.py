@@ -162,14 +162,22 @@ def _circle(cx: float, cy: float, r: float, n: int = 96, z: float = Z_LINE,
     return seg[::2] if dashed else seg
 
 
+def grid_geometry(sc: Scenario) -> tuple[float, float, float, float]:
+    """(width, height, centre x, centre y) [m] of the ground grid of ``sc``."""
+    (x0, y0), (x1, y1) = scenario_bounds(sc)
+    # on a 5 m raster, so that moving an obstacle a little does not resize the grid
+    cx, cy = 5.0 * round((x0 + x1) / 10), 5.0 * round((y0 + y1) / 10)
+    w = max(20.0, math.ceil((2 * max(x1 - cx, cx - x0) + 20) / 10) * 10)
+    h = max(20.0, math.ceil((2 * max(y1 - cy, cy - y0) + 20) / 10) * 10)
+    return w, h, float(cx), float(cy)
+
+
 def draw_static(scene, sc: Scenario) -> None:
     """Grid sized to the scenario."""
-    (x0, y0), (x1, y1) = scenario_bounds(sc)
-    w = max(20.0, math.ceil((x1 - x0 + 20) / 10) * 10)
-    h = max(20.0, math.ceil((y1 - y0 + 20) / 10) * 10)
+    w, h, cx, cy = grid_geometry(sc)
     scene.add_grid("/grid", width=w, height=h, plane="xy", cell_size=1.0, section_size=5.0,
                    cell_color=(225, 225, 230), section_color=(185, 185, 195),
-                   position=((x0 + x1) / 2, (y0 + y1) / 2, 0.0), shadow_opacity=0.0)
+                   position=(cx, cy, 0.0), shadow_opacity=0.0)
 
 
 def draw_path(scene, sc: Scenario) -> None:

@@ -221,6 +221,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                     "done": "Done", "stopped": "Stopped", "error": "Error"}[st]
             if self._result is not None and self._result.kind == "upload" and st not in BUSY:
                 head = "Uploaded policy evaluated"
+            elif self._result is not None and self._result.live and st == "done":
+                head = "Retrained"
             if mpc:
                 k, K, el = self._mpc_steps
                 if st == "idle":

@@ -83,6 +83,8 @@ class Evaluation:
     rollout: object        # evaluate.Rollout or None
     source: str = ""       # file name for uploads
     scenario: Optional[Scenario] = None    # what it was trained / evaluated on
+    run: int = 0           # the lab's run number (shown in the metrics panel)
+    live: bool = False     # trained by "retrain on change" (unpaced), not by Train
 
 
 @dataclass(frozen=True)

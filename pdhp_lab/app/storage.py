@@ -110,7 +110,7 @@ class StorageMixin:
             self._run_id += 1      # detach any finished run
             self._clear_run()
             self._result = Evaluation("upload", "evaluated", method, (seed,), ms, [files.exportable(doc)],
-                                      run.rollout, source=name, scenario=trained.scenario)
+                                      run.rollout, source=name, scenario=trained.scenario, run=self._run_id)
             self._trained = trained
             self._origin = tuple(range(len(sc.obstacles))) if origin is not None else (None,) * len(sc.obstacles)
             self._set_replay(run.rollout, run.scenario, policy=run.policy)

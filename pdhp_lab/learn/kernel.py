@@ -736,6 +736,15 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
     u0, u1 = actor(k, h_of(e, c.linear), W_a, lead, c.ff)
     if not use_field:
         return u0, u1
+    d0, d1 = field_term(x, y, cth, sth, eta, c, obs, G_prev, off)
+    d0, d1 = bound(d0, d1, u0, u1, c)
+    return u0 + d0, u1 + d1
+
+
+@njit(**JIT)
+def field_term(x, y, cth, sth, eta, c, obs, G_prev, off):
+    """sum_o eta_o phi_o at (x, y) with heading cos, sin (cth, sth), before the bound of D7;
+    phi_o gated per Algorithm 1 l. 27-28 (G_prev, off updated in place) and by the sector."""
     d0 = d1 = 0.0
     for o in range(obs.shape[0]):
         dx, dy = x - obs[o, O_X], y - obs[o, O_Y]
@@ -747,18 +756,27 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
         if on:
             d0 += eta[o, 0, 0] * px + eta[o, 0, 1] * py
             d1 += eta[o, 1, 0] * px + eta[o, 1, 1] * py
-    d0, d1 = bound(d0, d1, u0, u1, c)
-    return u0 + d0, u1 + d1
+    return d0, d1
 
 
 @njit(**JIT)
-def actor_inputs(lead, cv, W_a, E, out):
-    """u_bar(k) = W_a^T h(e(k)) (+ u_r(k)) of actor-1 (25) along a recorded rollout: E (K+1, 5)
-    errors of one robot, W_a (5, 2), out (K, 2). The deployed input minus this is the field
-    term sum_o eta_o phi_o after its bound (the lab draws the parts)."""
+def input_parts(lead, cv, obs, W_a, eta, use_field, P, E, ubar_out, field_out):
+    """The deployed input's parts along a recorded rollout of one robot (P, E (K+1, 5) states
+    and errors): actor-1's u_bar = W_a^T h(e) (+ u_r) (25) and the field term sum_o eta_o phi_o
+    before its bound (the gate replayed along the recorded positions), each (K, 2). The applied
+    u is bound(u_bar + field) (D7): where the bound is active it differs from their sum."""
     c = unpack(cv)
-    for k in range(out.shape[0]):
-        out[k, 0], out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
+    n = obs.shape[0]
+    G_prev = np.zeros(n)
+    off = np.zeros(n)
+    for k in range(ubar_out.shape[0]):
+        ubar_out[k, 0], ubar_out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
+        if use_field:
+            th = P[k, 2]
+            field_out[k, 0], field_out[k, 1] = field_term(P[k, 0], P[k, 1], math.cos(th), math.sin(th), eta, c,
+                                                          obs, G_prev, off)
+        else:
+            field_out[k, 0] = field_out[k, 1] = 0.0
 
 
 @njit(**JIT)

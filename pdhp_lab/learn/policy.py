@@ -111,14 +111,16 @@ class PDHPPolicy:
 
     def parts(self, ro: Rollout, j: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u_bar, field, u) of robot j of a rollout of this policy, each (K, 2) [m/s^2, rad/s^2]:
-        actor-1's input W_a^T h(e) + u_r (25), the field term sum_o eta_o phi_o after its bound,
-        and the deployed input (35). (Without a field term, CS-based RL included, u_bar = u.)"""
+        actor-1's input W_a^T h(e) + u_r (25), the field term sum_o eta_o phi_o before its bound,
+        and the applied input (35), which is their sum bounded by D7. CS-based RL (it learns
+        online) and a policy without a field term: u_bar = u, no field term."""
         U = np.asarray(ro.u)[:, j, :]
-        if self.learn_online or not self.use_field:      # no field term: u is actor-1's input
+        if self.learn_online or not self.use_field:
             return np.array(U), np.zeros_like(U), np.array(U)
+        P = np.ascontiguousarray(np.asarray(ro.p)[:, j, :], dtype=float)
         E = np.ascontiguousarray(np.asarray(ro.e)[:, j, :], dtype=float)
-        W_a = np.ascontiguousarray(self.W_a0[0 if len(self.W_a0) == 1 else j])
-        ubar = np.empty((len(U), 2))
-        K.actor_inputs(self.lead_k, self.cv, W_a, E, ubar)
-        return ubar, U - ubar, np.array(U)
-
+        m = 0 if len(self.W_a0) == 1 else j
+        ubar, field = np.empty((len(U), 2)), np.empty((len(U), 2))
+        K.input_parts(self.lead_k, self.cv, self.obs, np.ascontiguousarray(self.W_a0[m]),
+                      np.ascontiguousarray(self.eta0[m]), True, P, E, ubar, field)
+        return ubar, field, np.array(U)

@@ -59,15 +59,55 @@ def cell_docs(spec: SweepSpec, cells: list[Cell]) -> list[dict]:
     from ..scenario_io import scenario_to_dict
 
     base = spec.base_scenario()
+    trained = _train_base(spec, base) if spec.deploy else {}
     out = []
     for c in cells:
         doc = {"cell": c.index, "method": c.method, "values": list(c.values), "seeds": spec.seed_list(c.method)}
+        if spec.deploy:
+            doc["deploy"] = trained[c.method]
         try:
             doc["scenario"] = scenario_to_dict(cell_scenario(spec, c.values, base, where=f"cell {c.index}"))
             doc["variant"] = asdict(cell_variant(spec, c.values))
         except SpecError as exc:
             doc["error"] = str(exc)
         out.append(doc)
+    return out
+
+
+def _train_base(spec: SweepSpec, base) -> dict:
+    """deploy: each method's seeds trained once on the base scenario (plain lists, to travel)."""
+    from ..learn import Learner
+    from ..scenario_io import scenario_to_dict
+
+    out = {}
+    for m in spec.methods:
+        L = Learner(base, m, seeds=spec.seed_list(m), variant=spec.variant_obj(), keep=0)
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+        r = L.result()
+        out[m] = {"scenario": scenario_to_dict(base), "weights": list(r.weights),
+                  "iterations": [[mt.get("phase1_iterations"), mt.get("phase2_iterations")] for mt in r.metrics]}
+    return out
+
+
+def _deploy_rows(doc: dict, sc) -> list[dict]:
+    """deploy: each seed's policy, trained on the base, rolled out on the cell's scene."""
+    from ..deploy import Trained, what_if
+    from ..learn import Variant
+    from ..scenario_io import parse_scenario
+
+    d = doc["deploy"]
+    trained_sc = parse_scenario(d["scenario"], "base")
+    vd = {k: tuple(v) if isinstance(v, list) else v for k, v in doc["variant"].items()}
+    n = len(trained_sc.obstacles)
+    origin = tuple(range(n)) if len(sc.obstacles) == n else None      # the sweep moves obstacles, keeps them
+    out = []
+    for seed, w, (it1, it2) in zip(doc["seeds"], d["weights"], d["iterations"]):
+        t = Trained.from_result(doc["method"], trained_sc, w, Variant(**vd))
+        m = what_if(t, sc, origin).metrics
+        m.update(seed=seed, phase1_iterations=it1, phase2_iterations=it2)
+        out.append(m)
     return out
 
 
@@ -82,7 +122,9 @@ def run_cell(doc: dict) -> list[dict]:
 
         sc = parse_scenario(doc["scenario"], f"cell {doc['cell']}")
         vd = {k: tuple(v) if isinstance(v, list) else v for k, v in doc["variant"].items()}
-        if doc["method"] in ("pdhp", "cs-rl"):
+        if "deploy" in doc:
+            metrics = _deploy_rows(doc, sc)
+        elif doc["method"] in ("pdhp", "cs-rl"):
             L = Learner(sc, doc["method"], seeds=doc["seeds"], variant=Variant(**vd), keep=0)
             for ph in L.phases():
                 for _ in L.iterate(ph):

@@ -88,6 +88,7 @@ class SweepSpec:
     variant: tuple[tuple[str, Any], ...] = ()   # Variant fields for every cell
     axes: tuple[Axis, ...] = ()
     cells: Sampling = field(default_factory=Sampling)
+    deploy: bool = False                     # train each seed once on the base, deploy it on every cell
 
     def base_scenario(self) -> Scenario:
         """The base scenario (a preset, a file, or inline)."""
@@ -143,6 +144,8 @@ class SweepSpec:
             else:
                 d["axes"].append({"name": a.name, a.kind: {"start": a.low, "stop": a.high, "num": len(a.values)}})
         d["cells"] = "grid" if self.cells.mode == "grid" else {"random": self.cells.n, "seed": self.cells.seed}
+        if self.deploy:
+            d["deploy"] = True
         return d
 
 
@@ -217,7 +220,7 @@ def _axis(d, where: str, base: Scenario) -> Axis:
 def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
     """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field."""
     d = _keys(d, source, {"name", "description", "base", "methods", "seeds", "first_seed", "variant", "axes",
-                          "cells"}, {"base", "axes"})
+                          "cells", "deploy"}, {"base", "axes"})
     name = d.get("name", "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[\w.-]{1,80}", name):
         raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}")
@@ -276,10 +279,22 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
         if not 1 <= n <= MAX_CELLS:
             raise SpecError(f"{source}.cells.random: must be 1..{MAX_CELLS}, got {n}")
         sampling = Sampling("random", n, _num(c.get("seed", 0), f"{source}.cells.seed", integer=True))
+    deploy = d.get("deploy", False)
+    if not isinstance(deploy, bool):
+        raise SpecError(f"{source}.deploy: true or false, got {deploy!r}")
+    if deploy:
+        bad = [m for m in methods if m not in ("pdhp", "cs-rl")]
+        if bad:
+            raise SpecError(f"{source}.deploy: only a trained policy can be deployed (pdhp, cs-rl), not {bad[0]}")
+        for i, a in enumerate(axes):
+            if not (a.name in _SCENARIO_AXES or _OBSTACLE_AXIS.match(a.name)) or a.name == "dh":
+                raise SpecError(f"{source}.axes[{i}].name: {a.name!r}: with deploy, the axes are scenario edits "
+                                f"(the policy is trained once, on the base): {', '.join(_SCENARIO_AXES[:1] + _SCENARIO_AXES[2:])}, "
+                                "obstacles[i].x|y|radius|offset")
     spec = SweepSpec(name=name, description=desc, base=base_value, methods=tuple(methods), seeds=seeds,
                      first_seed=first, variant=tuple(sorted((k, v) for k, v in asdict(variant).items()
                                                           if v != getattr(Variant(), k))),
-                     axes=axes, cells=sampling)
+                     axes=axes, cells=sampling, deploy=deploy)
     n_cells = (int(np.prod([len(a.values) for a in axes])) if sampling.mode == "grid" else sampling.n) * len(methods)
     if n_cells > MAX_CELLS:
         raise SpecError(f"{source}: {n_cells} cells is too many (max {MAX_CELLS})")

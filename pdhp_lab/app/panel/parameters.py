@@ -59,7 +59,7 @@ _U = ("a_v", "a_ω")
 PARAM_NOTE = ("Changes apply to the **next run**: a running training keeps the values it "
               "started with (press Stop, then Train). With **Retrain on change** ticked, every change "
               "trains afresh at once. Scenario edits (path, obstacles, robot, v_r) are locked while "
-              "Train runs. Sliders marked *log* move by factors of ten; the box under each takes any value.")
+              "Train runs. A *log₁₀* slider moves its value by factors of ten (the marks are the values); the box under it takes any value exactly.")
 
 
 def log_position(v: float, lo: float, hi: float) -> float:
@@ -116,7 +116,7 @@ class ParametersPanel:
         if kind == "slider":
             h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
         elif kind == "log":
-            s = gui.add_slider(f"{label.split(' (')[0]} · log", math.log10(lo), math.log10(hi), 0.01,
+            s = gui.add_slider(f"log₁₀ {label.split(' (')[0]}", math.log10(lo), math.log10(hi), 0.01,
                                log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
             nlo, nhi = _NUMBER_RANGE.get(name, (0.0, hi))
             h = gui.add_number(label, float(min(max(v, nlo), nhi)), min=nlo, max=nhi, step=step, hint=hint)
@@ -135,7 +135,7 @@ class ParametersPanel:
         gui, lab = self.gui, self.lab
         names = _E if n == 5 else _U
         lo, hi = rng
-        s = gui.add_slider(f"{label} · log", math.log10(lo), math.log10(hi), 0.01, log_position(vals[0], lo, hi),
+        s = gui.add_slider(f"log₁₀ s of {label}", math.log10(lo), math.log10(hi), 0.01, log_position(vals[0], lo, hi),
                            marks=_marks(lo, hi), hint=f"{label} = s·I: s on a log scale")
         scal = gui.add_number(f"{label} = s·I, s", float(vals[0]), min=0.0, step=step,
                               hint=f"set every diagonal entry of {label}")

@@ -290,6 +290,10 @@ class RunPanel:
         ok = sum(bool(m.get("success")) for m in ms)
         label = METHOD_LABELS.get(res.method, res.method)
         what = {"upload": f"Uploaded {res.source}", "mpc": "Closed-loop run"}.get(res.kind, "Run")
+        if res.live:
+            what = "Retrained on change"
+        if res.kind == "training":
+            what += f" {res.run}"            # (numbered: a new result is told apart from the last)
         head = f"**{what}** · {label} · success **{ok}/{len(ms)}**"
         if stale:
             head = "⚠️ *stale: the scenario changed since this run*  \n" + head

@@ -118,22 +118,23 @@ class SweepPanel:
                          "with several seeds per cell, on this machine. Cells fill in as they finish; "
                          "**Stop** keeps the finished ones. A cell's button loads it and trains its seeds.")
         labels = tuple(SWEEP_AXES)
-        self.gui_sw_method = gui.add_dropdown("Sweep method", tuple(METHOD_LABELS.values()),
-                                              initial_value=METHOD_LABELS["pdhp"],
-                                              hint="The method every cell runs (an MPC cell is one run)")
-        self._axis_widgets = []
-        for k, (name, lo, hi, n) in enumerate((("μ (weight of B_o)", 0.01, 100.0, 8),
-                                                ("β_a (sub-actor rate)", 0.01, 1.0, 8))):
-            a = f"Axis {k + 1}"
-            opts = labels if k == 0 else (_NONE,) + labels
-            w = (gui.add_dropdown(a, opts, initial_value=name,
-                                  hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
-                 gui.add_number(f"{a} from", lo, step=0.01),
-                 gui.add_number(f"{a} to", hi, step=0.01),
-                 gui.add_number(f"{a} cells", n, min=1, max=40, step=1),
-                 gui.add_checkbox(f"{a} log spacing", initial_value=True))
-            self._axis_widgets.append(w)
-        self.gui_sw_seeds = gui.add_number("Seeds per cell", 20, min=1, max=LAB_MAX_SEEDS, step=1)
+        with gui.add_folder("Set up the sweep"):
+            self.gui_sw_method = gui.add_dropdown("Sweep method", tuple(METHOD_LABELS.values()),
+                                                  initial_value=METHOD_LABELS["pdhp"],
+                                                  hint="The method every cell runs (an MPC cell is one run)")
+            self._axis_widgets = []
+            for k, (name, lo, hi, n) in enumerate((("μ (weight of B_o)", 0.01, 100.0, 8),
+                                                    ("β_a (sub-actor rate)", 0.01, 1.0, 8))):
+                a = f"Axis {k + 1}"
+                opts = labels if k == 0 else (_NONE,) + labels
+                w = (gui.add_dropdown(a, opts, initial_value=name,
+                                      hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
+                     gui.add_number(f"{a} from", lo, step=0.01),
+                     gui.add_number(f"{a} to", hi, step=0.01),
+                     gui.add_number(f"{a} cells", n, min=1, max=40, step=1),
+                     gui.add_checkbox(f"{a} log spacing", initial_value=True))
+                self._axis_widgets.append(w)
+            self.gui_sw_seeds = gui.add_number("Seeds per cell", 20, min=1, max=LAB_MAX_SEEDS, step=1)
         self.gui_sw_metric = gui.add_dropdown("Show", tuple(SWEEP_METRICS), initial_value="success rate")
         self.gui_sw_metric.on_update(lambda ev: self.lab.mark("sweep"))
         self.gui_sw_run = gui.add_button("Run sweep", color="green")

@@ -1,0 +1,372 @@
+"""The lab as a what-if instrument, without a browser: the deployed policy on an edited scene
+(deploy.py, the session's what-if), retrain on change (coalescing, cancelling, the 1 s rule),
+the log-scale sliders, the sweep tab's engine side, the insight helpers, and the session's
+independence from viser."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+
+from pdhp_lab.app.lab import Lab, LabBusy
+from pdhp_lab.app.session import Session
+from pdhp_lab.app.state import Part
+from pdhp_lab.deploy import Trained, map_obstacles, what_if
+from pdhp_lab.evaluate import Rollout, cost_breakdown, leader_of, passing_sides, rollout_metrics, simulate
+from pdhp_lab.learn import Learner
+from pdhp_lab.scenario_io import resolve_scenario
+
+from test_app import scene_nodes, short_scenario
+
+
+def wait_for(cond, timeout=30.0, what="condition"):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def trained_on(sc, method="pdhp", seed=0):
+    L = Learner(sc, method, seeds=[seed])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    r = L.result("done")
+    return Trained.from_result(method, sc, r.weights[0], r.variant), r
+
+
+@pytest.fixture(scope="module")
+def single():
+    sc = resolve_scenario("single-obstacle")
+    t, r = trained_on(sc)
+    return sc, t, r
+
+
+@pytest.fixture
+def session():
+    s = Session(scenario=short_scenario(obstacles=((8.0, 0.3, 1.0),), it1=6, it2=6), pace="as fast as possible")
+    yield s
+    s.close_session()
+
+
+# ----------------------------------------------------------------- deploy.py
+def test_the_deployed_policy_on_its_own_scene_is_the_trained_rollout(single):
+    """what_if on the unchanged scene reproduces the learner's own deployed rollout exactly."""
+    sc, t, r = single
+    w = what_if(t, sc, (0,))
+    m0 = r.metrics[0]
+    for k in ("success", "collided", "min_clearance_m", "path_length_m", "J_e", "final_tracking_error_m"):
+        assert w.metrics[k] == m0[k], k
+    assert np.array_equal(np.asarray(w.rollout.p)[:, 0], np.asarray(r.rollout.p)[:, 0])
+
+
+def test_the_what_if_keeps_the_weights_and_follows_the_geometry(single):
+    sc, t, _ = single
+    o = sc.obstacles[0]
+    moved = replace(sc, obstacles=(replace(o, y=o.y + 2.0),))      # on the path -> 2 m to its left
+    w = what_if(t, moved, (0,))
+    assert w.mapping == (0,) and w.note == ""
+    assert w.scenario.params == t.scenario.params and w.scenario.obstacles == moved.obstacles
+    q = np.asarray(w.rollout.p)[:, 0, :2]
+    assert not np.allclose(q, np.asarray(what_if(t, sc, (0,)).rollout.p)[:, 0, :2])
+    # the passing side's rotation of phi_o (D1) is the edited scene's: a head-on obstacle is passed
+    # on the left, one left of the path on the right
+    from pdhp_lab.evaluate import obstacle_arrays
+    from pdhp_lab.learn import side_signs
+    assert side_signs(sc, obstacle_arrays(sc)[0])[0] == 1.0 and side_signs(moved, obstacle_arrays(moved)[0])[0] == -1.0
+    assert passing_sides(moved, q)[0] == -1.0           # and the deployed policy does pass it on the right
+    # the same policy by hand: the weights, the edited scene's obstacle table, the trained parameters
+    from pdhp_lab.learn import PDHPPolicy
+    pol = PDHPPolicy(replace(moved, params=sc.params), t.W_a, None, t.eta, "pdhp", t.variant)
+    assert np.array_equal(np.asarray(pol.rollout(1).p), np.asarray(w.rollout.p))
+
+
+def test_obstacle_mapping_by_origin_then_nearest(single):
+    sc, t, _ = single
+    o = sc.obstacles[0]
+    two = replace(sc, obstacles=(o, replace(o, x=o.x + 12.0)))
+    assert map_obstacles(sc, two, (0, None)) == ((0, 0), "obstacle 2 ← 1: η of the nearest trained obstacle")
+    three = resolve_scenario("three-obstacles")
+    # origins kept through a deletion: the second and third keep their own eta
+    mapping, note = map_obstacles(three, replace(three, obstacles=three.obstacles[1:]), (1, 2))
+    assert mapping == (1, 2) and note == ""
+    # nothing known: nearest centre
+    far = replace(three, obstacles=(replace(three.obstacles[2], x=three.obstacles[2].x + 0.5),))
+    assert map_obstacles(three, far, None)[0] == (2,)
+    # a phase-1-only policy has no field term, and says so
+    none = replace(sc, obstacles=())
+    mapping, note = map_obstacles(none, sc, None)
+    assert mapping == () and "no field term" in note
+
+
+def test_policy_parts_add_up_and_match_actor_one(single):
+    sc, t, _ = single
+    w = what_if(t, sc, (0,))
+    ubar, field, u = w.policy.parts(w.rollout)
+    # the applied input is their sum within the bounds of D7 ("total": the applied u is bounded)
+    umax = np.asarray(t.variant.u_max)
+    assert np.allclose(np.clip(ubar + field, -umax, umax), u, atol=1e-12)
+    assert np.abs(ubar).max() > umax[0], "the start saturates: the bound is exercised here"
+    # u_bar = W_a^T tanh(e) + u_r (eq. 25 with the feed-forward), from numpy
+    e = np.asarray(w.rollout.e)[:-1, 0]
+    lead = leader_of(w.scenario)
+    ref = np.tanh(e) @ t.W_a + lead.u_r[: len(e)]
+    assert np.allclose(ubar, ref, atol=1e-10)
+    # the field term is zero far from the obstacle (start and end of the path) and not near it
+    q = np.asarray(w.rollout.p)[:-1, 0, :2]
+    d = np.linalg.norm(q - [sc.obstacles[0].x, sc.obstacles[0].y], axis=1)
+    assert np.all(field[d > sc.params.r_d + 0.5] == 0.0)
+    assert np.abs(field[d < sc.params.r_d]).max() > 0.1
+
+
+def test_cost_breakdown_against_the_arrays():
+    sc = short_scenario()
+    K = sc.steps
+    rng = np.random.default_rng(1)
+    p = np.zeros((K + 1, 1, 5))
+    p[:, 0, 0] = np.linspace(0, 16, K + 1)
+    p[:, 0, 1] = -0.5
+    e = rng.normal(size=(K + 1, 1, 5))
+    u = rng.normal(size=(K, 1, 2))
+    ro = Rollout(p=p, e=e, u=u, step_time_s=np.zeros(K), diverged=np.zeros(1, bool))
+    c = cost_breakdown(sc, ro)
+    P = sc.params
+    lead = leader_of(sc)
+    assert math.isclose(c["tracking"], float(sum(e[k, 0] @ np.diag(P.Q1) @ e[k, 0] for k in range(K))), rel_tol=1e-12)
+    du = u[:, 0] - lead.u_r[:K]
+    assert math.isclose(c["input"], float(sum(d @ np.diag(P.R1) @ d for d in du)), rel_tol=1e-12)
+    # the robot (r = 1) passes 0.8 m beside an obstacle of r_o = 1 centred on y = 0.3: inside r + r_o
+    assert c["barrier"] > 0 and math.isclose(c["total"], c["tracking"] + c["input"] + c["barrier"])
+    far = replace(sc, obstacles=(replace(sc.obstacles[0], y=30.0),))
+    assert cost_breakdown(far, ro)["barrier"] == 0.0
+
+
+def test_passing_sides_of_a_synthetic_trajectory():
+    sc = short_scenario(obstacles=((8.0, 0.0, 1.0), (12.0, 0.0, 1.0)))
+    x = np.linspace(0, 16, 200)
+    y = np.where(x < 10, 2.5 * np.exp(-((x - 8) / 2) ** 2), -2.5 * np.exp(-((x - 12) / 2) ** 2))
+    assert list(passing_sides(sc, np.stack([x, y], 1))) == [1.0, -1.0]
+
+
+# ----------------------------------------------------------------- the session, headless
+def test_the_session_imports_no_viser():
+    code = ("import sys, pdhp_lab.app.session, pdhp_lab.app.state, pdhp_lab.deploy; "
+            "assert 'viser' not in sys.modules, sorted(m for m in sys.modules if 'viser' in m)")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_typo_in_a_dirty_part_raises(session):
+    session.mark(Part.TRAJ, "plots")
+    with pytest.raises(ValueError):
+        session.mark("trajectories")
+    with pytest.raises(ValueError, match="mode must be one of"):
+        session.set_mode("Draw  path")
+
+
+def test_edits_after_a_run_show_the_deployed_policy_on_the_edited_scene(session):
+    session.train()
+    assert session.wait(timeout=60) == "done"
+    res = session.result
+    assert session.snapshot()["whatif"] is None
+    o = session.scenario.obstacles[0]
+    session.move_obstacle(0, o.x + 1.0, o.y - 1.5)
+    w = wait_for(lambda: session.snapshot()["whatif"], what="what-if")
+    assert w.committed and w.scenario == session.scenario and w.mapping == (0,)
+    assert session.result is res and session.stale           # the run itself is kept, stale
+    assert "deployed on the edited scene" in session.status_text()
+    # the replay is the what-if run, with its arrows and costs
+    snap = session.snapshot()
+    assert np.array_equal(session._replay_p, w.p) and snap["replay_costs"]["total"] > 0
+    # added obstacle: the nearest trained one's eta, said in the note
+    n = session.whatif_times and len(session.whatif_times)
+    session.add_obstacle(13.0, -0.5, 0.6)
+    w2 = wait_for(lambda: session.snapshot()["whatif"] if len(session.whatif_times) > n else None, what="what-if 2")
+    assert w2.mapping == (0, 0) and "obstacle 2 ← 1" in w2.note and w2.number == w.number + 1
+    # dragging: a preview, the scenario unchanged
+    before = session.scenario
+    session.preview_obstacle(1, 13.0, 0.8)
+    w3 = wait_for(lambda: (session.snapshot()["whatif"] if not session.snapshot()["whatif"].committed else None),
+                  what="preview what-if")
+    assert session.scenario == before and w3.scenario.obstacles[1].y == 0.8
+    # deleting the trained obstacle: the added one keeps the eta it had (origin None: nearest)
+    session.delete_obstacle(0)
+    assert session._origin == (None,)
+    # a new Train drops the what-if
+    session.train()
+    assert session.snapshot()["whatif"] is None
+    assert session.wait(timeout=60) == "done"
+
+
+def test_no_what_if_without_a_trained_policy(session):
+    session.move_obstacle(0, 8.0, 1.5)
+    time.sleep(0.2)
+    assert session.snapshot()["whatif"] is None and session.whatif_times == []
+
+
+def test_retrain_on_change_coalesces_and_cancels(session):
+    session.set_retrain_on_change(True)         # trains the current scene at once
+    wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
+    assert session.state == "done" and session.result.kind == "training"
+    runs = session.retrain_runs
+    # a burst of edits 20 ms apart (a slider being dragged): one training, of the last value
+    for mu in (0.2, 0.3, 0.4, 0.5, 0.6):
+        session.set_params(mu=mu)
+        time.sleep(0.02)
+    wait_for(lambda: not session.snapshot()["live"]["running"], what="retrain after the burst")
+    assert session.retrain_runs == runs + 1
+    assert session.result.scenario.params.mu == 0.6 and not session.stale
+    assert session.history.it_all, "the curves of the retrained run are shown"
+    # a newer edit cancels a running training: make trainings long enough to be caught running
+    session.set_params(max_iter_phase1=400, max_iter_phase2=0, eps1=0.0)
+    wait_for(lambda: session.snapshot()["live"]["running"] and session._retraining, what="long retrain running")
+    session.set_params(mu=0.7)
+    wait_for(lambda: not session.snapshot()["live"]["running"], timeout=60, what="the newer retrain")
+    assert session.result.scenario.params.mu == 0.7
+    # a scene edit also retrains (and the what-if of the old policy comes first)
+    session.set_params(max_iter_phase1=6, max_iter_phase2=6, eps1=1e-3)
+    wait_for(lambda: not session.snapshot()["live"]["running"], what="retrain")
+    session.move_obstacle(0, 8.0, -0.5)
+    wait_for(lambda: not session.snapshot()["live"]["running"] and session.result.scenario == session.scenario,
+             what="retrain of the moved obstacle")
+    assert session.state == "done" and not session.stale
+
+
+def test_retrain_on_change_turns_off_for_long_trainings(session):
+    session.set_run_options(n_seeds=100)
+    session.load_scenario(resolve_scenario("three-obstacles"))
+    session.set_retrain_on_change(True)
+    assert not session.retrain_on_change
+    assert "Retrain on change is off" in session.message and "100 seed(s)" in session.message
+    assert session.retrain_runs == 0
+
+
+def test_train_cancels_a_pending_retrain(session):
+    session.set_retrain_on_change(True)
+    session.train()                               # within the 150 ms debounce
+    assert session.wait(timeout=60) == "done"
+    time.sleep(0.3)
+    assert session.retrain_runs == 0 and session.result.kind == "training"
+
+
+# ----------------------------------------------------------------- sweeps in the lab
+def test_a_sweep_of_the_edited_scene_fills_in_and_exports(session):
+    session.move_obstacle(0, 8.0, 0.6)              # the sweep runs on the scene as edited
+    seen = []
+    n = session.start_sweep([{"name": "mu", "values": [0.1, 1.0]}, {"name": "beta_a", "values": [0.1, 0.4]}],
+                            seeds=3)
+    assert n == 4
+    while not session.wait_sweep(0.05):
+        seen.append(session.sweep.cells_done)
+    v = session.sweep
+    assert v.cells_done == 4 and not v.running and not v.stopped and v.error == ""
+    assert len(v.rows[0]) == 12 and {r["seed"] for r in v.rows[0]} == {0, 1, 2}
+    assert v.specs[0].base_scenario() == session.scenario
+    # the exported spec runs from a terminal as it is, on the same cells
+    from pdhp_lab.sweep import parse_spec
+    name, text = session.sweep_yaml()
+    spec2 = parse_spec(yaml.safe_load(text), name)
+    assert spec2.cells_list() == v.specs[0].cells_list() and spec2.base_scenario() == session.scenario
+    name, csv_text = session.sweep_csv()
+    assert csv_text.splitlines()[0].startswith("cell,method,mu,beta_a,seed,success") and len(csv_text.splitlines()) == 13
+    # a cell loads its scenario, method and seeds, and trains them
+    session.load_sweep_cell(3)
+    wait_for(lambda: session.result is not None and len(session.result.metrics) == 3 and
+             not session.snapshot()["live"]["running"], what="the cell's runs")
+    assert session.scenario.params.mu == 1.0 and session.scenario.params.beta_a == 0.4 and session.n_seeds == 3
+
+
+def test_stopping_a_sweep_keeps_the_finished_cells(session):
+    session.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}}], seeds=2)
+    with pytest.raises(LabBusy, match="a sweep is running"):
+        session.start_sweep([{"name": "mu", "values": [1.0]}])
+    wait_for(lambda: session.sweep.cells_done >= 1, what="a first cell")
+    session.stop_sweep()
+    v = session.sweep
+    assert not v.running and v.stopped and 1 <= v.cells_done < 12
+    assert len(v.rows[0]) == 2 * v.cells_done
+
+
+def test_a_bad_sweep_axis_is_refused_naming_the_field(session):
+    from pdhp_lab.sweep import SpecError
+    with pytest.raises(SpecError, match=r"sweep.axes\[0\].logspace: start and stop must be > 0"):
+        session.start_sweep([{"name": "mu", "logspace": {"start": 0.0, "stop": 1, "num": 3}}])
+    with pytest.raises(ValueError, match="seeds per cell must be 1..100"):
+        session.start_sweep([{"name": "mu", "values": [1]}], seeds=500)
+
+
+def test_table_one_runs_both_halves(session):
+    n = session.start_table1(seeds=2)
+    assert n == 8
+    assert session.wait_sweep(120)
+    v = session.sweep
+    assert v.kind == "table1" and v.cells_done == 8
+    assert [s.methods for s in v.specs] == [("pdhp",), ("cs-rl",)]
+    assert {r["beta_a"] for r in v.rows[0]} == {0.05, 0.1, 0.2, 0.4}
+    assert {r["alpha_a"] for r in v.rows[1]} == {0.05, 0.1, 0.2, 0.4}
+
+
+# ----------------------------------------------------------------- the panel's helpers
+def test_log_slider_positions_and_values():
+    from pdhp_lab.app.panel.parameters import log_position, log_value
+    assert log_position(0.01, 1e-3, 1e3) == -2.0
+    assert log_position(0.0, 1e-3, 1e3) == -3.0 and log_position(1e9, 1e-3, 1e3) == 3.0
+    assert log_value(-1.5) == 0.0316 and log_value(0.0) == 1.0
+    for v in (0.0037, 12.5, 4e-5):
+        assert math.isclose(log_value(math.log10(v)), float(f"{v:.3g}"))
+
+
+def test_every_params_field_has_a_widget():
+    import dataclasses
+
+    from pdhp_lab.app.panel.parameters import DIAG_SPECS, PARAM_SPECS
+    from pdhp_lab.config import Params
+    shown = {f for g in PARAM_SPECS.values() for f, *_ in g} | {d[0] for d in DIAG_SPECS} | {"seed"}
+    assert shown == {f.name for f in dataclasses.fields(Params)}
+
+
+@pytest.fixture
+def lab():
+    lb = Lab(port=0, scenario=short_scenario(obstacles=((8.0, 0.3, 1.0),), it1=6, it2=6), pace="as fast as possible")
+    yield lb
+    lb.close()
+
+
+def test_a_typed_value_is_kept_exactly_and_the_slider_follows(lab):
+    g = lab.gui
+    g._param_widgets["mu"].value = 0.0037            # typed into the number box
+    lab.flush()
+    assert lab.scenario.params.mu == 0.0037
+    assert g._log_sliders["mu"][0].value == round(math.log10(0.0037), 2)
+    g._log_sliders["mu"][0].value = 1.5              # the log slider: 10^1.5, three digits
+    lab.flush()
+    assert lab.scenario.params.mu == 31.6 and g._param_widgets["mu"].value == 31.6
+    g._log_sliders["Q2"][0].value = -2.0
+    lab.flush()
+    assert lab.scenario.params.Q2 == (0.01,) * 5 and g._diag_widgets["Q2"][0].value == 0.01
+
+
+def test_the_panel_shows_the_what_if_and_the_costs(lab):
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    lab.move_obstacle(0, 8.0, -1.2)
+    wait_for(lambda: lab.snapshot()["whatif"], what="what-if")
+    lab.flush()
+    g = lab.gui
+    assert g.gui_whatif.visible and "trained on **short**, deployed on the edited scene" in g.gui_whatif.content
+    assert ("✅ **success**" in g.gui_whatif.content) == bool(lab.snapshot()["whatif"].metrics["success"])
+    assert g.gui_costs.visible and "| tracking | input | barrier | total |" in g.gui_costs.content
+    names = set(scene_nodes(lab))
+    assert {"/whatif/trajectory", "/whatif/end"} <= names
+    assert any(n.startswith("/sides/") for n in names)
+    # the input chart holds the what-if run's a_v, with the bounds of D7
+    t, a_v, hi, lo = g.gui_av.data
+    assert len(t) > 100 and np.all(hi == 4.0) and np.all(lo == -4.0) and np.all(np.abs(a_v) <= 4.0 + 1e-9)
