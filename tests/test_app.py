@@ -301,6 +301,13 @@ def test_several_seeds_bundle_and_success_count(lab):
     res = lab.result
     assert res.seeds == (0, 1, 2) and len(res.metrics) == 3
     ok = sum(m["success"] for m in res.metrics)
+    # the count is the learner's own: the same three seeds trained outside the lab
+    from pdhp_lab.learn import Learner
+    L = Learner(lab.scenario, "pdhp", seeds=[0, 1, 2])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    assert [m["success"] for m in res.metrics] == [m["success"] for m in L.result().metrics]
     assert f"success {ok}/3" in lab.status_text()
     assert "/train/bundle" in scene_nodes(lab)
     assert f"success **{ok}/3**" in lab.gui.gui_metrics.content

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import builtins
 import json
+import dataclasses
 import math
 import os
 import signal
@@ -226,13 +227,16 @@ def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):
     assert "overlaps the robot's start" in lab.gui.gui_message.content
     # typed into the selected obstacle's x / y
     lab.select_obstacle(0)
-    lab.gui.gui_ox.value = before.robot.x
-    lab.gui.gui_oy.value = before.robot.y
+    o0 = before.obstacles[0]
+    lab.gui.gui_ox.value = before.robot.x          # (robot.x, o0.y): on the robot's start -> refused
     lab.flush()
+    lab.flush()                                    # (the refusal puts the box back)
+    assert lab.scenario.obstacles == before.obstacles and lab.gui.gui_ox.value == round(o0.x, 3)
+    assert "overlaps the robot's start" in lab.message
+    lab.gui.gui_oy.value = before.robot.y          # (o0.x, robot.y): far from the start -> accepted
     lab.flush()
-    assert lab.scenario.obstacles == before.obstacles or \
-        all(math.hypot(o.x - before.robot.x, o.y - before.robot.y) > o.radius + before.robot.radius
-            for o in lab.scenario.obstacles)
+    assert lab.scenario.obstacles[0] == dataclasses.replace(o0, y=before.robot.y)
+    assert math.hypot(o0.x - before.robot.x, 0.0) > o0.radius + before.robot.radius
     # and the robot moved onto an obstacle
     lab.gui.gui_rpos.value = (before.obstacles[0].x, before.obstacles[0].y)
     lab.flush()
@@ -250,7 +254,8 @@ def test_a_drawn_path_with_one_waypoint_or_zero_length_is_refused(lab, clicks):
         lab.draw_add(x, y)
     lab.gui._call(type("Ev", (), {"client": None})(), lab.draw_finish)      # the Finish button
     assert lab.scenario == before
-    assert "at least 2 waypoints" in lab.message or "length" in lab.message.lower()
+    # (points closer than 0.2 m to the last one are not added: each case leaves one waypoint)
+    assert len(lab.draft) == 1 and "at least 2 waypoints" in lab.message
     assert lab.mode == "Draw path", "the drawing stays open so that the user can add points"
     assert_alive(lab)
 

@@ -15,7 +15,7 @@ from test_app import short_scenario
 
 @pytest.fixture
 def counted(monkeypatch):
-    calls = {"obstacles": 0, "static": 0, "traj": 0}
+    calls = {"obstacles": 0, "static": 0, "path": 0, "robot": 0, "traj": 0}
 
     def wrap(name, key):
         f = getattr(draw, name)
@@ -25,7 +25,9 @@ def counted(monkeypatch):
             return f(*a, **k)
         monkeypatch.setattr(draw, name, g)      # (the renderer calls draw.<name> at run time)
     wrap("draw_obstacles", "obstacles")
-    wrap("draw_static", "static")
+    wrap("draw_static", "static")            # the ground grid
+    wrap("draw_path", "path")
+    wrap("draw_robot", "robot")
     wrap("draw_trajectories", "traj")
     lab = Lab(port=0, scenario=short_scenario(), pace="as fast as possible")
     lab.flush()
@@ -49,7 +51,7 @@ def test_train_and_reset_do_not_resend_unchanged_obstacles(counted):
     assert calls["traj"] == n                 # already empty: not re-sent
 
 
-def test_a_selected_obstacle_is_redrawn_locked_and_an_edit_redraws(counted):
+def test_a_selected_obstacle_is_redrawn_locked_and_a_move_only_moves_its_gizmo(counted):
     lab, calls = counted
     lab.select_obstacle(0)
     lab.flush()
@@ -62,19 +64,27 @@ def test_a_selected_obstacle_is_redrawn_locked_and_an_edit_redraws(counted):
     lab.stop()
     lab.flush()
     assert calls["obstacles"] == k + 2        # and unlocked again
+    drawn = {n: calls[n] for n in ("static", "path", "robot")}
     lab.move_obstacle(0, 9.0, 0.5)
+    lab.flush()
+    # a move re-sends nothing but the gizmo's position: no obstacle, grid, path or robot redraw
+    assert calls["obstacles"] == k + 2
+    assert {n: calls[n] for n in ("static", "path", "robot")} == drawn
+    assert tuple(lab._obstacle_handles[0].position) == (9.0, 0.5, 0.0)
+    lab.set_obstacle_radius(0, 1.7)           # a new radius changes the rings: redrawn
     lab.flush()
     assert calls["obstacles"] == k + 3
 
 
 def test_a_parameter_change_does_not_redraw_the_ground_path_and_robot(counted):
     lab, calls = counted
+    assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 1, 1)
     lab.set_params(alpha_a=0.3, mu=2.0)
     lab.flush()
-    assert calls["static"] == 1
+    assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 1, 1)
     lab.set_params(r_d=7.5)                    # the detection sector and influence rings change
     lab.flush()
-    assert calls["static"] == 2 and calls["obstacles"] == 2
-    lab.set_robot(theta=0.2)
+    assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 2, 2)
+    lab.set_robot(theta=0.2)                   # only the robot's drawing changes
     lab.flush()
-    assert calls["static"] == 3
+    assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 3, 2)

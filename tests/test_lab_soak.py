@@ -26,7 +26,8 @@ def test_hundred_rapid_train_stop_reset_cycles():
                 lb.pause()
                 lb.resume()
             st = lb.stop(timeout=10.0)
-            assert st in ("stopped", "done", "error"), f"cycle {i}: state {st}"
+            # "done": the tiny run may end before Stop reaches it; "stopped": Stop came first
+            assert st in ("stopped", "done"), f"cycle {i}: state {st} ({lb.message})"
             lb.reset()
             assert lb.state == "idle", f"cycle {i}: state after Reset {lb.state}"
         lb.flush()
@@ -34,7 +35,7 @@ def test_hundred_rapid_train_stop_reset_cycles():
         time.sleep(0.3)
         assert threading.active_count() <= base + 1, "trainer threads leaked"
         lb.train()                                   # still usable afterwards
-        assert lb.wait(timeout=120) == "done" or lb.stop() in ("stopped", "done")
+        assert lb.wait(timeout=120) == "done", f"the last run: {lb.state} ({lb.message})"
     finally:
         lb.close()
     assert port_free(port)

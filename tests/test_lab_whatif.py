@@ -18,7 +18,7 @@ from pdhp_lab.app.lab import Lab, LabBusy
 from pdhp_lab.app.session import Session
 from pdhp_lab.app.state import Part
 from pdhp_lab.deploy import Trained, map_obstacles, what_if
-from pdhp_lab.evaluate import Rollout, cost_breakdown, leader_of, passing_sides, rollout_metrics, simulate
+from pdhp_lab.evaluate import Rollout, cost_breakdown, leader_of, passing_sides
 from pdhp_lab.learn import Learner
 from pdhp_lab.scenario_io import resolve_scenario
 
@@ -370,3 +370,28 @@ def test_the_panel_shows_the_what_if_and_the_costs(lab):
     # the input chart holds the what-if run's a_v, with the bounds of D7
     t, a_v, hi, lo = g.gui_av.data
     assert len(t) > 100 and np.all(hi == 4.0) and np.all(lo == -4.0) and np.all(np.abs(a_v) <= 4.0 + 1e-9)
+
+
+def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(lab):
+    g = lab.gui
+    lab.start_sweep([{"name": "mu", "logspace": {"start": 0.1, "stop": 10, "num": 3}}], seeds=2)
+    assert lab.wait_sweep(120)
+    lab.flush()
+    assert g.gui_sw_line.visible
+    x, med, lo, hi = g.gui_sw_line.data
+    assert np.allclose(x, [-1.0, 0.0, 1.0]) and np.all(lo <= med) and np.all(med <= hi)   # log10 of the values
+    assert "Sweep done** · 3/3 cells" in g.gui_sw_status.content
+    assert g.gui_sw_cells[0].visible and tuple(g.gui_sw_cells[0].options) == ("0.1", "1", "10")
+    lab.start_sweep([{"name": "mu", "values": [0.5, 2.0]}, {"name": "beta_a", "values": [0.1, 0.4]}], seeds=2)
+    assert lab.wait_sweep(120)
+    lab.flush()
+    assert not g.gui_sw_line.visible and g.gui_sw_map.content.count("/2</td>") == 4
+    assert [h.visible for h in g.gui_sw_cells] == [True, True]      # one row per beta_a value
+    g.gui_sw_metric.value = "J_e, median"
+    lab.flush()
+    assert "J_e, median: colour from" in g.gui_sw_map.content
+    lab.start_sweep([{"name": "mu", "values": [0.5, 2.0]}], seeds=1)    # back to one axis
+    assert lab.wait_sweep(120)
+    lab.flush()
+    assert g.gui_sw_line.visible and [h.visible for h in g.gui_sw_cells] == [True, False]
+

@@ -46,9 +46,10 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
               for m in ms if not m["success"]]
     assert ok >= need, f"{ok}/100 succeeded; failures (seed, collided, clearance, final error): {failed[:10]}"
     if preset == "single-obstacle":
-        within = sum(0 < m["phase1_iterations"] <= 30 and not m["diverged"] for m in ms)
-        assert within >= 99, f"phase 1 converged within 30 iterations for {within}/100 seeds"
-        assert all(m["phase1_iterations"] < L.P.max_iter_phase1 for m in ms) or within >= 99
+        # "converged within 30": stopped by its tolerance before the cap of 30 passes
+        within = sum(0 < m["phase1_iterations"] < L.P.max_iter_phase1 and not m["diverged"] for m in ms)
+        assert L.P.max_iter_phase1 == 30
+        assert within >= 99, f"phase 1 stopped on its tolerance before 30 iterations for {within}/100 seeds"
 
 
 def test_phase2_learns_rather_than_only_replaying_its_initial_eta():

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from test_browser import (browser, choose, client_of, dismiss_notifications, open_lab, project,  # noqa: F401
+from test_browser import (browser, choose, open_lab, project,  # noqa: F401
                           scene_names, shot, wait_until)
 
 from pdhp_lab.app.lab import Lab

@@ -240,10 +240,10 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 ok = sum(bool(m.get("success")) for m in ms)
                 s += f" · success {ok}/{len(ms)}"
             live = self._live_status()
+            if self._stale and not live.startswith("retraining"):
+                s += " · stale (scenario changed)"
             if live:
                 s += f" · {live}"
-            elif self._stale:
-                s += " · stale (scenario changed)"
             return s
 
     def _total_iterations(self) -> int:

@@ -71,7 +71,8 @@ class RunPanel:
         self.gui_seeds_note = gui.add_markdown("", visible=False)
         with gui.add_folder("Plots"):
             self.plots = Plots(gui)
-        with gui.add_folder("Replay of the deployed policy"):
+        self._replay_folder = gui.add_folder("Replay of the deployed policy")
+        with self._replay_folder:
             self.gui_play = gui.add_button("Play replay", disabled=True,
                                            hint="Play / pause the deployed policy (35), seed shown first")
             self.gui_time = gui.add_slider("Replay time [s]", 0.0, 1.0, 0.05, 0.0, disabled=True)
@@ -80,18 +81,8 @@ class RunPanel:
             gui.add_markdown("Arrows on the robot: actor-1's input ū (blue), the field term ηφ (orange) "
                              "and the applied u (black); forward = a_v, sideways = a_ω·r. The grey arcs "
                              "mark the side it passes each obstacle on.")
-            series = ({"label": "t [s]"}, {"label": "", "stroke": "#1f77b4", "width": 2},
-                      {"label": "bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}},
-                      {"label": "−bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}})
-            axes = ({"label": "t [s]"}, {"label": ""})
-            self.gui_av = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_v [m/s²]"}, *series[2:]),
-                                        title="a_v of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=140)
-            self.gui_aw = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_ω [rad/s²]",
-                                                                 "stroke": "#9467bd"}, *series[2:]),
-                                        title="a_ω of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=140)
-            self._inputs_shown = None
+        self.gui_av = self.gui_aw = None      # the input charts: made with the first replay (page load)
+        self._inputs_shown = None
         with gui.add_folder("Metrics"):
             self.gui_whatif = gui.add_markdown("", visible=False)
             self.gui_metrics = gui.add_markdown("No results yet: press **Train**.")
@@ -182,12 +173,31 @@ class RunPanel:
             self._set(self.gui_compare, "content", self._compare_html(kept, snap["overlay"], snap["scenario"]))
             self._set(self.gui_clear_kept, "disabled", not kept)
 
+    def _input_charts(self) -> None:
+        gui = self.gui
+        series = ({"label": "t [s]"}, {"label": "", "stroke": "#1f77b4", "width": 2},
+                  {"label": "bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}},
+                  {"label": "−bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}})
+        axes = ({"label": "t [s]"}, {"label": ""})
+        with self._replay_folder:
+            self.gui_av = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_v [m/s²]"}, *series[2:]),
+                                        title="a_v of the replayed run against its bound (D7)",
+                                        scales={"x": {"time": False}}, axes=axes, height=140)
+            self.gui_aw = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_ω [rad/s²]",
+                                                                 "stroke": "#9467bd"}, *series[2:]),
+                                        title="a_ω of the replayed run against its bound (D7)",
+                                        scales={"x": {"time": False}}, axes=axes, height=140)
+
     def _update_inputs(self, snap) -> None:
         """The a_v and a_omega charts of the replayed run, with the bounds of D7."""
         U = snap["replay_U"]
         if U is self._inputs_shown:
             return
         self._inputs_shown = U
+        if self.gui_av is None:
+            if U is None:
+                return
+            self._input_charts()
         if U is None or not len(U):
             self.gui_av.data = (_E0,) * 4
             self.gui_aw.data = (_E0,) * 4

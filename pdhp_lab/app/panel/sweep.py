@@ -147,20 +147,13 @@ class SweepPanel:
         self.gui_sw_table1.on_click(lambda ev: self._call(ev, lab.start_table1))
         self.gui_sw_progress = gui.add_progress_bar(0.0, animated=False)
         self.gui_sw_status = gui.add_markdown("No sweep yet.")
-        self.gui_sw_map = gui.add_html("")
-        self.gui_sw_line = gui.add_uplot(
-            (_E0,) * 4, ({"label": "x"}, {"label": "median", "stroke": "#1f77b4", "width": 2},
-                         {"label": "q1 / low", "stroke": "#1f77b4", "dash": (4, 4), "width": 1},
-                         {"label": "q3 / high", "stroke": "#1f77b4", "dash": (4, 4), "width": 1}),
-            title="one axis: median with its quartiles (success: the 95 % Wilson interval)",
-            scales={"x": {"time": False}}, axes=({"label": ""}, {"label": ""}), height=170, visible=False)
-        self.gui_sw_cells_md = gui.add_markdown("", visible=False)
-        self.gui_sw_cells = []
-        for r in range(MAX_ROWS):
-            h = gui.add_button_group(f"row {r + 1}", ("–",), visible=False)
-            h.on_click(lambda ev, r=r: self._call(ev, lambda: self._on_cell(ev, r)))
-            self.gui_sw_cells.append(h)
-        self._cell_rows: list = []        # per row: (part, [cell index per column])
+        self._sw_results = gui.add_folder("Results")
+        with self._sw_results:
+            self.gui_sw_map = gui.add_html("")
+            self.gui_sw_cells_md = gui.add_markdown("", visible=False)
+        self.gui_sw_line = None           # made with the first one-axis sweep (page load)
+        self.gui_sw_cells: list = []      # rows of cell buttons, made as sweeps need them
+        self._cell_rows: list = []        # per row: (part, [cell index per column], labels)
         self.gui_sw_csv = gui.add_button("Export results (CSV)", disabled=True)
         self.gui_sw_yaml = gui.add_button("Export spec (YAML)", disabled=True,
                                           hint="`pdhp-lab sweep FILE --out DIR` runs it from a terminal")
@@ -228,7 +221,8 @@ class SweepPanel:
         self._set(self.gui_sw_yaml, "disabled", False)
         if view.kind == "table1":
             self._set(self.gui_sw_map, "content", table1_html(view))
-            self._set(self.gui_sw_line, "visible", False)
+            if self.gui_sw_line is not None:
+                self._set(self.gui_sw_line, "visible", False)
         else:
             from ...sweep import summarise_cells
 
@@ -236,10 +230,31 @@ class SweepPanel:
             summary = summarise_cells(spec, view.rows[0])
             self._set(self.gui_sw_map, "content", heatmap_html(spec, summary, metric))
             one = len(spec.axes) == 1
-            self._set(self.gui_sw_line, "visible", one)
+            if one and self.gui_sw_line is None:
+                self._line_chart()
+            if self.gui_sw_line is not None:
+                self._set(self.gui_sw_line, "visible", one)
             if one:
                 self._update_line(spec, summary, metric)
         self._update_cell_buttons(view)
+
+    def _line_chart(self) -> None:
+        with self._sw_results:
+            self.gui_sw_line = self.gui.add_uplot(
+                (_E0,) * 4, ({"label": "x"}, {"label": "median", "stroke": "#1f77b4", "width": 2},
+                             {"label": "q1 / low", "stroke": "#1f77b4", "dash": (4, 4), "width": 1},
+                             {"label": "q3 / high", "stroke": "#1f77b4", "dash": (4, 4), "width": 1}),
+                title="one axis: median with its quartiles (success: the 95 % Wilson interval)",
+                bands=({"series": (3, 2), "fill": "rgba(31,119,180,0.15)"},), scales={"x": {"time": False}},
+                axes=({"label": ""}, {"label": ""}), height=170)
+
+    def _cell_row(self):
+        with self._sw_results:
+            h = self.gui.add_button_group(f"row {len(self.gui_sw_cells) + 1}", ("–",))
+        r = len(self.gui_sw_cells)
+        h.on_click(lambda ev, r=r: self._call(ev, lambda: self._on_cell(ev, r)))
+        self.gui_sw_cells.append(h)
+        return h
 
     def _update_line(self, spec, summary, metric) -> None:
         key, (klo, khi), _, _ = SWEEP_METRICS[metric]
@@ -273,6 +288,8 @@ class SweepPanel:
                 row = [idx[(v1, v2) if a2 else (v1,)] for v1 in a1.values]
                 rows.append((0, f"{a2.name} = {v2:.3g}" if a2 else a1.name, row, labels))
         self._cell_rows = [(p, r, lab) for p, _, r, lab in rows[:MAX_ROWS]]
+        while len(self.gui_sw_cells) < min(len(rows), MAX_ROWS):
+            self._cell_row()
         for k, h in enumerate(self.gui_sw_cells):
             if k < len(rows) and k < MAX_ROWS:
                 _, label, _, labs = rows[k]
