@@ -340,8 +340,10 @@ def _wait(cond, timeout: float = 30.0):
     return None
 
 
-def whatif_latency(browser, reps: int) -> dict:
-    """Typed obstacle position -> the what-if rollout shown in the page (page clock)."""
+def whatif_latency(browser, reps: int, gap_s: float = 0.2) -> dict:
+    """Typed obstacle position -> the what-if rollout shown in the page (page clock), edits
+    ``gap_s`` apart; with the server's part of it (edit received -> what-if computed -> its
+    batch sent, perf_counter in the lab's process)."""
     from pdhp_lab.app.lab import Lab
 
     lab = Lab(port=0, preset="single-obstacle", pace="as fast as possible")
@@ -356,17 +358,22 @@ def whatif_latency(browser, reps: int) -> dict:
         _wait(box.is_enabled)
         y0 = lab.scenario.obstacles[0].y
         ms = []
+        n0, s0 = len(lab.whatif_times), len(lab.whatif_shown)
         for k in range(reps):
             v = box.evaluate(TIMED_JS, {"value": f"{y0 + (0.5 if k % 2 == 0 else -0.5) + 0.01 * k:.2f}",
                                         "want": "", "node": "/whatif/trajectory"})
             if v is not None:
                 ms.append(v)
-            time.sleep(0.2)
+            time.sleep(gap_s)
+        computed = [1e3 * (b - a) for a, b in lab.whatif_times[n0:]]
+        sent = [1e3 * (b - a) for a, b in lab.whatif_shown[s0:]]
         ctx.close()
     finally:
         lab.close()
-    return {"runs": len(ms), "median_ms": round(statistics.median(ms), 1) if ms else None,
+    med = (lambda v: round(statistics.median(v), 1) if v else None)
+    return {"runs": len(ms), "gap_s": gap_s, "median_ms": med(ms),
             "p90_ms": round(_pct(ms, 90), 1) if ms else None, "max_ms": round(max(ms), 1) if ms else None,
+            "server_computed_median_ms": med(computed), "server_sent_median_ms": med(sent),
             "target": "median <= 100 ms, p90 <= 200 ms",
             "ok": bool(ms) and statistics.median(ms) <= 100 and _pct(ms, 90) <= 200}
 
@@ -504,6 +511,8 @@ def main() -> int:
             r: dict = {}
             with redirect_stdout(StringIO()):
                 r["whatif_ms"] = whatif_latency(browser, 3 if args.smoke else 20)
+                # the same edits a second apart: the page's canvas idle when each arrives
+                r["whatif_isolated_ms"] = whatif_latency(browser, 3 if args.smoke else 20, gap_s=1.0)
                 r["retrain_s"] = {pre: retrain_latency(browser, pre, 2 if args.smoke else 8, t)
                                   for pre, t in (("single-obstacle", 0.5), ("three-obstacles", 1.0))}
                 r["sweep"] = sweep_in_lab(browser, args.smoke)
@@ -514,6 +523,7 @@ def main() -> int:
             r["page_load_s"] = dict(pl, target_max=2.0, ok=pl["median"] <= 2.0)
             out["issue13"][mode] = r
             out["targets_issue13"][mode] = {"whatif_ms": r["whatif_ms"]["ok"],
+                                            "whatif_isolated_ms": r["whatif_isolated_ms"]["ok"],
                                             **{f"retrain_s {k}": v["ok"] for k, v in r["retrain_s"].items()},
                                             "sweep": r["sweep"]["ok"], "page_load_s": r["page_load_s"]["ok"]}
     if args.only_whatif:

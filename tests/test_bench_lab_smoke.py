@@ -33,3 +33,12 @@ def test_bench_lab_smoke_run_prints_every_section():
     assert out["mpc_in_lab"]["steps"] >= 20
     for mode in ("gpu-compositing", "software-compositing"):
         assert set(out["targets"][mode]) == {"page_load_s", "latency_ms", "throughput"}
+    for mode in ("gpu-compositing", "software-compositing"):   # issue 13's section
+        r = out["issue13"][mode]
+        for k in ("whatif_ms", "whatif_isolated_ms"):
+            assert r[k]["runs"] == 3 and r[k]["median_ms"] > 0 and r[k]["server_sent_median_ms"] > 0, r[k]
+        assert set(r["retrain_s"]) == {"single-obstacle", "three-obstacles"}
+        assert r["page_load_s"]["median"] > 0
+        assert set(out["targets_issue13"][mode]) == {
+            "whatif_ms", "whatif_isolated_ms", "retrain_s single-obstacle", "retrain_s three-obstacles",
+            "sweep", "page_load_s"}
