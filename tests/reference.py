@@ -37,6 +37,7 @@ class Reference:
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign
+        self.b_side = b
         self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)
         self.Q1, self.R1, self.Q2, self.R2 = self.P.matrices()
         self.G = jac_g(sc.dh)
@@ -56,8 +57,17 @@ class Reference:
         Bb, gB = expanded_field(p[:2], self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
         Rt = rot(p[2]).T
         seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
-        phi = np.array([self.R_side[o] @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
+        phi = np.array([self.side(o, p, Rt) @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
         return Bb, phi * seen[:, None]
+
+    def side(self, o, p, Rt):
+        """R(b_o), or with side_fade R(b_o cos(bearing)^fade): full rotation with the obstacle dead
+        ahead, none once it is abeam (the bearing of q_o from the robot's heading)."""
+        if not self.V.side_fade:
+            return self.R_side[o]
+        f = Rt @ (self.q_o[o] - p[:2])
+        cb = f[0] / np.linalg.norm(f)
+        return rot(self.b_side[o] * (cb ** self.V.side_fade if cb > 0 else 0.0))
 
     def cs_field(self, q):
         P, V = self.P, self.V

@@ -111,6 +111,7 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, mu): every case trains 
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene
     ("cs-rl", dict(cs_field="expanded", cs_side=False, phase1_nlms=False), 4, 0.01),
     ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, 1.0),
+    ("pdhp", dict(side_fade=1.5), 4, 1.0),
 ]
 
 

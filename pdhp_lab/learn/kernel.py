@@ -77,9 +77,10 @@ class Consts(NamedTuple):
     r_d: float                # detection radius [m]
     cos_half: float           # cos of the detection half-angle (Assumption 1)
     hold: float               # the field term stays on within r + r_o + hold of an obstacle [m] (< 0: never)
+    fade: float               # the side rotation b_o scaled by max(cos bearing, 0)^fade (0: fixed b_o)
 
 
-CONSTS_LEN = 53            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 54            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -93,7 +94,7 @@ def unpack(cv):
                   (cv[16], cv[17]), (cv[18], cv[19]), cv[20], cv[21], cv[22] != 0.0, cv[23] != 0.0, cv[24],
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
-                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52])
+                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -225,7 +226,8 @@ def policy_feature(fx, fy, d, obs, o, c):
     """Obstacle o seen from the robot-frame vector f = R(theta)^T (q - q_o) [m] at distance d:
     G = max(r_d - d, 0) (rises exactly when B_bar_o does) and phi_o = R(b_o) grad B_bar_o in
     the robot frame, zero outside the detection sector (Assumption 1) (31), (37), except within
-    r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known)."""
+    r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known).
+    With c.fade > 0 the rotation is b_o max(cos bearing, 0)^fade (Variant.side_fade)."""
     G = c.r_d - d
     if G < 0.0:
         G = 0.0
@@ -233,6 +235,13 @@ def policy_feature(fx, fy, d, obs, o, c):
     if -fx >= c.cos_half * d or (c.hold >= 0.0 and d < obs[o, O_RSUM] + c.hold):
         g = radial(d, obs[o, O_EXP:O_EXP + 6])[1] / (d if d > 1e-12 else 1e-12)
         cb, sb = obs[o, O_CB], obs[o, O_SB]
+        if c.fade > 0.0:
+            # the rotation fades from b_o (obstacle dead ahead) to 0 (abeam): the push turns from
+            # sideways-and-braking to purely sideways as the robot comes alongside
+            cbear = -fx / (d if d > 1e-12 else 1e-12)
+            w = cbear ** c.fade if cbear > 0.0 else 0.0
+            b = w * math.atan2(sb, cb)
+            cb, sb = math.cos(b), math.sin(b)
         px, py = g * (cb * fx - sb * fy), g * (sb * fx + cb * fy)
     return G, px, py
 

@@ -118,7 +118,7 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         gate={"step": 0, "latch": 1, "none": 2}[V.switch_off], tight_critic=V.critic_field == "tight",
         full_target=bool(V.full_target), r_d=float(P.r_d),
         cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))),
-        hold=-1.0 if V.hold_margin is None else float(V.hold_margin))
+        hold=-1.0 if V.hold_margin is None else float(V.hold_margin), fade=float(V.side_fade))
 
 
 def leader_array(lead) -> np.ndarray:

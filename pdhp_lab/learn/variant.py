@@ -39,6 +39,10 @@ class Variant:
     side_bias_deg: float = 70.0
     """Rotate phi_o by this angle [deg] towards the passing side (0 = literal)."""
 
+    side_fade: float = 0.0
+    """The rotation of phi_o fades with the obstacle's bearing: b_o max(cos bearing, 0)^side_fade
+    (full dead ahead, none abeam); 0 = the fixed rotation."""
+
     switch_off: str = "step"
     """Algorithm 1 l. 27-28: "step" (literal: off while B_bar_o does not increase), "latch"
     (stays off until B_bar_o = 0), "none" (never off)."""
@@ -95,6 +99,8 @@ class Variant:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
+        if not float(self.side_fade) >= 0.0:
+            raise ValueError(f"Variant.side_fade must be >= 0, got {self.side_fade!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
 
