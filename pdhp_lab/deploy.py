@@ -26,7 +26,7 @@ import numpy as np
 
 from .config import Scenario
 from .evaluate import Rollout, obstacle_arrays, rollout_metrics
-from .learn import PDHPPolicy, Variant
+from .learn import PDHPPolicy, Variant, deployed, uses_field
 
 __all__ = ["Trained", "WhatIfRun", "map_obstacles", "deploy", "what_if"]
 
@@ -108,10 +108,9 @@ def deploy(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] =
     run = replace(sc, params=t.scenario.params)
     mapping, note = map_obstacles(t.scenario, run, origin)
     eta = None
-    if t.method == "pdhp" and run.obstacles and len(t.eta):
+    if uses_field(t.method, t.variant) and run.obstacles and len(t.eta):
         eta = np.asarray(t.eta)[list(mapping)].reshape(1, len(mapping), 2, 2)
-    pol = PDHPPolicy(run, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5) if t.method == "cs-rl" else None,
-                     eta, t.method, t.variant, learn_online=t.method == "cs-rl")
+    pol = deployed(run, t.method, t.variant, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5), eta)
     return pol, run, mapping, note
 
 

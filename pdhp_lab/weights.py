@@ -33,7 +33,7 @@ import numpy as np
 
 from . import __version__
 from .config import Scenario
-from .learn import PDHPPolicy, Variant
+from .learn import PDHPPolicy, Variant, deployed
 from .scenario_io import ScenarioError, parse_scenario, read_bounded, scenario_to_dict
 
 __all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "weights_to_json",
@@ -191,6 +191,4 @@ def policy_from_weights(w: dict, sc: Scenario | None = None) -> PDHPPolicy:
         raise WeightsError(f"weights were trained for {n_file} obstacle(s); the scenario "
                            f"'{target.name}' has {len(target.obstacles)}")
     W = w["weights"]
-    return PDHPPolicy(target, W["W_a"], W["W_c"] if w["method"] == "cs-rl" else None,
-                      W["eta"] if w["method"] == "pdhp" else None, w["method"], w["variant_obj"],
-                      learn_online=w["method"] == "cs-rl")
+    return deployed(target, w["method"], w["variant_obj"], W["W_a"], W["W_c"], W["eta"])

@@ -69,6 +69,20 @@ class Reference:
         cb = f[0] / np.linalg.norm(f)
         return rot(self.b_side[o] * (cb ** self.V.side_fade if cb > 0 else 0.0))
 
+    def gated(self, p, Bb_prev, off):
+        """B_bar_o, phi_o switched per Algorithm 1, l. 27-28, on, off (the latch state)."""
+        V, n = self.V, self.n
+        Bb, phi = self.expanded(p)
+        rising = Bb > Bb_prev
+        if V.switch_off == "step":
+            on = rising
+        elif V.switch_off == "none":
+            on = np.ones(n, dtype=bool)
+        else:
+            off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
+            on = rising & ~off
+        return Bb, phi * on[:, None], on, off
+
     def cs_field(self, q):
         P, V = self.P, self.V
         if V.cs_field == "expanded":
@@ -135,17 +149,7 @@ class Reference:
         lit = V.literal_error_model
         beta_a = P.beta_a * V.actor_rate_scale if V.actor_nlms else P.beta_a
 
-        def gated(p, Bb_prev, off):
-            Bb, phi = self.expanded(p)
-            rising = Bb > Bb_prev                                   # Algorithm 1, l. 27-28
-            if V.switch_off == "step":
-                on = rising
-            elif V.switch_off == "none":
-                on = np.ones(n, dtype=bool)
-            else:
-                off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
-                on = rising & ~off
-            return Bb, phi * on[:, None], on, off
+        gated = self.gated
 
         def psi_of(p, phi, on):
             if V.critic_field == "expanded":
@@ -192,6 +196,46 @@ class Reference:
             e, p, Bb, phi, psi = e1, p1, Bb1, phi1, psi1
             qs.append(p[:2])
         return discounted(rs, P.gamma), np.array(qs)
+
+
+def pass_csf(R):
+    """CS-based RL with obstacle features (Variant.cs_features = "field"): one pass of the
+    phase-1 actor-critic with h = [tanh(e); phi_o], the barrier B_o (critic margin) in the cost
+    and its costate in the target; W_a, W_c by (24), (27) (D8), eta_o, rho_o by the NLMS rules of
+    (30), (34) at alpha_a * actor_rate_scale and alpha_c. Returns J and the positions q (K+1, 2)."""
+    L, P, dh, V, n = R.lead, R.P, R.sc.dh, R.V, R.n
+    W_a, W_c, eta, rho = R.W["W_a"], R.W["W_c"], R.W["eta"], R.W["rho"]
+    lit = V.literal_error_model
+    e = R.e0.copy()
+    p = pose_from_error(e, L.p_r[0])
+    Bb, phi, _, off = R.gated(p, np.zeros(n), np.zeros(n, dtype=bool))
+    rs, qs = [], [p[:2]]
+    for k in range(L.K):
+        h = R.h(e)
+        u_bar = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)
+        u = u_bar + R.bound(sum(eta[o] @ phi[o] for o in range(n)), u_bar)           # (35)
+        B, gB = R.tight(p[:2])
+        du_r = u - L.u_r[k]
+        rs.append(e @ R.Q1 @ e + du_r @ R.R1 @ du_r + P.mu * B.sum())
+        e1 = error_step(e, u, L.p_r[k], L.u_r[k], dh, lit)
+        p1 = pose_from_error(e1, L.p_r[k + 1])
+        Bb1, phi1, _, off = R.gated(p1, Bb, off)
+        lam = W_c.T @ h + sum(rho[o] @ phi[o] for o in range(n))
+        lam1 = W_c.T @ R.h(e1) + sum(rho[o] @ phi1[o] for o in range(n))
+        lam_d = (2 * R.Q1 @ e + P.gamma * jac_f(e, L.p_r[k], dh, lit).T @ lam1
+                 + P.mu * dq_de(e, L.p_r[k]).T @ gB.sum(0))
+        u_d = -0.5 * P.gamma * np.linalg.solve(R.R1, R.G.T @ lam1) + L.u_r[k]        # (26)
+        step = 1.0 / (1.0 + h @ h) if V.phase1_nlms else 1.0
+        dl, du = lam - lam_d, u - u_d
+        W_c -= 2 * P.alpha_c * step * np.outer(h, dl)
+        W_a -= 2 * P.alpha_a * step * np.outer(h, du)
+        for o in range(n):
+            nq = 1.0 + phi[o] @ phi[o]
+            rho[o] -= P.alpha_c / nq * np.outer(dl, phi[o])
+            eta[o] -= P.alpha_a * V.actor_rate_scale / nq * np.outer(du, phi[o])
+        e, p, Bb, phi = e1, p1, Bb1, phi1
+        qs.append(p[:2])
+    return discounted(rs, P.gamma), np.array(qs)
 
 
 def discounted(r, gamma):

@@ -20,7 +20,7 @@ from pdhp_lab.evaluate import rollout_metrics, simulate
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 
-from reference import Reference
+from reference import Reference, pass_csf
 from scenarios import small
 
 QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
@@ -101,36 +101,43 @@ def test_kernel_equals_the_golden_results_of_the_old_paths(case):
 
 
 # -- the independent reference --------------------------------------------------------------
-REFERENCE_CASES = [     # (method, Variant fields, seed, mu): every case trains without divergence
-    ("pdhp", {}, 4, 1.0),
-    ("cs-rl", {}, 4, 1.0),
-    ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, 1.0),
+REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case trains without divergence
+    ("pdhp", {}, 4, {}),
+    ("cs-rl", {}, 4, {}),
+    ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, {}),
     # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here
-    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None), 3, 1.0),
-    ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, 1.0),
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None), 3, {}),
+    ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene
-    ("cs-rl", dict(cs_field="expanded", cs_side=False, phase1_nlms=False), 4, 0.01),
-    ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, 1.0),
-    ("pdhp", dict(side_fade=1.5), 4, 1.0),
+    ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, phase1_nlms=False), 4, {"mu": 0.01}),
+    ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, {}),
+    ("pdhp", dict(side_fade=1.5), 4, {}),
+    # CS-RL with obstacle features learns everything at once from random weights: at the paper's
+    # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
+    # 200 steps), so the comparison runs at lower rates
+    ("cs-rl", dict(cs_features="field"), 4, {"alpha_a": 0.05, "alpha_c": 0.1}),
+    ("cs-rl", dict(cs_features="field", eta_prior=0.0, switch_off="latch", phase1_nlms=False, u_max=None), 4,
+     {"alpha_a": 0.02, "alpha_c": 0.05}),
 ]
 
 
-@pytest.mark.parametrize("method, vkw, seed, mu", REFERENCE_CASES,
+@pytest.mark.parametrize("method, vkw, seed, params", REFERENCE_CASES,
                          ids=[m + "-" + ("-".join(f"{k}={v}" for k, v in kw.items()) or "default")
                               for m, kw, _, _ in REFERENCE_CASES])
-def test_kernel_equals_an_independent_reference_built_from_model_and_fields(method, vkw, seed, mu):
+def test_kernel_equals_an_independent_reference_built_from_model_and_fields(method, vkw, seed, params):
     """Two passes of each phase on a 12 m path with two obstacles."""
     from pdhp_lab.config import Obstacle
 
     sc = replace(small(iters=2), obstacles=(Obstacle(x=5.0, y=0.3, radius=0.5), Obstacle(x=9.0, y=-0.4, radius=0.4)))
-    sc = sc.with_params(mu=mu)
+    sc = sc.with_params(**params)
     V = Variant(**vkw)
     L = Learner(sc, method, seeds=[seed], variant=V)
     R = Reference(sc, method, V, seed)
+    csf = method == "cs-rl" and V.cs_features == "field"
     n_pass = 0
     for ph in L.phases():
         for _, pr in L.iterate(ph):
-            J, q = R.pass1() if ph == 1 else R.pass2()
+            J, q = (pass_csf(R) if csf else R.pass1()) if ph == 1 else R.pass2()
             assert np.isfinite(J) and not pr.diverged[0]
             np.testing.assert_allclose(pr.J[0], J, rtol=1e-9)
             np.testing.assert_allclose(pr.q[:, 0], q, rtol=1e-9, atol=1e-9)
@@ -138,8 +145,8 @@ def test_kernel_equals_an_independent_reference_built_from_model_and_fields(meth
     assert n_pass == (2 if method == "cs-rl" else 4)
     for key in ("W_a", "W_c", "eta", "rho"):
         np.testing.assert_allclose(getattr(L, key)[0], R.W[key], rtol=1e-9, atol=1e-12, err_msg=key)
-    if method == "pdhp":
-        assert np.abs(L.eta[0] - L.eta_init[0]).max() > 1e-6, "phase 2 must have learned something"
+    if method == "pdhp" or csf:
+        assert np.abs(L.eta[0] - L.eta_init[0]).max() > 1e-6, "the field weights must have learned something"
 
 
 def test_the_reference_can_tell_a_wrong_kernel(monkeypatch):
@@ -169,15 +176,19 @@ def _fingerprint(L, passes):
             + [getattr(L, k).tobytes() for k in ("W_a", "W_c", "eta", "rho")])
 
 
-@pytest.mark.parametrize("method", ["pdhp", "cs-rl"])
-def test_one_thread_and_two_threads_give_identical_bits(method):
+METHODS = [("pdhp", Variant()), ("cs-rl", Variant()), ("cs-rl", Variant(cs_features="field"))]
+METHOD_IDS = ["pdhp", "cs-rl", "cs-rl-field"]
+
+
+@pytest.mark.parametrize("method, variant", METHODS, ids=METHOD_IDS)
+def test_one_thread_and_two_threads_give_identical_bits(method, variant):
     sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=3, max_iter_phase2=3)
     prints = []
     before = numba.get_num_threads()
     try:
         for threads in (1, 2):
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-            prints.append(_fingerprint(*train(sc, method, seeds=range(6))))
+            prints.append(_fingerprint(*train(sc, method, variant, seeds=range(6))))
     finally:
         numba.set_num_threads(before)
     assert prints[0] == prints[1]
@@ -193,16 +204,16 @@ def test_seed_k_of_a_batch_equals_seed_k_alone_bit_for_bit():
         assert np.array_equal(rb.q[:, 1], ra.q[:, 0])
 
 
-@pytest.mark.parametrize("method", ["pdhp", "cs-rl"])
-def test_a_pass_split_into_chunks_gives_the_same_bits(method, monkeypatch):
+@pytest.mark.parametrize("method, variant", METHODS, ids=METHOD_IDS)
+def test_a_pass_split_into_chunks_gives_the_same_bits(method, variant, monkeypatch):
     """Everything a pass carries from step to step lives in the state row: 7-step chunks (with
     several obstacles, the gate state and the sub-critics' lam_o crossing the boundaries) equal
     one call per pass."""
     sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=2, max_iter_phase2=2)
-    whole = _fingerprint(*train(sc, method, seeds=[0, 3]))
+    whole = _fingerprint(*train(sc, method, variant, seeds=[0, 3]))
     monkeypatch.setattr(learner_mod, "CHUNK_SEED_STEPS", 14)
     calls = []
-    L = Learner(sc, method, seeds=[0, 3])
+    L = Learner(sc, method, seeds=[0, 3], variant=variant)
     passes = [(ph, it, pr) for ph in L.phases() for it, pr in L.iterate(ph, lambda: calls.append(1))]
     assert len(calls) == len(passes) * -(-L.K // 7)     # before each pass and between its chunks
     assert _fingerprint(L, passes) == whole

@@ -143,6 +143,29 @@ def test_weights_round_trip_reproduces_the_deployed_rollout():
     assert loaded["scenario_obj"] == sc
 
 
+def test_an_obstacle_aware_cs_rl_weights_file_deploys_with_its_field_term():
+    """A file records the Variant that trained it: CS-based RL with obstacle features deploys by
+    (35) with its eta (frozen), the paper's CS-based RL with W_c, learning online."""
+    from pdhp_lab.learn import Learner, Variant
+
+    sc = small()
+    for V, field in ((Variant(cs_features="field"), True), (Variant(), False)):
+        L = Learner(sc, "cs-rl", seeds=[0], variant=V)
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+        res = L.result()
+        w = make_weights(sc, "cs-rl", 0, res.weights[0], res.metrics[0], res.variant)
+        loaded = load_weights(weights_to_json(w), "test")
+        pol = policy_from_weights(loaded)
+        assert loaded["variant_obj"] == V
+        assert (pol.use_field, pol.learn_online) == (field, not field)
+        ro = simulate(sc, pol, n=1)
+        assert np.array_equal(ro.p, res.rollout.p)
+        # the field run learned eta in its one phase; the paper's CS-based RL never touches it
+        assert (np.abs(L.eta - L.eta_init).max() > 1e-6) == field
+
+
 def _good_weights_text():
     sc = small()
     L = Learner(sc, seeds=[0])

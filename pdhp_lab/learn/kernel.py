@@ -15,6 +15,7 @@ are the numpy reference of the same formulas, tested against finite differences)
   gate              Algorithm 1, lines 27-28: the field term is on while B_bar_o rises
   phase1_update     actor-1 / critic-1 online step (22)-(27) (+ mu B_o of CS-based RL)
   pass1 / pass2     one training pass of K steps (phase 1 / CS-RL, phase 2 (28)-(35)), seeds in parallel
+  pass_csf          one pass of CS-based RL with obstacle features (Variant.cs_features = "field")
   policy_u          the deployed policy (35)
   rollout           the closed loop in the global frame of eq. (1), with the metrics of evaluate.py
   policy_step       one step of (35) for N robots, called from Python
@@ -35,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["Consts", "OBS_COLS", "pass1", "pass2", "rollout", "policy_step", "state_width", "robot_width",
-           "E_MAX", "ROLL_COLS", "unpack"]
+           "E_MAX", "ROLL_COLS", "unpack", "pass_csf"]
 
 JIT = dict(cache=True, nogil=True)
 PAR = dict(cache=True, nogil=True, parallel=True)
@@ -78,9 +79,12 @@ class Consts(NamedTuple):
     cos_half: float           # cos of the detection half-angle (Assumption 1)
     hold: float               # the field term stays on within r + r_o + hold of an obstacle [m] (< 0: never)
     fade: float               # the side rotation b_o scaled by max(cos bearing, 0)^fade (0: fixed b_o)
+    csf: bool                 # CS-based RL with obstacle features (pass_csf)
+    csf_a: float              # its eta_o step: alpha_a * actor_rate_scale (NLMS along phi_o, as D6)
+    csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
 
 
-CONSTS_LEN = 54            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 57            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -94,7 +98,8 @@ def unpack(cv):
                   (cv[16], cv[17]), (cv[18], cv[19]), cv[20], cv[21], cv[22] != 0.0, cv[23] != 0.0, cv[24],
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
-                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53])
+                  (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53], cv[54] != 0.0,
+                  cv[55], cv[56])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -730,6 +735,147 @@ def pass2(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, active, q_out, 
     for j in prange(N):
         _pass2_seed(k0, k1, lead, cv, obs, e_init, st[j], W_a[j], W_c[j], eta[j], rho[j], active[j],
                     q_out, qn_out, np.int64(j) if j < M else np.int64(-1))
+
+
+# ======================================================================================
+# CS-based RL with obstacle features (Variant.cs_features = "field"): one actor-critic pass
+# ======================================================================================
+
+@njit(**JIT)
+def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_out, m):
+    """One pass of the obstacle-aware CS-based RL: the phase-1 actor-critic (22)-(27) on the world
+    with obstacles, its features h = [tanh(e); phi_o] (phi_o gated as in the deployed law):
+      u = sat(W_a^T tanh(e) + u_r + sum_o eta_o phi_o)                           (the law (35))
+      lam = W_c^T tanh(e) + sum_o rho_o phi_o
+      lam_d = 2 Q1 e + gamma grad_f^T lam(k+1) + mu sum_o (dq/de)^T grad B_o    (23) + the barrier
+      u_d = u_r + 1/2 gamma dh R1^-1 lam(k+1)[3:]                                 (26)
+    with r = r_1 + mu sum_o B_o (B_o with the critic margin, D3); W_a, W_c are stepped by the
+    phase-1 rule (24), (27) (D8) and eta_o, rho_o by P-DHP's sub-actor and sub-critic rules (30), (34)
+    (D6) along phi_o, at the rates alpha_a * actor_rate_scale and alpha_c."""
+    c = unpack(cv)
+    K = lead.shape[0] - 1
+    n = obs.shape[0]
+    lin = c.linear
+    gam, dh, mu = c.gamma, c.dh, c.mu
+    F = np.empty((n, 6))                           # features at k: G, phi, grad B_o, B_o
+    F1 = np.empty((n, 6))                          # ... at k + 1
+    phi = np.empty((n, 2))                         # phi_o(k) after the gate
+    phi1 = np.empty((n, 2))                        # phi_o(k+1) after the gate
+    lam1 = np.empty(5)                             # lam(k+1) and lam(k) of the critic
+    lam0 = np.empty(5)
+    off = np.zeros(n, dtype=np.bool_)
+    if k0 == 0:
+        _start(st, e_init)
+    if st[S_BAD] >= 2.0:
+        return
+    e = (st[0], st[1], st[2], st[3], st[4])
+    ce, se = math.cos(e[2]), math.sin(e[2])
+    h = h_of(e, lin)
+    _feats_at(k0, e, ce, se, lead, obs, c, F)
+    if k0 == 0:
+        _record(k0, e, ce, se, lead, obs, st, q_out, m)
+        for o in range(n):
+            on = True if c.gate == 2 else F[o, 0] > 0.0     # B_bar_o(-1) = 0: on if B_bar_o(0) > 0
+            phi[o, 0], phi[o, 1] = (F[o, 1], F[o, 2]) if on else (0.0, 0.0)
+    else:                                          # resume: the gate state from the state row
+        for o in range(n):
+            s = S_OBS + P_W * o
+            phi[o, 0], phi[o, 1] = st[s + P_PHI], st[s + P_PHI + 1]
+            off[o] = st[s + P_OFF] > 0.0
+    for k in range(k0, k1):
+        ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
+        v0, v1 = actor(k, h, W_a, lead, c.ff)
+        du0 = du1 = 0.0
+        for o in range(n):
+            du0 += eta[o, 0, 0] * phi[o, 0] + eta[o, 0, 1] * phi[o, 1]
+            du1 += eta[o, 1, 0] * phi[o, 0] + eta[o, 1, 1] * phi[o, 1]
+        du0, du1 = bound(du0, du1, v0, v1, c)
+        u0, u1 = v0 + du0, v1 + du1
+        r = (c.Q1[0] * e[0] * e[0] + c.Q1[1] * e[1] * e[1] + c.Q1[2] * e[2] * e[2] + c.Q1[3] * e[3] * e[3]
+             + c.Q1[4] * e[4] * e[4] + c.R1[0] * (u0 - ur0) * (u0 - ur0) + c.R1[1] * (u1 - ur1) * (u1 - ur1))
+        for o in range(n):
+            r += mu * F[o, 5]
+        _accumulate(st, r, gam)
+        n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e[0], e[1], e[2], e[3], e[4], ce, se, u0, u1,
+                                                                 lead[k, L_V], lead[k, L_OM], ur0, ur1, dh, c.literal)
+        e1 = (n0, n1, n2, n3, n4)
+        if not _finite5(e1):
+            _stop_nonfinite(k, k1, K, st, q_out, m)
+            return
+        ce1, se1 = math.cos(n2), math.sin(n2)
+        g = h_of(e1, lin)
+        _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
+        for o in range(n):
+            on, off[o] = gate(F1[o, 0], F[o, 0], off[o], c.gate, hold_level(obs, o, c))
+            phi1[o, 0], phi1[o, 1] = (F1[o, 1], F1[o, 2]) if on else (0.0, 0.0)
+        if learn:
+            for i in range(5):
+                lam1[i] = lam0[i] = 0.0
+            for i in range(5):
+                for j in range(5):
+                    lam1[i] += W_c[j, i] * g[j]
+                    lam0[i] += W_c[j, i] * h[j]
+                for o in range(n):
+                    lam1[i] += rho[o, i, 0] * phi1[o, 0] + rho[o, i, 1] * phi1[o, 1]
+                    lam0[i] += rho[o, i, 0] * phi[o, 0] + rho[o, i, 1] * phi[o, 1]
+            t = costate_f(lam1[0], lam1[1], lam1[2], lam1[3], lam1[4], J01, J02, J12, J04, J14, dh, c.literal)
+            d0 = t[0] * gam + c.q1[0] * e[0]
+            d1 = t[1] * gam + c.q1[1] * e[1]
+            d2 = t[2] * gam + c.q1[2] * e[2]
+            d3 = t[3] * gam + c.q1[3] * e[3]
+            d4 = t[4] * gam + c.q1[4] * e[4]
+            for o in range(n):                     # + mu (dq/de)^T grad B_o, robot frame (as in (29))
+                gx, gy = F[o, 3], F[o, 4]
+                d0 -= mu * gx
+                d1 -= mu * gy
+                d2 += mu * (e[0] * gy - e[1] * gx)
+            dl = (lam0[0] - d0, lam0[1] - d1, lam0[2] - d2, lam0[3] - d3, lam0[4] - d4)     # lam - lam_d
+            x0 = u0 - (c.kd[0] * lam1[3] + ur0)    # u - u_d  (26)
+            x1 = u1 - (c.kd[1] * lam1[4] + ur1)
+            nh = 1.0
+            if c.nlms1:
+                nh += h[0] * h[0] + h[1] * h[1] + h[2] * h[2] + h[3] * h[3] + h[4] * h[4]
+            bc, ba = c.cc1 / nh, c.ca1 / nh
+            for i in range(5):
+                for j in range(5):
+                    W_c[i, j] -= bc * h[i] * dl[j]
+                W_a[i, 0] -= ba * h[i] * x0
+                W_a[i, 1] -= ba * h[i] * x1
+            for o in range(n):                     # the obstacle weights: P-DHP's sub-critic and
+                q0, q1 = phi[o, 0], phi[o, 1]      # sub-actor steps (30), (34) with D6, at CS rates
+                nq = 1.0 + (q0 * q0 + q1 * q1)
+                bq, aq = c.csf_c / nq, c.csf_a / nq
+                for i in range(5):
+                    rho[o, i, 0] -= bq * dl[i] * q0
+                    rho[o, i, 1] -= bq * dl[i] * q1
+                eta[o, 0, 0] -= aq * x0 * q0
+                eta[o, 0, 1] -= aq * x0 * q1
+                eta[o, 1, 0] -= aq * x1 * q0
+                eta[o, 1, 1] -= aq * x1 * q1
+        for o in range(n):
+            phi[o, 0], phi[o, 1] = phi1[o, 0], phi1[o, 1]
+        F, F1 = F1, F
+        e, h, ce, se = e1, g, ce1, se1
+        if not _within(e):
+            st[S_BAD] = 1.0
+        _record(k + 1, e, ce, se, lead, obs, st, q_out, m)
+    for i in range(5):
+        st[S_E + i] = e[i]
+    for o in range(n):
+        s = S_OBS + P_W * o
+        st[s + P_PHI], st[s + P_PHI + 1] = phi[o, 0], phi[o, 1]
+        st[s + P_OFF] = 1.0 if off[o] else 0.0
+
+
+@njit(**PAR)
+def pass_csf(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, active, q_out):
+    """Steps [k0, k1) of an obstacle-aware CS-based RL pass of every seed j: W_a, W_c, eta, rho
+    updated in place where active[j]; positions of seeds j < q_out.shape[1] into q_out."""
+    N = st.shape[0]
+    M = q_out.shape[1]
+    for j in prange(N):
+        _csf_seed(k0, k1, lead, cv, obs, e_init, st[j], W_a[j], W_c[j], eta[j], rho[j], active[j], q_out,
+                  np.int64(j) if j < M else np.int64(-1))
 
 
 # ======================================================================================

@@ -25,7 +25,7 @@ from ..config import Scenario
 from ..evaluate import leader_of
 from ..model import tracking_error
 from . import kernel as K
-from .policy import PDHPPolicy
+from .policy import PDHPPolicy, deployed
 from .setup import LAUNCH_LOCK, consts, init_weights, leader_array, obstacle_table, pack
 from .variant import Variant
 
@@ -177,7 +177,8 @@ class Learner:
         in kernel calls of about CHUNK_SEED_STEPS seed-steps; ``poll()`` between the calls."""
         N, Kp, M = self.N, self.K, self.keep
         active = np.ascontiguousarray(active, dtype=np.bool_)
-        st = np.zeros((N, K.state_width(self.n_obs if phase == 2 else 0)))
+        csf = self.c.csf                           # CS-based RL with obstacle features: its own pass
+        st = np.zeros((N, K.state_width(self.n_obs if phase == 2 or csf else 0)))
         q = np.empty((Kp + 1, M, 2))
         qn = np.empty((Kp + 1, M, 2)) if phase == 2 else None
         chunk = max(1, CHUNK_SEED_STEPS // N)
@@ -185,7 +186,10 @@ class Learner:
         while k0 < Kp:
             k1 = min(Kp, k0 + chunk)
             with LAUNCH_LOCK:
-                if phase == 1:
+                if csf:
+                    K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
+                               self.eta, self.rho, active, q)
+                elif phase == 1:
                     K.pass1(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c, active, q)
                 else:
                     K.pass2(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
@@ -214,9 +218,7 @@ class Learner:
 
     # -- results ----------------------------------------------------------------
     def policy(self) -> PDHPPolicy:
-        return PDHPPolicy(self.sc, self.W_a, self.W_c if self.method == "cs-rl" else None,
-                          self.eta if self.method == "pdhp" else None, self.method, self.variant,
-                          learn_online=self.method == "cs-rl", lead=self.lead)
+        return deployed(self.sc, self.method, self.variant, self.W_a, self.W_c, self.eta, lead=self.lead)
 
     def weights(self, j: int) -> dict:
         return {"W_a": self.W_a[j].tolist(), "W_c": self.W_c[j].tolist(),

@@ -25,7 +25,24 @@ from . import kernel as K
 from .setup import LAUNCH_LOCK, consts, leader_array, obstacle_table, pack
 from .variant import Variant
 
-__all__ = ["PDHPPolicy"]
+__all__ = ["PDHPPolicy", "deployed"]
+
+
+def uses_field(method: str, variant: Variant) -> bool:
+    """Whether ``method`` deploys with the field term sum_o eta_o phi_o of (35): P-DHP, and
+    CS-based RL with obstacle features (Variant.cs_features = "field")."""
+    return method == "pdhp" or (method == "cs-rl" and variant.cs_features == "field")
+
+
+def deployed(sc: Scenario, method: str, variant: Variant, W_a, W_c, eta,
+             lead: Optional[Leader] = None) -> "PDHPPolicy":
+    """The deployed policy of ``method`` from its weights: P-DHP and the obstacle-aware CS-based
+    RL by (35) with eta and frozen weights; the paper's CS-based RL (features tanh(e) only) with
+    W_c, learning online as it drives."""
+    field = uses_field(method, variant)
+    online = method == "cs-rl" and not field
+    return PDHPPolicy(sc, W_a, W_c if online else None, eta if field else None, method, variant,
+                      learn_online=online, lead=lead)
 
 
 class PDHPPolicy:

@@ -79,6 +79,12 @@ class Variant:
     """CS-based RL: rotate grad B in its critic target towards the passing side (side,
     side_bias_deg), the same symmetry break as P-DHP's phi_o."""
 
+    cs_features: str = "error"
+    """CS-based RL's features: "error" (h = tanh(e) only, the paper's structure: blind to the
+    obstacle, 0/100) or "field" (h = [tanh(e); phi_o]: per obstacle the gated field feature of
+    the deployed law, with weights eta_o in the actor and rho_o in the critic, all trained in one
+    phase on the world with obstacles; deployed by (35) without online learning)."""
+
     hold_margin: Optional[float] = None
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
     whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
@@ -94,7 +100,8 @@ class Variant:
             object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
                               ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
-                              ("side", ("offset", "none")), ("cs_field", ("tight", "expanded"))):
+                              ("side", ("offset", "none")), ("cs_field", ("tight", "expanded")),
+                              ("cs_features", ("error", "field"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
