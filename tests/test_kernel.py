@@ -244,8 +244,9 @@ def test_an_infinite_state_ends_the_pass_as_divergence(phase):
             for _ in M.iterate(1):
                 pass
         assert not L.diverged.any()
-    L.e0 = L.e0.copy()
+    L.e0 = L.e0.copy()                         # the start of phase 2 ...
     L.e0[2] = np.inf
+    L.e0_phase1 = L.e0.copy()                  # ... and of phase 1
     prs = [pr for _, pr in L.iterate(phase)]
     assert prs[0].diverged.tolist() == [True, True]       # both start from the same e(0)
     assert np.isnan(prs[0].J).all() and np.isnan(prs[0].q[1:]).all() and (prs[0].clearance == -np.inf).all()
@@ -396,3 +397,27 @@ print(os.environ["NUMBA_CACHE_DIR"], numba.config.CACHE_DIR)
     assert r.returncode == 0, r.stderr
     want = str(tmp_path / "mine") if user_set else str(tmp_path / "cache" / "pdhp-lab" / "numba")
     assert r.stdout.split() == [want, want]
+
+
+def test_phase1_excite_trains_phase1_from_a_raised_lateral_error_only():
+    """Variant.phase1_excite: phase 1 starts its passes |e_y| >= the excitation off the path (a
+    robot that starts on it gives phase 1 nothing to learn from); phase 2 and the deployed
+    rollout start where the scene says."""
+    from pdhp_lab.config import Robot
+
+    sc = replace(small(iters=2), robot=Robot(radius=0.5, x=0.0, y=0.0))      # on the path
+    L, passes = train(sc, variant=Variant(phase1_excite=1.2), seeds=[0])
+    assert L.e0[1] == 0.0 and L.e0_phase1[1] == 1.2
+    assert np.array_equal(np.delete(L.e0_phase1, 1), np.delete(L.e0, 1))
+    q1 = [pr.q[0, 0] for ph, _, pr in passes if ph == 1]
+    q2 = [pr.q[0, 0] for ph, _, pr in passes if ph == 2]
+    assert q1 and q2
+    assert all(np.allclose(q, [0.0, -1.2]) for q in q1)             # 1.2 m right of the path
+    assert all(np.allclose(q, [0.0, 0.0]) for q in q2)
+    assert np.allclose(L.result().rollout.p[0, 0, :2], [0.0, 0.0])
+    # a start already further off than the excitation is left alone
+    L2 = Learner(replace(sc, robot=Robot(radius=0.5, x=0.0, y=-1.5)), "pdhp", seeds=[0],
+                 variant=Variant(phase1_excite=1.2))
+    assert np.array_equal(L2.e0_phase1, L2.e0)
+    with pytest.raises(ValueError, match="phase1_excite"):
+        Variant(phase1_excite=0.0)

@@ -16,6 +16,7 @@ kernel's helpers and records every reading (``Variant``) with its measured evide
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional, Sequence
 
@@ -103,6 +104,9 @@ class Learner:
             self.eta -= variant.eta_prior * np.eye(2)
         self.eta_init = self.eta.copy()
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
+        self.e0_phase1 = self.e0.copy()         # phase 1 (and CS-RL) from here (Variant.phase1_excite)
+        if variant.phase1_excite is not None and abs(self.e0[1]) < variant.phase1_excite:
+            self.e0_phase1[1] = math.copysign(variant.phase1_excite, self.e0[1])
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
         self.iters = {1: np.zeros(self.N, dtype=int), 2: np.zeros(self.N, dtype=int)}
@@ -187,10 +191,11 @@ class Learner:
             k1 = min(Kp, k0 + chunk)
             with LAUNCH_LOCK:
                 if csf:
-                    K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
+                    K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
                                self.eta, self.rho, active, q)
                 elif phase == 1:
-                    K.pass1(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c, active, q)
+                    K.pass1(k0, k1, self.lead_k, self.cv, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
+                            active, q)
                 else:
                     K.pass2(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
                             self.eta, self.rho, active, q, qn)

@@ -89,6 +89,12 @@ class Variant:
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
     whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
 
+    phase1_excite: Optional[float] = None
+    """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
+    at least this [m] (same sign; + when e_y = 0): a robot that starts on the path gives phase 1
+    nothing to learn from. Phase 2 and the deployed rollout start from the scene's own e(0).
+    None: the paper's (train from the scene's start)."""
+
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
 
@@ -108,6 +114,8 @@ class Variant:
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
         if not float(self.side_fade) >= 0.0:
             raise ValueError(f"Variant.side_fade must be >= 0, got {self.side_fade!r}")
+        if self.phase1_excite is not None and not float(self.phase1_excite) > 0.0:
+            raise ValueError(f"Variant.phase1_excite must be > 0 or None, got {self.phase1_excite!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
 
