@@ -318,6 +318,26 @@ def cs_cost(qx, qy, obs, n):
 
 
 @njit(**JIT)
+def stage_cost_1(e, u0, u1, ur0, ur1, c):
+    """r_1(k) = |e|^2_Q1 + |u - u_r|^2_R1  (13)."""
+    return (c.Q1[0] * e[0] * e[0] + c.Q1[1] * e[1] * e[1] + c.Q1[2] * e[2] * e[2] + c.Q1[3] * e[3] * e[3]
+            + c.Q1[4] * e[4] * e[4] + c.R1[0] * (u0 - ur0) * (u0 - ur0) + c.R1[1] * (u1 - ur1) * (u1 - ur1))
+
+
+@njit(**JIT)
+def _field_input(eta, phi, du_o, v0, v1, c):
+    """The field term of (31), (35): du_o[o] = eta_o phi_o, and their sum bounded for the
+    actor's input (v0, v1) (D7)."""
+    du0 = du1 = 0.0
+    for o in range(phi.shape[0]):
+        du_o[o, 0] = eta[o, 0, 0] * phi[o, 0] + eta[o, 0, 1] * phi[o, 1]
+        du_o[o, 1] = eta[o, 1, 0] * phi[o, 0] + eta[o, 1, 1] * phi[o, 1]
+        du0 += du_o[o, 0]
+        du1 += du_o[o, 1]
+    return bound(du0, du1, v0, v1, c)
+
+
+@njit(**JIT)
 def phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn):
     """Actor-1 / critic-1 at step k (22)-(27) for the error e (ce, se = cos, sin e_theta) and the
     features h = h(e) (tuples):
@@ -332,8 +352,7 @@ def phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn):
     n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e0, e1, e2, e3, e4, ce, se, u0, u1, lead[k, L_V],
                                                              lead[k, L_OM], ur0, ur1, c.dh, c.literal)
     g = h_of((n0, n1, n2, n3, n4), c.linear)
-    r = (c.Q1[0] * e0 * e0 + c.Q1[1] * e1 * e1 + c.Q1[2] * e2 * e2 + c.Q1[3] * e3 * e3 + c.Q1[4] * e4 * e4
-         + c.R1[0] * (u0 - ur0) * (u0 - ur0) + c.R1[1] * (u1 - ur1) * (u1 - ur1))
+    r = stage_cost_1(e, u0, u1, ur0, ur1, c)
     if not learn and not c.cs:
         return u0, u1, (n0, n1, n2, n3, n4), g, r
     g0, g1, g2, g3, g4 = g
@@ -599,13 +618,7 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
         ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
         # policy (31), (35): u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)
         v0, v1 = actor(k, h, W_a, lead, c.ff)
-        du0 = du1 = 0.0
-        for o in range(n):
-            du_o[o, 0] = eta[o, 0, 0] * phi[o, 0] + eta[o, 0, 1] * phi[o, 1]
-            du_o[o, 1] = eta[o, 1, 0] * phi[o, 0] + eta[o, 1, 1] * phi[o, 1]
-            du0 += du_o[o, 0]
-            du1 += du_o[o, 1]
-        du0, du1 = bound(du0, du1, v0, v1, c)
+        du0, du1 = _field_input(eta, phi, du_o, v0, v1, c)
         u0, u1 = v0 + du0, v1 + du1
         # stage cost r_2(k) = n (|e - e_bar|^2_Q2 + |du|^2_R2) + mu sum_o B_o(q)   (20)
         r = 0.0
@@ -763,6 +776,7 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
     phi1 = np.empty((n, 2))                        # phi_o(k+1) after the gate
     lam1 = np.empty(5)                             # lam(k+1) and lam(k) of the critic
     lam0 = np.empty(5)
+    du_o = np.empty((n, 2))                        # eta_o phi_o
     off = np.zeros(n, dtype=np.bool_)
     if k0 == 0:
         _start(st, e_init)
@@ -785,14 +799,9 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
     for k in range(k0, k1):
         ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
         v0, v1 = actor(k, h, W_a, lead, c.ff)
-        du0 = du1 = 0.0
-        for o in range(n):
-            du0 += eta[o, 0, 0] * phi[o, 0] + eta[o, 0, 1] * phi[o, 1]
-            du1 += eta[o, 1, 0] * phi[o, 0] + eta[o, 1, 1] * phi[o, 1]
-        du0, du1 = bound(du0, du1, v0, v1, c)
+        du0, du1 = _field_input(eta, phi, du_o, v0, v1, c)
         u0, u1 = v0 + du0, v1 + du1
-        r = (c.Q1[0] * e[0] * e[0] + c.Q1[1] * e[1] * e[1] + c.Q1[2] * e[2] * e[2] + c.Q1[3] * e[3] * e[3]
-             + c.Q1[4] * e[4] * e[4] + c.R1[0] * (u0 - ur0) * (u0 - ur0) + c.R1[1] * (u1 - ur1) * (u1 - ur1))
+        r = stage_cost_1(e, u0, u1, ur0, ur1, c)
         for o in range(n):
             r += mu * F[o, 5]
         _accumulate(st, r, gam)
