@@ -295,6 +295,20 @@ def test_stopping_a_sweep_keeps_the_finished_cells(session):
     assert len(v.rows[0]) == 2 * v.cells_done
 
 
+def test_a_snapshot_holds_the_sweep_as_it_was(session):
+    # The panel renders the sweep from a snapshot. Were that the live view, a refresh could read
+    # `running` before the sweep ends and `version` after it, and show "running" for good (seen
+    # once in CI: the page never said "done").
+    session.start_sweep([{"name": "mu", "values": [0.1, 1.0, 10.0]}], seeds=2)
+    early = session.snapshot()["sweep"]
+    assert early.running and early.cells_done == 0
+    assert session.wait_sweep(120)
+    late = session.snapshot()["sweep"]
+    assert early.running and early.cells_done == 0 and early.rows == [[]]     # unchanged
+    assert not late.running and late.cells_done == 3 and late.version > early.version
+    assert late.started == early.started and len(late.rows[0]) == 6
+
+
 def test_a_bad_sweep_axis_is_refused_naming_the_field(session):
     from pdhp_lab.sweep import SpecError
     with pytest.raises(SpecError, match=r"sweep.axes\[0\].logspace: start and stop must be > 0"):

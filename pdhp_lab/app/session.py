@@ -278,7 +278,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 "run_seeds": self._run_seeds, "preset": self._preset, "pace": self._pace,
                 "n_seeds": self.n_seeds, "whatif": self._whatif, "live": self._live_snapshot(),
                 "trained": self._trained, "replay_costs": self._replay_costs, "replay_U": self._replay_U,
-                "replay_bounds": self._input_bounds(), "sweep": self._sweep,
+                "replay_bounds": self._input_bounds(), "sweep": self._sweep_copy(),
             }
 
     def _input_bounds(self):

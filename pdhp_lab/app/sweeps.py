@@ -11,6 +11,7 @@ No viser here.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -67,6 +68,13 @@ class SweepMixin:
     @property
     def sweep(self) -> Optional[SweepView]:
         return self._sweep
+
+    def _sweep_copy(self) -> Optional[SweepView]:
+        """(under _lock) A copy of the sweep's view for a snapshot: its progress, state and version
+        read together. (The live view changes under a reader: a refresh that read ``running``
+        before the sweep ended and ``version`` after it showed "running" for good.)"""
+        v = self._sweep
+        return None if v is None else dataclasses.replace(v, rows=list(v.rows))
 
     def sweep_spec_dict(self, axes: list[dict], seeds: int = 20, method: str = "pdhp", name: str = "lab-sweep") -> dict:
         """The spec (a mapping, as in a spec file) of a sweep of the current scenario: ``axes`` as
@@ -150,7 +158,8 @@ class SweepMixin:
                 run_sweep(spec, None, on_cell=on_cell, stop=stop, figures=False)
         except Exception as exc:
             traceback.print_exc()
-            view.error = f"{type(exc).__name__}: {exc}"
+            with self._lock:
+                view.error = f"{type(exc).__name__}: {exc}"
         finally:
             with self._lock:
                 view.running = False

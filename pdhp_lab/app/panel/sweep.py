@@ -206,9 +206,9 @@ class SweepPanel:
         if view is None or not dirty & {"sweep", "gui"}:
             return
         metric = self.gui_sw_metric.value
-        if self._sweep_shown == (id(view), view.version, metric):
+        if self._sweep_shown == (view.started, view.version, metric):
             return
-        self._sweep_shown = (id(view), view.version, metric)
+        self._sweep_shown = (view.started, view.version, metric)
         done, total = view.cells_done, view.cells_total
         self._set(self.gui_sw_progress, "value", 100.0 * done / max(total, 1))
         state = ("running" if running else "stopped" if view.stopped else "error" if view.error else "done")
