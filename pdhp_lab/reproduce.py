@@ -12,6 +12,10 @@ machine-readable) and PNG figures. ``--quick`` runs fewer tests.
   Table II   three-obstacles at v_r = 1, 1.3, 1.6: path length and J_e, P-DHP / MPC-dc / MPC-lc
   Fig. 9     the three methods' trajectories at v_r = 1.6
   Table III  one-step compute time (path following, collision avoidance, total, each MPC)
+  Targets    of the issue "Avoidance that wins", each met or not with the measured number:
+             three-obstacles success and clearance, P-DHP against both MPCs, single-obstacle
+             clearance / J_e / path, phase 2 stopped by eps_2 on every preset, Table I, and the
+             random scenes of pdhp_lab.scenes (22 categories)
 """
 from __future__ import annotations
 
@@ -33,6 +37,8 @@ __all__ = ["reproduce", "reproduce_command", "PAPER"]
 
 LRS = (0.05, 0.1, 0.2, 0.4)
 SPEEDS = (1.0, 1.3, 1.6)
+CONVERGENCE_PRESETS = ("single-obstacle", "s-curve", "circle")   # (+ three-obstacles at each speed)
+SCENES = {False: (46, 5), True: (2, 2)}       # random scenes per category, seeds (full, --quick)
 PAPER = {
     "table1": {  # success counts of 100
         "pdhp": {0.05: 100, 0.1: 100, 0.2: 100, 0.4: 100},
@@ -107,8 +113,8 @@ def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     n_tests = 10 if quick else 100
-    n_t2 = 3 if quick else 10
-    steps_total = len(LRS) * 2 + 1 + len(SPEEDS) * 3 + 1
+    n_t2 = n_tests                       # the issue's targets are medians over 100 seeds
+    steps_total = len(LRS) * 2 + 1 + len(SPEEDS) * 3 + 1 + len(CONVERGENCE_PRESETS) + 1
     done = [0]
 
     def tick(text):
@@ -180,6 +186,7 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
             "J_e": float(np.median([m["J_e"] for m in pick])),
             "success": len(ok), "seeds": len(resp.metrics),
             "min_clearance_m": float(min(m["min_clearance_m"] for m in resp.metrics)),
+            "phase2_converged": int(Lp.converged[2].sum()),
         }
         best = int(np.argmax([m["success"] for m in resp.metrics]))
         if v == 1.0:
@@ -204,12 +211,96 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
     R["table2"] = t2
     R["table3_ms"] = {**timing["pdhp"], "mpc-dc": timing["mpc-dc"], "mpc-lc": timing["mpc-lc"]}
     R["table3_ms"]["speedup_vs_faster_mpc"] = min(timing["mpc-dc"], timing["mpc-lc"]) / max(timing["pdhp"]["total"], 1e-9)
+    R["targets"] = _targets(R, n_tests, tick)
     figs = _figures(out, base, traj, L0, clear, three, fig9)
     R["figures"] = figs
     R["elapsed_s"] = time.perf_counter() - t_start
     tick("figures and report")
     _write(out, R)
     return R
+
+
+def _targets(R: dict, n_tests: int, tick) -> dict:
+    """The measurements behind the issue "Avoidance that wins"'s targets (beyond Tables I and II):
+    single-obstacle at the paper's parameters, phase 2's stopping on each preset, random scenes."""
+    from .scenes import category_scenes, category_table, run_scenes
+
+    T: dict = {"presets": {}}
+    for name in CONVERGENCE_PRESETS:
+        L, res, _ = _train(resolve_scenario(name), "pdhp", range(n_tests))
+        ms = res.metrics
+        ok = [m for m in ms if m["success"]] or ms
+        T["presets"][name] = {
+            "seeds": len(ms), "success": sum(m["success"] for m in ms),
+            "phase2_converged": int(L.converged[2].sum()),
+            "phase2_iterations_median": float(np.median(L.iters[2])),
+            "min_clearance_m": float(min(m["min_clearance_m"] for m in ms)),
+            "min_clearance_m_median": float(np.median([m["min_clearance_m"] for m in ms])),
+            "J_e": float(np.median([m["J_e"] for m in ok])),
+            "path_length_m": float(np.median([m["path_length_m"] for m in ok])),
+        }
+        tick(f"targets: {name}, {n_tests} seeds")
+    per_cat, seeds = SCENES[n_tests < 100]
+    rows = run_scenes(category_scenes(per_cat, seed=2026), seeds)
+    runs = [m for r in rows for m in r["runs"]]
+    cats: dict = {}
+    for r in rows:
+        c = cats.setdefault(r["category"], {"scenes": 0, "runs": 0, "success": 0, "collided": 0, "J_e": []})
+        c["scenes"] += 1
+        for m in r["runs"]:
+            c["runs"] += 1
+            c["success"] += bool(m["success"])
+            c["collided"] += bool(m["collided"])
+            if m["success"]:
+                c["J_e"].append(m["J_e"])
+    for c in cats.values():
+        c["J_e_median"] = float(np.median(c.pop("J_e"))) if c["success"] else None
+    T["random_scenes"] = {"per_category": per_cat, "seeds": seeds, "scene_seed": 2026, "scenes": len(rows),
+                          "runs": len(runs), "success": sum(m["success"] for m in runs),
+                          "collided": sum(m["collided"] for m in runs), "categories": cats,
+                          "table": category_table(rows)}
+    tick(f"targets: {len(rows)} random scenes x {seeds} seeds")
+    return T
+
+
+def target_rows(R: dict) -> list[tuple[str, str, str, bool]]:
+    """(case, target, measured, met) of every target of the issue "Avoidance that wins"."""
+    T, t2 = R["targets"], R["table2"]
+    out = []
+    for v in SPEEDS:
+        p = t2[v]["pdhp"]
+        out.append((f"three-obstacles at v_r = {v}: success, min clearance over all seeds",
+                    "all seeds, ≥ 0.05 m", f"{p['success']}/{p['seeds']}, {_f(p['min_clearance_m'])} m",
+                    p["success"] == p["seeds"] and p["min_clearance_m"] >= 0.05))
+    for v in SPEEDS:
+        row = t2[v]
+        p = row["pdhp"]
+        for key, lab in (("path_length_m", "path length [m]"), ("J_e", "J_e")):
+            mp = min(row[m][key] for m in ("mpc-dc", "mpc-lc"))
+            out.append((f"three-obstacles at v_r = {v}: {lab}, P-DHP median against the better MPC",
+                        "below both MPCs", f"{_f(p[key])} against {_f(mp)}", p["success"] > 0 and p[key] < mp))
+    s = T["presets"]["single-obstacle"]
+    out.append(("single-obstacle: min clearance", "0.05–0.5 m (lowest ≥ 0.05, median ≤ 0.5)",
+                f"median {_f(s['min_clearance_m_median'])} m, lowest {_f(s['min_clearance_m'])} m",
+                0.05 <= s["min_clearance_m"] and s["min_clearance_m_median"] <= 0.5))
+    out.append(("single-obstacle: J_e (median)", "≤ 1.2", _f(s["J_e"]), s["J_e"] <= 1.2))
+    out.append(("single-obstacle: path length (median)", "≤ 51.4 m", f"{_f(s['path_length_m'])} m",
+                s["path_length_m"] <= 51.4))
+    conv = [(f"{name}", x["phase2_converged"], x["seeds"]) for name, x in T["presets"].items()]
+    conv += [(f"three-obstacles at {v}", t2[v]["pdhp"]["phase2_converged"], t2[v]["pdhp"]["seeds"]) for v in SPEEDS]
+    for name, k, n in conv:
+        out.append((f"{name}: phase 2 stopped by ε₂ within 30 passes", "≥ 95 % of seeds",
+                    f"{k}/{n} ({100 * k / n:.0f} %)", k >= 0.95 * n))
+    for lr in LRS:
+        t = R["table1"]["pdhp"][lr]
+        out.append((f"Table I, P-DHP at β_a = {lr}", "all seeds", f"{t['success']}/{t['tests']}",
+                    t["success"] == t["tests"]))
+    rs = T["random_scenes"]
+    out.append((f"random scenes ({rs['scenes']} scenes × {rs['seeds']} seeds, 22 categories): success",
+                "≥ 99 %", f"{rs['success']}/{rs['runs']} ({100 * rs['success'] / rs['runs']:.1f} %)",
+                rs["success"] >= 0.99 * rs["runs"]))
+    out.append(("random scenes: collisions", "none", str(rs["collided"]), rs["collided"] == 0))
+    return out
 
 
 def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
@@ -378,6 +469,18 @@ def _write(out: Path, R: dict) -> None:
           "evaluate.simulate, as an MPC is called) and CasADi/Ipopt solves (the MPCs). "
           + (f"The MPC runs went to {R['mpc_workers']} worker processes while the learners trained, so "
              "their solve times include that competition for the CPUs." if R.get("mpc_workers") else ""), ""]
+    rows = target_rows(R)
+    met = sum(r[3] for r in rows)
+    rs = R["targets"]["random_scenes"]
+    L += ["## Targets of the issue \"Avoidance that wins\"", "",
+          f"{met} of {len(rows)} met. Medians over {n} seeds unless stated{'' if n == 100 else ' (the issue: 100)'}; the MPCs "
+          "are one closed-loop run each (Table II). Phase 2 counts as stopped by ε₂ when the relative "
+          "change of J_r2 stayed within ε₂ on the required consecutive passes before the 30-pass cap.", "",
+          "| case | target | measured | met |", "|---|---|---|---|"]
+    L += [f"| {c} | {t} | {m} | {'yes' if ok else '**no**'} |" for c, t, m, ok in rows]
+    L += ["", f"Random scenes per category ({rs['per_category']} scenes each, {rs['seeds']} seeds, "
+          f"scene seed {rs['scene_seed']}; `python benchmarks/random_scenes.py --categories "
+          f"{rs['per_category']} {rs['seeds']}` prints the same table):", "", rs["table"], ""]
     (out / "report.md").write_text("\n".join(L) + "\n", encoding="utf-8")
 
 

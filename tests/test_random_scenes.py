@@ -1,13 +1,15 @@
-"""benchmarks/random_scenes.py: the category suite builds the scenes it says it builds.
+"""pdhp_lab.scenes (and benchmarks/random_scenes.py): the category suite builds the scenes it says it builds.
 
-The benchmark itself (1000+ scenes) is run by hand (docs/algorithm.md quotes it); these tests
-pin the generator's contract and run a two-scene smoke of the table.
+The whole suite (1000+ scenes) runs in `pdhp-lab reproduce` and by hand (docs/algorithm.md
+quotes it); these tests pin the generator's contract and run a smoke of the benchmark's table.
 """
 import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from pdhp_lab import scenes
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("random_scenes", ROOT / "benchmarks" / "random_scenes.py")
@@ -30,17 +32,17 @@ def _offsets(sc):
 
 
 def test_every_category_once_and_reproducible():
-    cats = rs.categories()
+    cats = scenes.categories()
     assert len(cats) == 22 and len(set(cats)) == 22
     assert ("line", "inside-curve", "on") not in cats and ("arc", "inside-curve", "off") in cats
-    a, b = rs.category_scenes(2, seed=7), rs.category_scenes(2, seed=7)
+    a, b = scenes.category_scenes(2, seed=7), scenes.category_scenes(2, seed=7)
     assert [c for c, _ in a] == [c for c in cats for _ in range(2)]
     assert all(x == y for (_, x), (_, y) in zip(a, b))
 
 
 @pytest.mark.parametrize("k", range(6))
 def test_layouts_and_starts_are_what_they_say(k):
-    for (path, layout, start), sc in rs.category_scenes(1, seed=100 + k):
+    for (path, layout, start), sc in scenes.category_scenes(1, seed=100 + k):
         assert sc.path.type == path and 0.5 <= sc.robot.radius <= 1.5 and 0.5 <= sc.v_r <= 2.0
         assert sc.obstacles and all(0.5 <= o.radius <= 1.3 for o in sc.obstacles)
         offs = _offsets(sc)

@@ -51,3 +51,43 @@ def test_reproduce_quick_report_numbers_are_computed(tmp_path):
         assert math.isfinite(x) and f"{x:.1f}" in md
     # every number-looking token of the report's tables is either measured or a paper value
     assert not re.search(r"\bnan\b", md)
+    # the targets: every one is a row with the number it was judged on
+    T = R["targets"]
+    rs = T["random_scenes"]
+    assert rs["scenes"] == 22 * rs["per_category"] and rs["runs"] == rs["scenes"] * rs["seeds"]
+    assert sum(c["success"] for c in rs["categories"].values()) == rs["success"]
+    assert sum(c["runs"] for c in rs["categories"].values()) == rs["runs"]
+    assert f"| {rs['success']}/{rs['runs']} ({100 * rs['success'] / rs['runs']:.1f} %) |" in md
+    for name, x in T["presets"].items():
+        assert 0 <= x["phase2_converged"] <= x["seeds"] == R["n_tests"]
+        assert f"{name}: phase 2 stopped by ε₂ within 30 passes | ≥ 95 % of seeds | {x['phase2_converged']}/{x['seeds']}" in md
+    rows = re.findall(r"^\| [^|]+ \| [^|]+ \| [^|]+ \| (yes|\*\*no\*\*) \|$", md, re.M)
+    met = re.search(r"(\d+) of (\d+) met\.", md)
+    assert met and int(met.group(2)) == len(rows) == 24 and int(met.group(1)) == rows.count("yes")
+
+
+def _fake_report(J_e_pdhp: float, converged: int, success: int = 100) -> dict:
+    mpc = {"path_length_m": 76.0, "J_e": 1.2}
+    t2 = {v: {"pdhp": {"path_length_m": 75.0, "J_e": J_e_pdhp, "success": success, "seeds": 100,
+                       "min_clearance_m": 0.1, "phase2_converged": converged},
+              "mpc-dc": dict(mpc, J_e=1.5), "mpc-lc": dict(mpc)} for v in SPEEDS}
+    preset = {"seeds": 100, "success": 100, "phase2_converged": converged, "min_clearance_m": 0.06,
+              "min_clearance_m_median": 0.3, "J_e": 1.1, "path_length_m": 51.3}
+    return {"table2": t2, "table1": {"pdhp": {lr: {"success": 100, "tests": 100} for lr in LRS}},
+            "targets": {"presets": {"single-obstacle": preset, "s-curve": preset, "circle": preset},
+                        "random_scenes": {"scenes": 1012, "seeds": 5, "runs": 5060, "success": 5010, "collided": 0}}}
+
+
+def test_target_rows_judge_each_target_on_its_number():
+    from pdhp_lab.reproduce import target_rows
+
+    rows = target_rows(_fake_report(J_e_pdhp=1.19, converged=95))
+    assert len(rows) == 24 and all(ok for *_, ok in rows), [r for r in rows if not r[3]]
+    # J_e equal to the better MPC's is not ahead of it; 94 of 100 stopped by eps_2 is below 95 %
+    rows = {c: ok for c, _, _, ok in target_rows(_fake_report(J_e_pdhp=1.2, converged=94))}
+    assert not rows["three-obstacles at v_r = 1.0: J_e, P-DHP median against the better MPC"]
+    assert rows["three-obstacles at v_r = 1.0: path length [m], P-DHP median against the better MPC"]
+    assert not rows["circle: phase 2 stopped by ε₂ within 30 passes"]
+    # a seed short on three-obstacles fails its success target
+    rows = {c: ok for c, _, _, ok in target_rows(_fake_report(J_e_pdhp=1.0, converged=100, success=99))}
+    assert not rows["three-obstacles at v_r = 1.3: success, min clearance over all seeds"]

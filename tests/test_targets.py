@@ -59,3 +59,21 @@ def test_phase2_learns_rather_than_only_replaying_its_initial_eta():
     assert len(J) >= 10 and J[-1] < J[0]
     eta = np.asarray(L.eta_hist[0])
     assert np.abs(eta[-1] - eta[0]).max() > 0.5
+
+
+@pytest.mark.parametrize("preset, v_r", [("single-obstacle", None), ("three-obstacles", 1.6)])
+def test_converged_flags_say_which_seeds_the_eps_criterion_stopped(preset, v_r):
+    """Learner.converged[phase][j]: the relative change of J_r stayed within eps on the last
+    stop_patience passes (the reproduction report counts these against the issue's >= 95 %);
+    a seed without the flag ran to the cap (or diverged)."""
+    L, ms = train(preset, v_r, range(8))
+    m = int(L.variant.stop_patience)
+    for phase, J, eps, cap in ((1, L.J_r1, L.P.eps1, L.P.max_iter_phase1), (2, L.J_r2, L.P.eps2, L.P.max_iter_phase2)):
+        for j in range(L.N):
+            h = np.asarray(J[j])
+            rel = np.abs(np.diff(h)) / np.maximum(np.abs(h[:-1]), 1e-12)
+            within = len(h) > m and bool(np.all(rel[-m:] <= eps))
+            assert bool(L.converged[phase][j]) == within, (phase, j, rel[-m:])
+            if not within and not L.diverged[j]:
+                assert len(h) == cap
+    assert L.converged[1].all()          # phase 1 stops on its tolerance for these seeds

@@ -110,6 +110,8 @@ class Learner:
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
         self.iters = {1: np.zeros(self.N, dtype=int), 2: np.zeros(self.N, dtype=int)}
+        # per phase and seed: stopped by the eps criterion (not by the pass cap or a divergence)
+        self.converged = {1: np.zeros(self.N, dtype=bool), 2: np.zeros(self.N, dtype=bool)}
         self._J = {ph: np.full((self.N, self.max_iterations(ph)), np.nan) for ph in (1, 2)}
         self._eta_hist = np.zeros((self.N, self.max_iterations(2), n, 2, 2))
         self._clear_hist = np.zeros((self.N, self.max_iterations(2)))
@@ -171,6 +173,7 @@ class Learner:
                 for i in range(1, m + 1):
                     a, b = J[:, it - i], J[:, it - i - 1]
                     done &= np.abs(a - b) <= eps * np.maximum(np.abs(b), 1e-12)
+                self.converged[phase][live & done] = True
                 live &= ~done
             active = live
             yield it, pr
