@@ -147,6 +147,10 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
             raise WeightsError(f"{source}: variant.actor_update: {vd['actor_update']!r} is no longer supported "
                                "(only the online sub-actor step of eq. (34) is)")
         vd = {k: v for k, v in vd.items() if k != "actor_update"}
+    if isinstance(vd, dict) and "phase1_excite" not in vd:
+        # a file that does not record phase1_excite predates it: its phase 1 trained from the
+        # scene's own start (the default has since become 1.0 m)
+        vd = {**vd, "phase1_excite": None}
     names = {f.name for f in fields(Variant)}
     if not isinstance(vd, dict) or set(vd) - names:
         raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")

@@ -35,6 +35,11 @@ class Reference:
             w["eta"] = w["eta"] - variant.eta_prior * np.eye(2)
         self.W = w
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
+        # phase 1 (and CS-based RL) start |e_y| >= phase1_excite off the path (D12)
+        self.e0_1 = self.e0.copy()
+        x = variant.phase1_excite
+        if x is not None and abs(self.e0[1]) < x:
+            self.e0_1[1] = x if self.e0[1] >= 0 else -x
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b
@@ -108,7 +113,7 @@ class Reference:
         L, P, dh, V = self.lead, self.P, self.sc.dh, self.V
         W_a, W_c = self.W["W_a"], self.W["W_c"]
         cs = self.method == "cs-rl" and self.n > 0
-        e = self.e0.copy()
+        e = self.e0_1.copy()
         rs, qs = [], [pose_from_error(e, L.p_r[0])[:2]]
         for k in range(L.K):
             h = self.h(e)
@@ -206,7 +211,7 @@ def pass_csf(R):
     L, P, dh, V, n = R.lead, R.P, R.sc.dh, R.V, R.n
     W_a, W_c, eta, rho = R.W["W_a"], R.W["W_c"], R.W["eta"], R.W["rho"]
     lit = V.literal_error_model
-    e = R.e0.copy()
+    e = R.e0_1.copy()
     p = pose_from_error(e, L.p_r[0])
     Bb, phi, _, off = R.gated(p, np.zeros(n), np.zeros(n, dtype=bool))
     rs, qs = [], [p[:2]]

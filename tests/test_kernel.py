@@ -105,8 +105,10 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", {}, 4, {}),
     ("cs-rl", {}, 4, {}),
     ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, {}),
-    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here
-    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None), 3, {}),
+    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here,
+    # from the scene's own start (0.5 m off the path; from 1 m, D12, its phase 1 diverges)
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None,
+                  phase1_excite=None), 3, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene
     ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, phase1_nlms=False), 4, {"mu": 0.01}),
@@ -115,9 +117,9 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
-    ("cs-rl", dict(cs_features="field"), 4, {"alpha_a": 0.05, "alpha_c": 0.1}),
+    ("cs-rl", dict(cs_features="field"), 4, {"alpha_a": 0.02, "alpha_c": 0.05}),
     ("cs-rl", dict(cs_features="field", eta_prior=0.0, switch_off="latch", phase1_nlms=False, u_max=None), 4,
-     {"alpha_a": 0.02, "alpha_c": 0.05}),
+     {"alpha_a": 0.01, "alpha_c": 0.02}),
 ]
 
 

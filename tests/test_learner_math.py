@@ -40,7 +40,8 @@ def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed, nlms):
     """(24), (27): W -= alpha dE/dW; the default divides the step by 1 + ||h||^2 (NLMS)."""
     sc = one_step()
     P = sc.params
-    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms))
+    # from the scene's own start (phase1_excite=None: the test follows e(0) of p0)
+    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms, phase1_excite=None))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
@@ -69,7 +70,8 @@ def test_cs_rl_critic_target_includes_the_barrier_costate():
     sc = one_step(obstacles=(Obstacle(x=0.8, y=-0.4, radius=0.5),), robot=Robot(radius=0.5, x=0.0, y=-0.4))
     P = sc.params
     # the printed reading: support r + r_o, no passing-side rotation, literal step
-    L = Learner(sc, "cs-rl", seeds=[3], variant=Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False))
+    L = Learner(sc, "cs-rl", seeds=[3], variant=Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False,
+                                                        phase1_excite=None))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}

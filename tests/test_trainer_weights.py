@@ -283,6 +283,19 @@ def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
     assert np.array_equal(again["weights"]["eta"], loaded["weights"]["eta"])
 
 
+def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start():
+    """Files that do not record phase1_excite predate it (D12): their phase 1 trained from the
+    scene's own start, whatever today's default; a file that records it keeps its value."""
+    from pdhp_lab.learn import Variant
+
+    doc = json.loads(_good_weights_text())
+    assert doc["variant"]["phase1_excite"] == Variant().phase1_excite == 1.0
+    del doc["variant"]["phase1_excite"]
+    assert load_weights(json.dumps(doc), "old")["variant_obj"] == Variant(phase1_excite=None)
+    doc["variant"]["phase1_excite"] = 1.25
+    assert load_weights(json.dumps(doc), "new")["variant_obj"].phase1_excite == 1.25
+
+
 def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):
     """A path the OS refuses (name too long) is a clear message, like a scenario path."""
     long_name = str(tmp_path / ("w" * 300 + ".json"))

@@ -16,7 +16,6 @@ kernel's helpers and records every reading (``Variant``) with its measured evide
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional, Sequence
 
@@ -106,7 +105,8 @@ class Learner:
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         self.e0_phase1 = self.e0.copy()         # phase 1 (and CS-RL) from here (Variant.phase1_excite)
         if variant.phase1_excite is not None and abs(self.e0[1]) < variant.phase1_excite:
-            self.e0_phase1[1] = math.copysign(variant.phase1_excite, self.e0[1])
+            x = float(variant.phase1_excite)
+            self.e0_phase1[1] = x if self.e0[1] >= 0.0 else -x       # + when e_y = 0 (also -0.0)
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
         self.iters = {1: np.zeros(self.N, dtype=int), 2: np.zeros(self.N, dtype=int)}

@@ -1,7 +1,7 @@
 """Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
 
 ``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
-printed equations. docs/algorithm.md (D1-D11) and docs/learner-findings.md give the measured
+printed equations. docs/algorithm.md (D1-D12) and docs/learner-findings.md give the measured
 effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
@@ -89,11 +89,12 @@ class Variant:
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
     whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
 
-    phase1_excite: Optional[float] = None
+    phase1_excite: Optional[float] = 1.0
     """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
     at least this [m] (same sign; + when e_y = 0): a robot that starts on the path gives phase 1
-    nothing to learn from. Phase 2 and the deployed rollout start from the scene's own e(0).
-    None: the paper's (train from the scene's start)."""
+    nothing to learn from (D12). Phase 2 and the deployed rollout start from the scene's own e(0).
+    1.0 m leaves every preset (which start 1 m off the path) as it was. None: the paper's (train
+    from the scene's start)."""
 
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
@@ -123,4 +124,5 @@ class Variant:
     def literal(cls) -> "Variant":
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
-                   u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1)
+                   u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
+                   phase1_excite=None)
