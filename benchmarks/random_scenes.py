@@ -29,7 +29,7 @@ import numpy as np
 from pdhp_lab.config import Obstacle, Robot, Scenario
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.paths import LinePath, SplinePath
-from pdhp_lab.scenes import category_scenes, category_table, run_scenes
+from pdhp_lab.scenes import category_scenes, category_table, run_scenes, speed_table
 
 # -- the legacy suite ---------------------------------------------------------------------
 def scene(rng, i):
@@ -81,6 +81,8 @@ def run_categories(args) -> int:
         if out:
             out.close()
     print(category_table(rows))
+    print()
+    print(speed_table(rows))
     print(f"\n{len(scenes)} scenes x {args.seeds} seeds in {time.perf_counter() - t0:.0f} s "
           f"(scene seed {args.seed}, variant {args.variant})")
     return 0

@@ -223,7 +223,7 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
 def _targets(R: dict, n_tests: int, tick) -> dict:
     """The measurements behind the issue "Avoidance that wins"'s targets (beyond Tables I and II):
     single-obstacle at the paper's parameters, phase 2's stopping on each preset, random scenes."""
-    from .scenes import category_scenes, category_table, run_scenes
+    from .scenes import category_scenes, category_table, run_scenes, speed_table
 
     T: dict = {"presets": {}}
     for name in CONVERGENCE_PRESETS:
@@ -258,7 +258,7 @@ def _targets(R: dict, n_tests: int, tick) -> dict:
     T["random_scenes"] = {"per_category": per_cat, "seeds": seeds, "scene_seed": 2026, "scenes": len(rows),
                           "runs": len(runs), "success": sum(m["success"] for m in runs),
                           "collided": sum(m["collided"] for m in runs), "categories": cats,
-                          "table": category_table(rows)}
+                          "table": category_table(rows), "speed_table": speed_table(rows)}
     tick(f"targets: {len(rows)} random scenes x {seeds} seeds")
     return T
 
@@ -480,7 +480,8 @@ def _write(out: Path, R: dict) -> None:
     L += [f"| {c} | {t} | {m} | {'yes' if ok else '**no**'} |" for c, t, m, ok in rows]
     L += ["", f"Random scenes per category ({rs['per_category']} scenes each, {rs['seeds']} seeds, "
           f"scene seed {rs['scene_seed']}; `python benchmarks/random_scenes.py --categories "
-          f"{rs['per_category']} {rs['seeds']}` prints the same table):", "", rs["table"], ""]
+          f"{rs['per_category']} {rs['seeds']}` prints the same tables):", "", rs["table"], "",
+          "The same runs by the scene's speed:", "", rs["speed_table"], ""]
     (out / "report.md").write_text("\n".join(L) + "\n", encoding="utf-8")
 
 

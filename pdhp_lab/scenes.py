@@ -21,7 +21,7 @@ from .config import Obstacle, Robot, Scenario
 from .paths import ArcPath, LinePath, SinePath, SplinePath
 
 __all__ = ["PATHS", "LAYOUTS", "STARTS", "categories", "random_path", "obstacle_layout", "category_scene",
-           "category_scenes", "run_scenes", "category_table", "RUN_KEYS"]
+           "category_scenes", "run_scenes", "category_table", "speed_table", "RUN_KEYS", "SPEED_BINS"]
 
 PATHS = ("line", "arc", "sine", "spline")
 LAYOUTS = ("blocking", "slalom", "inside-curve")
@@ -166,4 +166,22 @@ def category_table(rows: list[dict]) -> str:
     lines.append(line("**all**", rows))
     return "\n".join(lines)
 
+
+SPEED_BINS = (0.5, 0.8, 1.1, 1.4, 1.7, 2.0)     # [m/s] edges of speed_table's rows (v_r is 0.5-2.0)
+
+
+def speed_table(rows: list[dict]) -> str:
+    """A markdown table of the same runs by the scene's v_r: trainings, successes, collisions and
+    runs ending >= 0.1 m from the path's end, per speed band."""
+    lines = ["| v_r [m/s] | trainings | success | collided | final error ≥ 0.1 m |", "|---|---|---|---|---|"]
+    edges = SPEED_BINS
+    for k, (lo, hi) in enumerate(zip(edges, edges[1:])):
+        last = k == len(edges) - 2
+        runs = [m for r in rows if lo <= r["v_r"] < hi or (last and r["v_r"] == hi) for m in r["runs"]]
+        if not runs:
+            continue
+        ok = sum(m["success"] for m in runs)
+        lines.append(f"| {lo:.1f}–{hi:.1f} | {len(runs)} | {ok} ({100 * ok / len(runs):.1f} %) | "
+                     f"{sum(m['collided'] for m in runs)} | {sum(m['final_tracking_error_m'] >= 0.1 for m in runs)} |")
+    return "\n".join(lines)
 

@@ -42,6 +42,8 @@ __all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "we
 FORMAT = "pdhp-lab-weights"
 VERSION = 1
 MAX_BYTES = 10_000_000
+# Variant fields newer than the format, with the value a file that lacks them was trained with
+LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False}
 
 
 class WeightsError(ValueError):
@@ -147,10 +149,10 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
             raise WeightsError(f"{source}: variant.actor_update: {vd['actor_update']!r} is no longer supported "
                                "(only the online sub-actor step of eq. (34) is)")
         vd = {k: v for k, v in vd.items() if k != "actor_update"}
-    if isinstance(vd, dict) and "phase1_excite" not in vd:
-        # a file that does not record phase1_excite predates it: its phase 1 trained from the
-        # scene's own start (the default has since become 1.0 m)
-        vd = {**vd, "phase1_excite": None}
+    if isinstance(vd, dict):
+        # a field a file does not record predates it: the file trained as before the field existed
+        # (phase 1 from the scene's own start, D12; one sub-actor rate at every speed, D13)
+        vd = {**{k: v for k, v in LATER_FIELDS.items() if k not in vd}, **vd}
     names = {f.name for f in fields(Variant)}
     if not isinstance(vd, dict) or set(vd) - names:
         raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")

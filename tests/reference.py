@@ -153,6 +153,8 @@ class Reference:
         E_bar = self.nominal()
         lit = V.literal_error_model
         beta_a = P.beta_a * V.actor_rate_scale if V.actor_nlms else P.beta_a
+        if V.actor_nlms and V.actor_rate_speed:
+            beta_a = beta_a * self.sc.v_r / 1.0              # D13: per metre at v_r [m/s] / (1 m/s)
 
         gated = self.gated
 

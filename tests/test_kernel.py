@@ -32,8 +32,14 @@ GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_learner.json").rea
 RTOL, ATOL_W, ATOL_M = 1e-9, 1e-12, 1e-9
 
 
+# Variant fields added after the golden results were recorded, at the values that reproduce the
+# old paths (which had neither): phase 1 from the scene's start (D12), one sub-actor rate at every
+# speed (D13)
+LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False}
+
+
 def _variant(fields: dict) -> Variant:
-    vf = {k: v for k, v in fields.items() if k != "actor_update"}
+    vf = {**LATER_FIELDS, **{k: v for k, v in fields.items() if k != "actor_update"}}
     assert fields.get("actor_update", "online") == "online"
     if vf.get("u_max") is not None:
         vf["u_max"] = tuple(vf["u_max"])
@@ -114,6 +120,7 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, phase1_nlms=False), 4, {"mu": 0.01}),
     ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, {}),
     ("pdhp", dict(side_fade=1.5), 4, {}),
+    ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
@@ -124,13 +131,15 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
 
 
 @pytest.mark.parametrize("method, vkw, seed, params", REFERENCE_CASES,
-                         ids=[m + "-" + ("-".join(f"{k}={v}" for k, v in kw.items()) or "default")
-                              for m, kw, _, _ in REFERENCE_CASES])
+                         ids=[m + "-" + ("-".join(f"{k}={v}" for k, v in {**kw, **pa}.items()) or "default")
+                              for m, kw, _, pa in REFERENCE_CASES])
 def test_kernel_equals_an_independent_reference_built_from_model_and_fields(method, vkw, seed, params):
     """Two passes of each phase on a 12 m path with two obstacles."""
     from pdhp_lab.config import Obstacle
 
-    sc = replace(small(iters=2), obstacles=(Obstacle(x=5.0, y=0.3, radius=0.5), Obstacle(x=9.0, y=-0.4, radius=0.4)))
+    params = dict(params)
+    sc = replace(small(iters=2), obstacles=(Obstacle(x=5.0, y=0.3, radius=0.5), Obstacle(x=9.0, y=-0.4, radius=0.4)),
+                 v_r=params.pop("v_r", 1.0))
     sc = sc.with_params(**params)
     V = Variant(**vkw)
     L = Learner(sc, method, seeds=[seed], variant=V)

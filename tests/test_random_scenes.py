@@ -4,6 +4,7 @@ The whole suite (1000+ scenes) runs in `pdhp-lab reproduce` and by hand (docs/al
 quotes it); these tests pin the generator's contract and run a smoke of the benchmark's table.
 """
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -73,4 +74,11 @@ def test_the_category_table_counts_every_run(tmp_path, capsys):
     table = capsys.readouterr().out
     rows = out.read_text().splitlines()
     assert len(rows) == 22
-    assert table.count("\n| ") == 23 and "| **all** | 22 | 22 |" in table      # 22 categories + all
+    by_cat, by_speed = table.split("\n\n")[:2]
+    assert by_cat.count("\n| ") == 23 and "| **all** | 22 | 22 |" in by_cat      # 22 categories + all
+    speed_rows = [line.split(" | ") for line in by_speed.splitlines()[2:]]
+    assert sum(int(r[1]) for r in speed_rows) == 22                      # every run in one speed band
+    scenes_v = [json.loads(line)["v_r"] for line in rows]
+    for r in speed_rows:
+        lo, hi = (float(x) for x in r[0].strip("| ").split("–"))
+        assert int(r[1]) == sum(lo <= v < hi or (hi == 2.0 and v == hi) for v in scenes_v)

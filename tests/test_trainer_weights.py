@@ -285,7 +285,8 @@ def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
 
 def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start():
     """Files that do not record phase1_excite predate it (D12): their phase 1 trained from the
-    scene's own start, whatever today's default; a file that records it keeps its value."""
+    scene's own start, whatever today's default; a file that records it keeps its value. The
+    same for actor_rate_speed (D13)."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
@@ -294,6 +295,10 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     assert load_weights(json.dumps(doc), "old")["variant_obj"] == Variant(phase1_excite=None)
     doc["variant"]["phase1_excite"] = 1.25
     assert load_weights(json.dumps(doc), "new")["variant_obj"].phase1_excite == 1.25
+    # the sub-actor rate per metre (D13) likewise: a file without it trained at one rate per step
+    assert doc["variant"]["actor_rate_speed"] is True
+    del doc["variant"]["actor_rate_speed"]
+    assert load_weights(json.dumps(doc), "older")["variant_obj"] == Variant(phase1_excite=1.25, actor_rate_speed=False)
 
 
 def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):

@@ -99,8 +99,8 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
     """The kernel's constants for ``method`` ("pdhp" or "cs-rl") on ``sc`` under ``variant``."""
     P, V, dh = sc.params, variant, float(sc.dh)
     Q1, R1, Q2, R2 = (np.asarray(v, dtype=float) for v in (P.Q1, P.R1, P.Q2, P.R2))
-    if V.actor_nlms:
-        ca2 = np.full(2, P.beta_a * V.actor_rate_scale)
+    if V.actor_nlms:                # D6; D13: per metre of path (v_r in m/s over 1 m/s)
+        ca2 = np.full(2, P.beta_a * V.actor_rate_scale * (float(sc.v_r) if V.actor_rate_speed else 1.0))
     else:                          # the literal gradient of E_a,o = |2 R2 (eta phi) - eps_d|^2, row i
         ca2 = (2.0 * P.beta_a) * (2.0 * R2) ** 2
     umode = 0 if V.u_max is None else (2 if V.u_max_mode == "total" else 1)

@@ -1,7 +1,7 @@
 """Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
 
 ``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
-printed equations. docs/algorithm.md (D1-D12) and docs/learner-findings.md give the measured
+printed equations. docs/algorithm.md (D1-D13) and docs/learner-findings.md give the measured
 effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
@@ -55,6 +55,11 @@ class Variant:
 
     actor_rate_scale: float = 0.0025
     """NLMS sub-actor rate = beta_a * this (beta_a = 0.4 -> 0.001; 1.0 = NLMS at beta_a)."""
+
+    actor_rate_speed: bool = True
+    """The NLMS sub-actor rate also scales with v_r / (1 m/s) (D13): the same learning per metre of
+    path at every speed (a slow robot makes more steps, so more updates, per obstacle it passes).
+    Unchanged at v_r = 1 m/s. False: the same rate per step at every speed."""
 
     critic_margin: float = 2.0
     """Extra support [m] of B_o in r_2 / (29) and in CS-RL's cost (D3); 0 = literal."""
@@ -125,4 +130,4 @@ class Variant:
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
-                   phase1_excite=None)
+                   phase1_excite=None, actor_rate_speed=False)
