@@ -349,3 +349,15 @@ def test_an_inline_base_runs_like_its_file(base):
     assert comparable(a.rows) == comparable(b.rows)
     assert yaml.safe_load(yaml.safe_dump(json.loads(json.dumps(inline.to_dict()))))["base"]["name"] == "small"
 
+
+
+def test_docs_list_every_numeric_variant_axis():
+    """docs/sweeps.md names exactly the Variant fields a sweep axis accepts."""
+    import re
+    from pathlib import Path
+
+    from pdhp_lab.sweep.spec import _NUMERIC_VARIANT
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text(encoding="utf-8")
+    row = next(line for line in doc.splitlines() if line.startswith("| `variant.<field>`"))
+    assert re.findall(r"`(\w+)`", row.split("|")[1]) == list(_NUMERIC_VARIANT)
