@@ -172,6 +172,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=1, metavar="N", help="random initialisations trained at once (default 1)")
     p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's params.seed)")
     p.add_argument("--out", default="runs/latest", metavar="DIR", help="output folder (default runs/latest)")
+    p.add_argument("--literal", action="store_true",
+                   help="the paper's equations as printed (Variant.literal(); docs/algorithm.md) instead of the chosen reading")
+    p.add_argument("--variant", default=None, metavar="MAPPING",
+                   help="readings to change, as a JSON/YAML mapping of Variant fields, e.g. "
+                        "'{phase1_excite: null, critic_margin: 1.0}' (docs/algorithm.md D1-D13)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 

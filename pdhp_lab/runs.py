@@ -19,7 +19,7 @@ from .progress import Progress
 from .evaluate import rollout_metrics, simulate
 from .scenario_io import resolve_scenario
 
-__all__ = ["train", "summarise", "write_metrics", "train_command", "eval_command"]
+__all__ = ["train", "summarise", "write_metrics", "train_command", "eval_command", "parse_variant"]
 
 
 def summarise(sc: Scenario, method: str, seeds: list[dict]) -> dict:
@@ -55,8 +55,46 @@ def write_metrics(out: Path, sc: Scenario, method: str, seeds: list[dict], extra
     return doc
 
 
+def parse_variant(text: str | None, literal: bool = False):
+    """The Variant of ``--literal`` / ``--variant MAPPING`` (YAML or JSON: Variant fields), or a
+    CliError that names the field."""
+    import dataclasses
+
+    import yaml
+
+    from .learn import Variant
+
+    base = Variant.literal() if literal else Variant()
+    if text is None:
+        return base
+    try:
+        d = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise CliError(f"--variant: not a YAML/JSON mapping ({str(exc).splitlines()[0]})") from None
+    if not isinstance(d, dict):
+        raise CliError(f"--variant: must be a mapping of Variant fields, e.g. '{{critic_margin: 1.0}}', got {text!r}")
+    names = [f.name for f in dataclasses.fields(Variant)]
+    for k in d:
+        if k not in names:
+            raise CliError(f"--variant: unknown field {k!r} (one of {', '.join(names)})")
+    try:
+        return dataclasses.replace(base, **d)
+    except (TypeError, ValueError) as exc:
+        raise CliError(f"--variant: {exc}") from None
+
+
+def variant_changes(variant) -> str:
+    """The fields where ``variant`` differs from the default, as "name = value, ..." ("" if none)."""
+    import dataclasses
+
+    from .learn import Variant
+
+    d0 = dataclasses.asdict(Variant())
+    return ", ".join(f"{k} = {v!r}" for k, v in dataclasses.asdict(variant).items() if d0[k] != v)
+
+
 def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None = None,
-          progress: Progress | None = None):
+          progress: Progress | None = None, variant=None):
     """Train in this thread with a progress display; returns the TrainResult."""
     from .learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
 
@@ -80,7 +118,7 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
             box["result"] = ev.result
 
     # no pass trajectories are drawn here: keep one seed's (bounded memory with many seeds)
-    Trainer(sc, method=method, n_seeds=n_seeds, seed=seed, on_event=on_event, keep=1).run()
+    Trainer(sc, method=method, n_seeds=n_seeds, seed=seed, on_event=on_event, keep=1, variant=variant).run()
     if progress:
         progress.update(1.0, "evaluating the deployed policy", force=True)
         progress.close()
@@ -104,10 +142,11 @@ def train_command(args) -> int:
     sc = resolve_scenario(args.scenario)
     if not 1 <= args.seeds <= 1000:
         raise CliError(f"--seeds must be between 1 and 1000, got {args.seeds}")
+    variant = parse_variant(args.variant, args.literal)
     out = _out_dir(args.out)
     t0 = time.perf_counter()
     try:
-        res = train(sc, args.method, args.seeds, args.seed, Progress(quiet=args.quiet))
+        res = train(sc, args.method, args.seeds, args.seed, Progress(quiet=args.quiet), variant)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     seeds = res.metrics
@@ -117,6 +156,9 @@ def train_command(args) -> int:
     s = doc["summary"]
     print(f"{sc.name} · {args.method}: success {s['success_count']}/{s['seeds']} "
           f"({100 * s['success_rate']:.0f}%), collisions {s['collisions']}, diverged {s['diverged']}")
+    changed = variant_changes(variant)
+    if changed:
+        print(f"readings changed from the default (docs/algorithm.md): {changed}")
     print(f"wrote {out / 'metrics.json'} and {len(seeds)} weights file(s) in {out / 'weights'}")
     return 0
 

@@ -329,3 +329,41 @@ def test_bench_measures_the_cold_and_the_cached_compile():
 
     t = compile_seconds()
     assert 0 < t["compile_cached_s"] < t["compile_cold_s"]
+
+
+def test_train_cli_literal_and_variant_are_recorded_in_the_weights(tmp_path, capsys):
+    """`pdhp-lab train --literal` trains Variant.literal(); `--variant MAPPING` changes fields of
+    the chosen reading (or of the literal one); each weights file records what trained it."""
+    from dataclasses import replace as dc_replace
+
+    from pdhp_lab.learn import Variant
+
+    f = tmp_path / "small.yaml"
+    save_scenario(small(iters=2), f)
+    for argv, want in ((["--literal"], Variant.literal()),
+                       (["--variant", "{phase1_excite: null, critic_margin: 1.5}"],
+                        Variant(phase1_excite=None, critic_margin=1.5)),
+                       (["--literal", "--variant", '{"u_max": [2, 3]}'], dc_replace(Variant.literal(), u_max=(2.0, 3.0)))):
+        out = tmp_path / "run"
+        assert cli.main(["train", str(f), "--out", str(out), "--quiet", *argv]) == 0
+        assert load_weights((out / "weights" / "seed-0.json").read_text(), "w")["variant_obj"] == want
+        assert "readings changed from the default" in capsys.readouterr().out
+    assert cli.main(["train", str(f), "--out", str(tmp_path / "d"), "--quiet"]) == 0
+    assert "readings changed" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("{bogus: 1}", "--variant: unknown field 'bogus'"),
+    ("{critic_margin: -1}", "Variant.critic_margin must be >= 0"),
+    ("{eta_prior: lots}", "Variant.eta_prior must be a finite number"),
+    ("{full_target: 1}", "Variant.full_target must be true or false"),
+    ("{side: sideways}", "Variant.side must be one of"),
+    ("[1, 2]", "--variant: must be a mapping"),
+    ("{a: [", "--variant: not a YAML/JSON mapping"),
+])
+def test_train_cli_refuses_a_bad_variant_naming_the_field(tmp_path, capsys, text, needle):
+    out = tmp_path / "run"
+    assert cli.main(["train", "single-obstacle", "--variant", text, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+    assert not out.exists()                          # refused before anything ran or was written

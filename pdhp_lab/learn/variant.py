@@ -6,7 +6,9 @@ effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import numbers
+from dataclasses import dataclass, fields
 from typing import Optional
 
 __all__ = ["Variant", "ACTIVATIONS", "SWITCH_OFF", "U_MAX_MODES"]
@@ -108,6 +110,18 @@ class Variant:
     """Phase 1 / CS-RL: steps (24), (27) divided by 1 + |h|^2 (D8); False: literal."""
 
     def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "bool" and not isinstance(v, bool):
+                raise ValueError(f"Variant.{f.name} must be true or false, got {v!r}")
+            if f.type in ("float", "int") or (f.type == "Optional[float]" and v is not None):
+                if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                    raise ValueError(f"Variant.{f.name} must be a finite number, got {v!r}")
+        for name in ("critic_margin", "actor_rate_scale", "eta_prior"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.hold_margin is not None and self.hold_margin < 0:
+            raise ValueError(f"Variant.hold_margin must be >= 0 or None, got {self.hold_margin!r}")
         if self.u_max is not None:
             object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
