@@ -223,7 +223,7 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
 def _targets(R: dict, n_tests: int, tick) -> dict:
     """The measurements behind the issue "Avoidance that wins"'s targets (beyond Tables I and II):
     single-obstacle at the paper's parameters, phase 2's stopping on each preset, random scenes."""
-    from .scenes import category_scenes, category_table, run_scenes, speed_table
+    from .scenes import by_category, category_scenes, category_table, run_scenes, speed_table, summary
 
     T: dict = {"presets": {}}
     for name in CONVERGENCE_PRESETS:
@@ -240,25 +240,11 @@ def _targets(R: dict, n_tests: int, tick) -> dict:
             "path_length_m": float(np.median([m["path_length_m"] for m in ok])),
         }
         tick(f"targets: {name}, {n_tests} seeds")
-    per_cat, seeds = SCENES[n_tests < 100]
+    per_cat, seeds = SCENES[R["quick"]]
     rows = run_scenes(category_scenes(per_cat, seed=2026), seeds)
-    runs = [m for r in rows for m in r["runs"]]
-    cats: dict = {}
-    for r in rows:
-        c = cats.setdefault(r["category"], {"scenes": 0, "runs": 0, "success": 0, "collided": 0, "J_e": []})
-        c["scenes"] += 1
-        for m in r["runs"]:
-            c["runs"] += 1
-            c["success"] += bool(m["success"])
-            c["collided"] += bool(m["collided"])
-            if m["success"]:
-                c["J_e"].append(m["J_e"])
-    for c in cats.values():
-        c["J_e_median"] = float(np.median(c.pop("J_e"))) if c["success"] else None
-    T["random_scenes"] = {"per_category": per_cat, "seeds": seeds, "scene_seed": 2026, "scenes": len(rows),
-                          "runs": len(runs), "success": sum(m["success"] for m in runs),
-                          "collided": sum(m["collided"] for m in runs), "categories": cats,
-                          "table": category_table(rows), "speed_table": speed_table(rows)}
+    T["random_scenes"] = {"per_category": per_cat, "seeds": seeds, "scene_seed": 2026, **summary(rows),
+                          "categories": by_category(rows), "table": category_table(rows),
+                          "speed_table": speed_table(rows)}
     tick(f"targets: {len(rows)} random scenes x {seeds} seeds")
     return T
 

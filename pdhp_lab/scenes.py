@@ -21,7 +21,8 @@ from .config import Obstacle, Robot, Scenario
 from .paths import ArcPath, LinePath, SinePath, SplinePath
 
 __all__ = ["PATHS", "LAYOUTS", "STARTS", "categories", "random_path", "obstacle_layout", "category_scene",
-           "category_scenes", "run_scenes", "category_table", "speed_table", "RUN_KEYS", "SPEED_BINS"]
+           "category_scenes", "run_scenes", "summary", "by_category", "category_table", "speed_table", "RUN_KEYS",
+           "SPEED_BINS"]
 
 PATHS = ("line", "arc", "sine", "spline")
 LAYOUTS = ("blocking", "slalom", "inside-curve")
@@ -141,29 +142,41 @@ def run_scenes(scenes, n_seeds: int, variant=None, on_scene: Optional[Callable[[
     return rows
 
 
+def summary(rows: list[dict]) -> dict:
+    """Counts of a group of scene rows: scenes, runs (trainings), success, collided, diverged,
+    final_error (runs ending >= 0.1 m from the path's end), J_e_median of the successful runs
+    (None without one) and min_clearance_median of all."""
+    runs = [m for r in rows for m in r["runs"]]
+    ok = [m["J_e"] for m in runs if m["success"]]
+    return {"scenes": len(rows), "runs": len(runs), "success": len(ok),
+            "collided": sum(bool(m["collided"]) for m in runs), "diverged": sum(bool(m["diverged"]) for m in runs),
+            "final_error": sum(m["final_tracking_error_m"] >= 0.1 for m in runs),
+            "J_e_median": float(np.median(ok)) if ok else None,
+            "min_clearance_median": float(np.median([m["min_clearance_m"] for m in runs])) if runs else None}
+
+
+def by_category(rows: list[dict]) -> dict[str, dict]:
+    """``summary`` per category (in ``categories()`` order) of the rows that have one."""
+    by: dict[str, list[dict]] = {}
+    for r in rows:
+        by.setdefault(r["category"], []).append(r)
+    return {c: summary(by[c]) for c in ("/".join(k) for k in categories()) if c in by}
+
+
 def category_table(rows: list[dict]) -> str:
     """A markdown table per category: scenes, trainings, successes, collisions, divergences, runs
     ending >= 0.1 m from the path's end, the median J_e of the successful runs and the median
     minimum clearance of all."""
-    by: dict[str, list[dict]] = {}
-    for r in rows:
-        by.setdefault(r["category"], []).append(r)
     lines = ["| category (path / layout / start) | scenes | trainings | success | collided | diverged "
              "| final error ≥ 0.1 m | J_e median (successes) | min clearance median [m] |",
              "|---|---|---|---|---|---|---|---|---|"]
 
-    def line(name, rs):
-        runs = [m for r in rs for m in r["runs"]]
-        ok = [m for m in runs if m["success"]]
-        je = f"{np.median([m['J_e'] for m in ok]):.2f}" if ok else "—"
-        cl = f"{np.median([m['min_clearance_m'] for m in runs]):.2f}"
-        return (f"| {name} | {len(rs)} | {len(runs)} | {len(ok)} ({100 * len(ok) / len(runs):.1f} %) | "
-                f"{sum(m['collided'] for m in runs)} | {sum(m['diverged'] for m in runs)} | "
-                f"{sum(m['final_tracking_error_m'] >= 0.1 for m in runs)} | {je} | {cl} |")
-    for cat in ["/".join(c) for c in categories()]:
-        if cat in by:
-            lines.append(line(cat, by[cat]))
-    lines.append(line("**all**", rows))
+    def line(name, c):
+        je = f"{c['J_e_median']:.2f}" if c["J_e_median"] is not None else "—"
+        return (f"| {name} | {c['scenes']} | {c['runs']} | {c['success']} ({100 * c['success'] / c['runs']:.1f} %) | "
+                f"{c['collided']} | {c['diverged']} | {c['final_error']} | {je} | {c['min_clearance_median']:.2f} |")
+    lines += [line(cat, c) for cat, c in by_category(rows).items()]
+    lines.append(line("**all**", summary(rows)))
     return "\n".join(lines)
 
 
