@@ -45,6 +45,10 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
     failed = [(m["seed"], m["collided"], round(m["min_clearance_m"], 3), round(m["final_tracking_error_m"], 3))
               for m in ms if not m["success"]]
     assert ok >= need, f"{ok}/100 succeeded; failures (seed, collided, clearance, final error): {failed[:10]}"
+    if preset == "three-obstacles":
+        # the issue "Avoidance that wins": at least 0.05 m from every obstacle over all seeds
+        low = min(m["min_clearance_m"] for m in ms)
+        assert low >= 0.05, f"lowest clearance {low:.3f} m"
     if preset == "single-obstacle":
         # "converged within 30": stopped by its tolerance before the cap of 30 passes
         within = sum(0 < m["phase1_iterations"] < L.P.max_iter_phase1 and not m["diverged"] for m in ms)
@@ -77,3 +81,16 @@ def test_converged_flags_say_which_seeds_the_eps_criterion_stopped(preset, v_r):
             if not within and not L.diverged[j]:
                 assert len(h) == cap
     assert L.converged[1].all()          # phase 1 stops on its tolerance for these seeds
+
+
+@pytest.mark.slow
+def test_random_scenes_hold_what_d12_and_d13_measured():
+    """The 1 012 category scenes x 5 seeds (pdhp_lab.scenes, as `pdhp-lab reproduce` runs them):
+    95.4 % success and 5 collisions were measured with D12 and D13 (docs/algorithm.md; the issue's
+    target, 99 % without collision, is not met). A change that loses ground here fails."""
+    from pdhp_lab.scenes import category_scenes, run_scenes, summary
+
+    c = summary(run_scenes(category_scenes(46, seed=2026), 5))
+    assert c["runs"] == 5060
+    assert c["success"] >= 4800 and c["collided"] <= 5, c
+
