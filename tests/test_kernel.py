@@ -32,10 +32,10 @@ GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_learner.json").rea
 RTOL, ATOL_W, ATOL_M = 1e-9, 1e-12, 1e-9
 
 
-# Variant fields added after the golden results were recorded, at the values that reproduce the
-# old paths (which had neither): phase 1 from the scene's start (D12), one sub-actor rate at every
-# speed (D13)
-LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False}
+# Variant fields added after the golden results were recorded take the values that reproduce the
+# old paths, which had neither: phase 1 from the scene's start (D12), one sub-actor rate at every
+# speed (D13). Weights files that predate them load the same way (weights.LATER_FIELDS).
+from pdhp_lab.weights import LATER_FIELDS  # noqa: E402
 
 
 def _variant(fields: dict) -> Variant:
