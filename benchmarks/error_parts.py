@@ -7,14 +7,15 @@ this prints its value and the mean |e_x|, |e_y|, |e_theta|, |e_v|, |e_omega| ove
 for one MPC-lc closed loop and for P-DHP seeds 0 .. N-1 (default 3).
 """
 import sys
-from dataclasses import replace
 
 import numpy as np
 
-from pdhp_lab.evaluate import obstacle_arrays, simulate
-from pdhp_lab.learn import Learner
-from pdhp_lab.mpc import MPCController
-from pdhp_lab.scenario_io import resolve_scenario
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from phase2_sweep import scenario_at  # noqa: E402
+
+from pdhp_lab.evaluate import obstacle_arrays, simulate  # noqa: E402
+from pdhp_lab.learn import Learner  # noqa: E402
+from pdhp_lab.mpc import MPCController  # noqa: E402
 
 
 def parts(sc, ro, j):
@@ -27,10 +28,7 @@ def parts(sc, ro, j):
 
 
 def main(argv) -> int:
-    name, _, vr = argv[0].partition("@")
-    sc = resolve_scenario(name)
-    if vr:
-        sc = replace(sc, v_r=float(vr))
+    sc = scenario_at(argv[0])
     n = int(argv[1]) if len(argv) > 1 else 3
     print("mpc-lc   ", parts(sc, simulate(sc, MPCController(sc, "lc"), compiled=False), 0), flush=True)
     L = Learner(sc, "pdhp", seeds=range(n))

@@ -15,12 +15,12 @@ sys.path.insert(0, __file__.rsplit("/", 1)[0])
 import phase2_sweep  # noqa: E402
 
 import pdhp_lab.learn.setup as setup  # noqa: E402
-from pdhp_lab.scenario_io import resolve_scenario  # noqa: E402
 
 
 def main(argv) -> int:
     preset, n = argv[0], int(argv[1])
-    n_obs = len(resolve_scenario(preset.partition("@")[0]).obstacles)
+    sc = phase2_sweep.scenario_at(preset)
+    n_obs = len(sc.obstacles)
     chosen = setup.side_signs
     try:
         for combo in itertools.product((1.0, -1.0), repeat=n_obs):
@@ -30,7 +30,6 @@ def main(argv) -> int:
                   f"J_e {out['J_e_med']:.3f}, path {out['path_med']:.2f} m", flush=True)
     finally:
         setup.side_signs = chosen
-    sc = resolve_scenario(preset.partition("@")[0])
     print("the default chooses", tuple(chosen(sc, np.array([[o.x, o.y] for o in sc.obstacles])).tolist()))
     return 0
 

@@ -13,13 +13,14 @@ seeds of |J_r2(i) - J_r2(i-1)| / J_r2(i-1) at the last five passes:
 """
 import sys
 import warnings
-from dataclasses import replace
 
 import numpy as np
 
-from pdhp_lab.learn import Learner
-from pdhp_lab.learn.setup import pack
-from pdhp_lab.scenario_io import resolve_scenario
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from phase2_sweep import scenario_at  # noqa: E402
+
+from pdhp_lab.learn import Learner  # noqa: E402
+from pdhp_lab.learn.setup import pack  # noqa: E402
 
 
 class Scaled(Learner):
@@ -58,10 +59,7 @@ def run(sc, n, rates):
 
 
 def main(argv) -> int:
-    name, _, vr = argv[0].partition("@")
-    sc = resolve_scenario(name)
-    if vr:
-        sc = replace(sc, v_r=float(vr))
+    sc = scenario_at(argv[0])
     n = int(argv[1]) if len(argv) > 1 else 10
     print(f"eps_2 = {sc.params.eps2:g}; relative changes of J_r2 at the last five passes, median over {n} seeds")
     for label, rates in (("default", lambda i: (1.0, 1.0)), ("frozen actor", lambda i: (0.0, 1.0)),

@@ -18,11 +18,15 @@ from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 
 
-def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
+def scenario_at(preset: str):
+    """PRESET or PRESET@v_r (the preset at another leader speed [m/s])."""
     name, _, vr = preset.partition("@")
     sc = resolve_scenario(name)
-    if vr:
-        sc = replace(sc, v_r=float(vr))
+    return replace(sc, v_r=float(vr)) if vr else sc
+
+
+def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
+    sc = scenario_at(preset)
     if params:
         sc = sc.with_params(**params)
     base = Variant.literal() if literal else Variant()
