@@ -409,3 +409,24 @@ def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(
     lab.flush()
     assert g.gui_sw_line.visible and [h.visible for h in g.gui_sw_cells] == [True, False]
 
+
+
+def test_train_says_when_phase1_does_not_start_where_the_robot_is():
+    """D12: a robot on the path (or closer than 1 m to it) trains phase 1 from 1 m off; the
+    message line says so at Train. From 1 m off, as every preset starts, nothing is said."""
+    from dataclasses import replace as dc_replace
+
+    sc = short_scenario(obstacles=((8.0, 0.3, 1.0),), it1=2, it2=2)
+    for y, said in ((0.0, True), (-0.4, True), (-1.0, False)):
+        s = Session(scenario=dc_replace(sc, robot=dc_replace(sc.robot, y=y)), pace="as fast as possible")
+        try:
+            s.train()
+            msg = s.snapshot()["message"]
+            assert s.wait(timeout=60) == "done"
+            if said:
+                assert msg.startswith("Phase 1 trains from 1.00 m off the path: the robot starts "
+                                      f"{abs(y):.2f} m from it"), msg
+            else:
+                assert msg == "", msg
+        finally:
+            s.close_session()

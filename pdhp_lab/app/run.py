@@ -18,7 +18,9 @@ from ..config import Scenario
 from ..deploy import Trained, deploy
 from ..errors import LabBusy
 from ..evaluate import cost_breakdown, passing_sides
-from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
+from ..evaluate import leader_of
+from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer, Variant, phase1_start
+from ..model import tracking_error
 from ..methods import METHOD_LABELS, MPCS
 from . import scene as draw
 from .baselines import MpcDoneEvent, MpcRun, StepEvent
@@ -26,6 +28,16 @@ from .plots import RunHistory
 from .state import BUSY, MAX_TRAJ_POINTS, PACES, Evaluation, Kept, Part, State, validated
 
 __all__ = ["RunMixin"]
+
+
+def phase1_note(sc: Scenario) -> str:
+    """The message line at Train when phase 1 will not start where the robot is (D12), else ""."""
+    e0 = tracking_error(leader_of(sc).p_r[0], np.asarray(sc.robot.p0, dtype=float))
+    e1 = phase1_start(e0, Variant())
+    if e1[1] == e0[1]:
+        return ""
+    return (f"Phase 1 trains from {abs(e1[1]):.2f} m off the path: the robot starts {abs(e0[1]):.2f} m from it, "
+            "too close to learn from (D12). Phase 2 and the replay start at the robot.")
 
 
 class RunMixin:
@@ -61,7 +73,8 @@ class RunMixin:
             self._progress = (1, 0, sc.params.max_iter_phase1, 0.0)
             self._state = "training"
             self._stale = False
-            self._message = ""
+            self._message = "" if self.method in MPCS else phase1_note(sc)
+            self._message_level = "info"
             self._last_release = 0.0
             th = threading.Thread(target=self._run_trainer, args=(trainer, rid),
                                   name=f"pdhp-lab-trainer-{rid}", daemon=True)

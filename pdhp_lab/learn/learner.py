@@ -29,12 +29,22 @@ from .policy import PDHPPolicy, deployed
 from .setup import LAUNCH_LOCK, consts, init_weights, leader_array, obstacle_table, pack
 from .variant import Variant
 
-__all__ = ["Learner", "PassResult", "TrainResult", "W_MAX", "CHUNK_SEED_STEPS"]
+__all__ = ["Learner", "PassResult", "TrainResult", "W_MAX", "CHUNK_SEED_STEPS", "phase1_start"]
 
 W_MAX = 1e6               # |weight| beyond this counts as divergence
 CHUNK_SEED_STEPS = 40_000  # a pass runs in kernel calls of about this many seed-steps (10-20 ms), so
 #                            pause and stop take effect within a chunk even on a long pass (K = 200 000:
 #                            docs/algorithm.md, "Speed"); a K = 1000 pass of up to 40 seeds is one call
+
+
+def phase1_start(e0: np.ndarray, variant: Variant) -> np.ndarray:
+    """e(0) of phase 1's passes (and CS-based RL's): the scene's e0 with |e_y| raised to at least
+    ``variant.phase1_excite`` [m], same sign, + when e_y = 0 (also -0.0) (D12)."""
+    e = np.array(e0, dtype=float)
+    x = variant.phase1_excite
+    if x is not None and abs(e[1]) < x:
+        e[1] = float(x) if e[1] >= 0.0 else -float(x)
+    return e
 
 
 @dataclass
@@ -103,10 +113,7 @@ class Learner:
             self.eta -= variant.eta_prior * np.eye(2)
         self.eta_init = self.eta.copy()
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
-        self.e0_phase1 = self.e0.copy()         # phase 1 (and CS-RL) from here (Variant.phase1_excite)
-        if variant.phase1_excite is not None and abs(self.e0[1]) < variant.phase1_excite:
-            x = float(variant.phase1_excite)
-            self.e0_phase1[1] = x if self.e0[1] >= 0.0 else -x       # + when e_y = 0 (also -0.0)
+        self.e0_phase1 = phase1_start(self.e0, variant)     # phase 1 (and CS-RL) from here
         self.diverged = np.zeros(self.N, dtype=bool)
         self.diverged_at: list[Optional[tuple[int, int]]] = [None] * self.N
         self.iters = {1: np.zeros(self.N, dtype=int), 2: np.zeros(self.N, dtype=int)}
