@@ -58,8 +58,6 @@ def write_metrics(out: Path, sc: Scenario, method: str, seeds: list[dict], extra
 def parse_variant(text: str | None, literal: bool = False):
     """The Variant of ``--literal`` / ``--variant MAPPING`` (YAML or JSON: Variant fields), or a
     CliError that names the field."""
-    import dataclasses
-
     import yaml
 
     from .learn import Variant
@@ -73,13 +71,9 @@ def parse_variant(text: str | None, literal: bool = False):
         raise CliError(f"--variant: not a YAML/JSON mapping ({str(exc).splitlines()[0]})") from None
     if not isinstance(d, dict):
         raise CliError(f"--variant: must be a mapping of Variant fields, e.g. '{{critic_margin: 1.0}}', got {text!r}")
-    names = [f.name for f in dataclasses.fields(Variant)]
-    for k in d:
-        if k not in names:
-            raise CliError(f"--variant: unknown field {k!r} (one of {', '.join(names)})")
     try:
-        return dataclasses.replace(base, **d)
-    except (TypeError, ValueError) as exc:
+        return Variant.from_mapping(d, base)
+    except ValueError as exc:
         raise CliError(f"--variant: {exc}") from None
 
 

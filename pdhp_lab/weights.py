@@ -157,8 +157,8 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
     if not isinstance(vd, dict) or set(vd) - names:
         raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")
     try:
-        variant = Variant(**{k: tuple(v) if isinstance(v, list) else v for k, v in vd.items()})
-    except (TypeError, ValueError) as exc:
+        variant = Variant.from_mapping(vd)
+    except ValueError as exc:
         raise WeightsError(f"{source}: variant: {exc}") from None
     W = w.get("weights")
     if not isinstance(W, dict):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Optional
 
 __all__ = ["Variant", "ACTIVATIONS", "SWITCH_OFF", "U_MAX_MODES"]
@@ -138,6 +138,20 @@ class Variant:
             raise ValueError(f"Variant.phase1_excite must be > 0 or None, got {self.phase1_excite!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
+
+    @classmethod
+    def from_mapping(cls, d: dict, base: Optional["Variant"] = None) -> "Variant":
+        """``base`` (default: the chosen reading) with the fields of the mapping ``d`` (from YAML or
+        JSON: lists become tuples); ValueError naming the field for an unknown or invalid one."""
+        names = [f.name for f in fields(cls)]
+        for k in d:
+            if k not in names:
+                raise ValueError(f"unknown field {k!r} (one of {', '.join(names)})")
+        try:
+            return replace(cls() if base is None else base,
+                           **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        except TypeError as exc:
+            raise ValueError(str(exc)) from None
 
     @classmethod
     def literal(cls) -> "Variant":

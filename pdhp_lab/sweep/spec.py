@@ -260,8 +260,8 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
     vd = d.get("variant", {}) or {}
     vd = _keys(vd, f"{source}.variant", {f.name for f in fields(Variant)})
     try:
-        variant = Variant(**{k: tuple(v) if isinstance(v, list) else v for k, v in vd.items()})
-    except (TypeError, ValueError) as exc:
+        variant = Variant.from_mapping(vd)
+    except ValueError as exc:
         raise SpecError(f"{source}.variant: {exc}") from None
     axes_d = d["axes"]
     if not isinstance(axes_d, list) or not 1 <= len(axes_d) <= 3:
