@@ -18,7 +18,8 @@ def main() -> int:
     preset = sys.argv[2] if len(sys.argv) > 2 else "single-obstacle"
     for prior, scale, mu, aa in itertools.product((0.0, 8.0), (0.0025, 0.02, 0.1), (1.0, 2.0),
                                                   (0.05, 0.1, 0.2, 0.4)):
-        var = {"cs_features": "field", "eta_prior": prior, "actor_rate_scale": scale}
+        var = {"cs_features": "field", "cs_warm": False, "cs_mu_ratio": False, "cs_rate_scale": None,
+               "eta_prior": prior, "actor_rate_scale": scale}          # the one-phase (cold) learner
         out, _, _ = run(preset, n, var, {"mu": mu, "alpha_a": aa}, method="cs-rl")
         print(f"eta_prior {prior:3.0f} actor_rate_scale {scale:6.4f} mu {mu:3.0f} alpha_a {aa:4.2f}: "
               f"success {out['success']:3d}/{n} collided {out['collided']:3d} diverged {out['diverged']:3d} "

@@ -16,15 +16,16 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 
 
-def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray) -> float:
-    """One pass of K steps, W_a (5, 2) and W_c (5, 5) updated in place (NLMS steps, feed-forward
-    u_r, tanh features: the default reading); returns J_r1 of the pass."""
+def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray, e0: np.ndarray | None = None) -> float:
+    """One pass of K steps from the error e0 (default: the scene's e(0)), W_a (5, 2) and W_c (5, 5)
+    updated in place (NLMS steps, feed-forward u_r, tanh features: the default reading); returns
+    J_r1 of the pass."""
     P, dh = sc.params, sc.dh
     lead = leader_of(sc)
     Q1, R1, _, _ = P.matrices()
     G = jac_g(dh)
     R1_inv = np.linalg.inv(R1)
-    e = tracking_error(lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
+    e = tracking_error(lead.p_r[0], np.asarray(sc.robot.p0, dtype=float)) if e0 is None else np.array(e0, dtype=float)
     r = np.empty(lead.K)
     for k in range(lead.K):
         p_r, u_r = lead.p_r[k], lead.u_r[k]
@@ -55,7 +56,7 @@ def compare(preset: str = "single-obstacle", seed: int = 0) -> dict:
     L = Learner(sc, "pdhp", seeds=[seed], keep=0)
     W_a, W_c = L.W_a[0].copy(), L.W_c[0].copy()
     t0 = time.perf_counter()
-    J_np = numpy_phase1_pass(sc, W_a, W_c)
+    J_np = numpy_phase1_pass(sc, W_a, W_c, L.e0_phase1)      # the start of phase 1 (D12, D14)
     t_np = time.perf_counter() - t0
     times = []
     for _ in range(5):                                               # best of 5 (the kernel is warm)

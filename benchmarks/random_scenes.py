@@ -89,6 +89,9 @@ def run_categories(args) -> int:
 
 
 def run_legacy(argv) -> int:
+    if len(argv) < 2 or not (argv[0].isdigit() and argv[1].isdigit()):
+        print(__doc__)
+        return 0 if argv[:1] in (["-h"], ["--help"]) else 2
     n_sc, n_seeds = int(argv[0]), int(argv[1])
     V = replace(Variant(), **(json.loads(argv[2]) if len(argv) > 2 else {}))
     rng = np.random.default_rng(int(argv[3]) if len(argv) > 3 else 12345)

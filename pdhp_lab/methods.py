@@ -16,7 +16,8 @@ class Method:
 
 METHODS = {m.key: m for m in (
     Method("pdhp", "P-DHP", True, "potential-field DHP: phase 1 path following, phase 2 the field terms"),
-    Method("cs-rl", "CS-based RL", True, "the phase-1 actor-critic with the barrier in its cost"),
+    Method("cs-rl", "CS-based RL", True, "P-DHP's phase 1, then the obstacle terms under one critic of "
+                                             "the shaped cost (D15)"),
     Method("mpc-lc", "MPC-lc", False, "chance-constrained MPC, linearised collision constraint"),
     Method("mpc-dc", "MPC-dc", False, "chance-constrained MPC, disjunctive box constraints"),
 )}

@@ -36,6 +36,13 @@ from .scenario_io import resolve_scenario
 __all__ = ["reproduce", "reproduce_command", "PAPER"]
 
 LRS = (0.05, 0.1, 0.2, 0.4)
+# Table I's learners: (row, method, its actor learning rate, Variant fields). The paper's CS-based RL
+# (features tanh(e) only, the scenario's mu) and the warm-started one with obstacle features (D15).
+CS_LITERAL = {"cs_features": "error", "cs_mu_ratio": False}
+TABLE1_ROWS = (("pdhp", "pdhp", "beta_a", {}), ("cs-rl", "cs-rl", "alpha_a", {}),
+               ("cs-rl-literal", "cs-rl", "alpha_a", CS_LITERAL))
+TABLE1_LABELS = (("pdhp", "P-DHP", "β_a"), ("cs-rl", "CS-based RL, warm start (D15)", "α_a"),
+                 ("cs-rl-literal", "CS-based RL as printed", "α_a"))
 SPEEDS = (1.0, 1.3, 1.6)
 CONVERGENCE_PRESETS = ("single-obstacle", "s-curve", "circle")   # (+ three-obstacles at each speed)
 SCENES = {False: (46, 5), True: (2, 2)}       # random scenes per category, seeds (full, --quick)
@@ -142,19 +149,19 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
     # -- Table I (+ Fig. 8 from the default-parameter runs), through the sweep engine -----------
     from .sweep import parse_spec, run_sweep
 
-    t1 = {"pdhp": {}, "cs-rl": {}}
+    t1 = {row: {} for row, _, _, _ in TABLE1_ROWS}
     clear = {}
-    for method, rate in (("pdhp", "beta_a"), ("cs-rl", "alpha_a")):
-        spec = parse_spec({"name": f"table1-{method}", "base": "single-obstacle", "methods": [method],
-                           "seeds": n_tests, "axes": [{"name": rate, "values": list(LRS)}]})
-        run = run_sweep(spec, None, on_cell=lambda cell, rows, m=method, r=rate: tick(
+    for row, method, rate, variant in TABLE1_ROWS:
+        spec = parse_spec({"name": f"table1-{row}", "base": "single-obstacle", "methods": [method],
+                           "seeds": n_tests, "variant": variant, "axes": [{"name": rate, "values": list(LRS)}]})
+        run = run_sweep(spec, None, on_cell=lambda cell, rows, m=row, r=rate: tick(
             f"Table I: {m} at actor learning rate {cell.value_dict()[r]}"))
         for lr in LRS:
             ms = sorted((x for x in run.rows if x[rate] == lr), key=lambda x: x["seed"])
             bad = [x["error"] for x in ms if x.get("error")]
             if bad:
-                raise RuntimeError(f"Table I, {method} at {rate} = {lr}: {bad[0]}")
-            t1[method][lr] = {
+                raise RuntimeError(f"Table I, {row} at {rate} = {lr}: {bad[0]}")
+            t1[row][lr] = {
                 "success": sum(m["success"] for m in ms), "tests": len(ms),
                 "collisions": sum(m["collided"] for m in ms), "diverged": sum(m["diverged"] for m in ms),
                 "phase1_within_30": sum(0 < m["phase1_iterations"] <= 30 and not m["diverged"] for m in ms),
@@ -163,6 +170,7 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
     # paper defaults: beta_a = 0.4 (P-DHP), alpha_a = 0.2 (both)
     clear["pdhp"] = t1["pdhp"][0.4]["min_clearance_m"]
     clear["cs-rl"] = t1["cs-rl"][0.2]["min_clearance_m"]
+    clear["cs-rl-literal"] = t1["cs-rl-literal"][0.2]["min_clearance_m"]
     R["table1"] = t1
     # -- Figs. 4-6: seed 0 at the paper's parameters ----------------------------------------
     L0, res0, traj = _train(base, "pdhp", [0], capture=True)
@@ -351,8 +359,8 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 4))
-    data = [[c for c in clear[m] if c is not None] for m in ("pdhp", "cs-rl")]
-    ax.boxplot(data, tick_labels=["P-DHP", "CS-based RL"])
+    data = [[c for c in clear[m] if c is not None] for m in ("pdhp", "cs-rl", "cs-rl-literal")]
+    ax.boxplot(data, tick_labels=["P-DHP", "CS-RL, warm", "CS-RL as printed"])
     ax.axhline(0.0, color="red", label="safe bound")
     ax.set_ylabel("closest distance - (r + r_o) [m]")
     ax.legend()
@@ -390,12 +398,15 @@ def _write(out: Path, R: dict) -> None:
          "the paper's value stands beside it.", ""]
     L += ["## Table I — learning success on single-obstacle", "",
           f"Success = no divergence, no collision, obstacle passed, final position error < 0.1 m, "
-          f"on the deployed policy's rollout; {n} tests per row (the paper: 100).", "",
+          f"on the deployed policy's rollout; {n} tests per row (the paper: 100). CS-based RL as printed "
+          "has the features tanh(e) only and cannot see the obstacle (docs/algorithm.md); the warm-started "
+          "one learns path following as P-DHP's phase 1 does, then the obstacle terms of the law (35) under "
+          "one critic of the shaped cost (D15). Both stand beside the paper's CS-based RL.", "",
           "| method | actor learning rate | measured success | paper | agrees |", "|---|---|---|---|---|"]
     for lr in LRS:
-        for m, lab, sym in (("pdhp", "P-DHP", "β_a"), ("cs-rl", "CS-based RL", "α_a")):
+        for m, lab, sym in TABLE1_LABELS:
             t = R["table1"][m][lr]
-            paper = PAPER["table1"][m][lr]
+            paper = PAPER["table1"]["pdhp" if m == "pdhp" else "cs-rl"][lr]
             rate, prate = t["success"] / t["tests"], paper / 100
             agree = "yes" if abs(rate - prate) <= 0.05 else "no"
             L.append(f"| {lab} | {sym} = {lr} | {100 * rate:.0f}% ({t['success']}/{t['tests']}; "
@@ -411,9 +422,9 @@ def _write(out: Path, R: dict) -> None:
           f"{_f(R['fig5']['deployed']['final_tracking_error_m'])} m.", "", "![Fig. 5](fig5_trajectories.png)", "",
           "## Fig. 6 — η_o entries per iteration", "", "![Fig. 6](fig6_eta.png)", "",
           "## Fig. 8 — closest distance over the tests", "",
-          "P-DHP at the paper's parameters (β_a = 0.4) and CS-based RL at α_a = 0.2.", ""]
-    for m in ("pdhp", "cs-rl"):
-        c = [x for x in (R["table1"]["pdhp"][0.4] if m == "pdhp" else R["table1"]["cs-rl"][0.2])["min_clearance_m"] if x is not None]
+          "P-DHP at the paper's parameters (β_a = 0.4) and both CS-based RLs at α_a = 0.2.", ""]
+    for m in ("pdhp", "cs-rl", "cs-rl-literal"):
+        c = [x for x in R["table1"][m][0.4 if m == "pdhp" else 0.2]["min_clearance_m"] if x is not None]
         L.append(f"- {m}: min {_f(min(c))} m, median {_f(float(np.median(c)))} m, "
                  f"below the safe bound in {sum(x < 0 for x in c)}/{len(c)} tests")
     L += ["", "![Fig. 8](fig8_clearance.png)", "",

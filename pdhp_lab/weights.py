@@ -43,7 +43,8 @@ FORMAT = "pdhp-lab-weights"
 VERSION = 1
 MAX_BYTES = 10_000_000
 # Variant fields newer than the format, with the value a file that lacks them was trained with
-LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False}
+LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False, "phase1_excite_x": None, "phase1_e_v": None,
+                "cs_features": "error", "cs_warm": False, "cs_mu_ratio": False, "cs_rate_scale": None}
 
 
 class WeightsError(ValueError):

@@ -16,6 +16,9 @@ from pdhp_lab.fields import barrier_field, detected, expanded_field
 from pdhp_lab.learn.setup import init_weights, side_signs
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
+# Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 excitation)
+SCENE_START = dict(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None)
+
 
 def rot(b):
     return np.array([[np.cos(b), -np.sin(b)], [np.sin(b), np.cos(b)]])
@@ -35,16 +38,25 @@ class Reference:
             w["eta"] = w["eta"] - variant.eta_prior * np.eye(2)
         self.W = w
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
-        # phase 1 (and CS-based RL) start |e_y| >= phase1_excite off the path (D12)
+        # phase 1 (and CS-based RL) start |e_y| >= phase1_excite off the path (D12), e_x >=
+        # phase1_excite_x behind the leader and with the speed error e_v = phase1_e_v (D14)
         self.e0_1 = self.e0.copy()
         x = variant.phase1_excite
         if x is not None and abs(self.e0[1]) < x:
             self.e0_1[1] = x if self.e0[1] >= 0 else -x
+        x = variant.phase1_excite_x
+        if x is not None:
+            self.e0_1[0] = max(self.e0[0], x)
+        if variant.phase1_e_v is not None:
+            self.e0_1[3] = variant.phase1_e_v
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b
         self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)
         self.Q1, self.R1, self.Q2, self.R2 = self.P.matrices()
+        # CS-based RL's shaping weight: mu * mean(Q1) / mean(Q2) with cs_mu_ratio (D15)
+        q1, q2 = np.mean(np.diag(self.Q1)), np.mean(np.diag(self.Q2))
+        self.mu_cs = self.P.mu * q1 / q2 if (variant.cs_mu_ratio and q2 > 0) else self.P.mu
         self.G = jac_g(sc.dh)
 
     def h(self, e):
@@ -112,7 +124,7 @@ class Reference:
         """Phase 1 (or CS-based RL): eqs. (22)-(27); returns J_r1 and the positions q (K+1, 2)."""
         L, P, dh, V = self.lead, self.P, self.sc.dh, self.V
         W_a, W_c = self.W["W_a"], self.W["W_c"]
-        cs = self.method == "cs-rl" and self.n > 0
+        cs = self.method == "cs-rl" and self.n > 0 and V.cs_features == "error"   # warm "field": P-DHP's phase 1
         e = self.e0_1.copy()
         rs, qs = [], [pose_from_error(e, L.p_r[0])[:2]]
         for k in range(L.K):
@@ -125,8 +137,8 @@ class Reference:
             if cs:
                 q = pose_from_error(e, L.p_r[k])[:2]
                 B, gB = self.cs_field(q)
-                lam_d = lam_d + P.mu * dq_de(e, L.p_r[k]).T @ gB
-                r += P.mu * B
+                lam_d = lam_d + self.mu_cs * dq_de(e, L.p_r[k]).T @ gB
+                r += self.mu_cs * B
             u_d = -0.5 * P.gamma * np.linalg.solve(self.R1, self.G.T @ lam1) + L.u_r[k]  # (26)
             step = 1.0 / (1.0 + h @ h) if V.phase1_nlms else 1.0
             W_c -= 2 * P.alpha_c * step * np.outer(h, W_c.T @ h - lam_d)               # (24)
@@ -207,13 +219,18 @@ class Reference:
 
 def pass_csf(R):
     """CS-based RL with obstacle features (Variant.cs_features = "field"): one pass of the
-    phase-1 actor-critic with h = [tanh(e); phi_o], the barrier B_o (critic margin) in the cost
-    and its costate in the target; W_a, W_c by (24), (27) (D8), eta_o, rho_o by the NLMS rules of
-    (30), (34) at alpha_a * actor_rate_scale and alpha_c. Returns J and the positions q (K+1, 2)."""
+    phase-1 actor-critic with h = [tanh(e); phi_o], the barrier mu_CS B_o (critic margin) in the
+    cost and its costate in the target; W_a, W_c by (24), (27) (D8), eta_o, rho_o by the NLMS rules
+    of (30), (34) at alpha_a * (cs_rate_scale or actor_rate_scale) and alpha_c. Warm (cs_warm, D15):
+    from the robot's e(0) with W_a, W_c kept; else from phase 1's start with every weight learning.
+    Returns J and the positions q (K+1, 2)."""
     L, P, dh, V, n = R.lead, R.P, R.sc.dh, R.V, R.n
     W_a, W_c, eta, rho = R.W["W_a"], R.W["W_c"], R.W["eta"], R.W["rho"]
     lit = V.literal_error_model
-    e = R.e0_1.copy()
+    warm = V.cs_warm
+    mu = R.mu_cs
+    eta_rate = P.alpha_a * (V.actor_rate_scale if V.cs_rate_scale is None else V.cs_rate_scale)
+    e = (R.e0 if warm else R.e0_1).copy()
     p = pose_from_error(e, L.p_r[0])
     Bb, phi, _, off = R.gated(p, np.zeros(n), np.zeros(n, dtype=bool))
     rs, qs = [], [p[:2]]
@@ -223,23 +240,24 @@ def pass_csf(R):
         u = u_bar + R.bound(sum(eta[o] @ phi[o] for o in range(n)), u_bar)           # (35)
         B, gB = R.tight(p[:2])
         du_r = u - L.u_r[k]
-        rs.append(e @ R.Q1 @ e + du_r @ R.R1 @ du_r + P.mu * B.sum())
+        rs.append(e @ R.Q1 @ e + du_r @ R.R1 @ du_r + mu * B.sum())
         e1 = error_step(e, u, L.p_r[k], L.u_r[k], dh, lit)
         p1 = pose_from_error(e1, L.p_r[k + 1])
         Bb1, phi1, _, off = R.gated(p1, Bb, off)
         lam = W_c.T @ h + sum(rho[o] @ phi[o] for o in range(n))
         lam1 = W_c.T @ R.h(e1) + sum(rho[o] @ phi1[o] for o in range(n))
         lam_d = (2 * R.Q1 @ e + P.gamma * jac_f(e, L.p_r[k], dh, lit).T @ lam1
-                 + P.mu * dq_de(e, L.p_r[k]).T @ gB.sum(0))
+                 + mu * dq_de(e, L.p_r[k]).T @ gB.sum(0))
         u_d = -0.5 * P.gamma * np.linalg.solve(R.R1, R.G.T @ lam1) + L.u_r[k]        # (26)
         step = 1.0 / (1.0 + h @ h) if V.phase1_nlms else 1.0
         dl, du = lam - lam_d, u - u_d
-        W_c -= 2 * P.alpha_c * step * np.outer(h, dl)
-        W_a -= 2 * P.alpha_a * step * np.outer(h, du)
+        if not warm:
+            W_c -= 2 * P.alpha_c * step * np.outer(h, dl)
+            W_a -= 2 * P.alpha_a * step * np.outer(h, du)
         for o in range(n):
             nq = 1.0 + phi[o] @ phi[o]
             rho[o] -= P.alpha_c / nq * np.outer(dl, phi[o])
-            eta[o] -= P.alpha_a * V.actor_rate_scale / nq * np.outer(du, phi[o])
+            eta[o] -= eta_rate / nq * np.outer(du, phi[o])
         e, p, Bb, phi = e1, p1, Bb1, phi1
         qs.append(p[:2])
     return discounted(rs, P.gamma), np.array(qs)

@@ -20,7 +20,7 @@ from pdhp_lab.evaluate import rollout_metrics, simulate
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 
-from reference import Reference, pass_csf
+from reference import SCENE_START, Reference, pass_csf
 from scenarios import small
 
 QUIET = pytest.mark.filterwarnings("error::RuntimeWarning")
@@ -112,21 +112,25 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("cs-rl", {}, 4, {}),
     ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, {}),
     # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here,
-    # from the scene's own start (0.5 m off the path; from 1 m, D12, its phase 1 diverges)
-    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None,
-                  phase1_excite=None), 3, {}),
+    # from the scene's own start (0.5 m off the path; from D12's and D14's start its phase 1 diverges)
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, **SCENE_START), 3, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
-    # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene
-    ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, phase1_nlms=False), 4, {"mu": 0.01}),
+    # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with
+    # the literal phase-1 step it diverges from D14's start too
+    ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, phase1_nlms=False, cs_mu_ratio=False,
+                   **SCENE_START), 4, {"mu": 0.01}),
     ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, {}),
     ("pdhp", dict(side_fade=1.5), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
-    ("cs-rl", dict(cs_features="field"), 4, {"alpha_a": 0.02, "alpha_c": 0.05}),
-    ("cs-rl", dict(cs_features="field", eta_prior=0.0, switch_off="latch", phase1_nlms=False, u_max=None), 4,
-     {"alpha_a": 0.01, "alpha_c": 0.02}),
+    # (and with the scenario's mu: at mu = 1000, D15, they diverge)
+    ("cs-rl", dict(cs_features="field", cs_warm=False, cs_mu_ratio=False), 4, {"alpha_a": 0.02, "alpha_c": 0.05}),
+    ("cs-rl", dict(cs_features="field", cs_warm=False, cs_mu_ratio=False, eta_prior=0.0, switch_off="latch",
+                   phase1_nlms=False, u_max=None), 4, {"alpha_a": 0.01, "alpha_c": 0.02}),
+    # warm-started (the default, D15) with the scenario's mu and P-DHP's sub-actor rate scale
+    ("cs-rl", dict(cs_mu_ratio=False, cs_rate_scale=None), 4, {}),
 ]
 
 
@@ -145,15 +149,19 @@ def test_kernel_equals_an_independent_reference_built_from_model_and_fields(meth
     L = Learner(sc, method, seeds=[seed], variant=V)
     R = Reference(sc, method, V, seed)
     csf = method == "cs-rl" and V.cs_features == "field"
+    warm = csf and V.cs_warm                 # P-DHP's phase 1, then the shaped pass (D15)
     n_pass = 0
     for ph in L.phases():
         for _, pr in L.iterate(ph):
-            J, q = (pass_csf(R) if csf else R.pass1()) if ph == 1 else R.pass2()
+            if ph == 1:
+                J, q = pass_csf(R) if csf and not warm else R.pass1()
+            else:
+                J, q = pass_csf(R) if warm else R.pass2()
             assert np.isfinite(J) and not pr.diverged[0]
             np.testing.assert_allclose(pr.J[0], J, rtol=1e-9)
             np.testing.assert_allclose(pr.q[:, 0], q, rtol=1e-9, atol=1e-9)
             n_pass += 1
-    assert n_pass == (2 if method == "cs-rl" else 4)
+    assert n_pass == (2 if method == "cs-rl" and not warm else 4)
     for key in ("W_a", "W_c", "eta", "rho"):
         np.testing.assert_allclose(getattr(L, key)[0], R.W[key], rtol=1e-9, atol=1e-12, err_msg=key)
     if method == "pdhp" or csf:
@@ -187,8 +195,9 @@ def _fingerprint(L, passes):
             + [getattr(L, k).tobytes() for k in ("W_a", "W_c", "eta", "rho")])
 
 
-METHODS = [("pdhp", Variant()), ("cs-rl", Variant()), ("cs-rl", Variant(cs_features="field"))]
-METHOD_IDS = ["pdhp", "cs-rl", "cs-rl-field"]
+METHODS = [("pdhp", Variant()), ("cs-rl", Variant()), ("cs-rl", Variant(cs_features="error")),
+           ("cs-rl", Variant(cs_warm=False))]
+METHOD_IDS = ["pdhp", "cs-rl", "cs-rl-error", "cs-rl-cold"]
 
 
 @pytest.mark.parametrize("method, variant", METHODS, ids=METHOD_IDS)
@@ -417,7 +426,8 @@ def test_phase1_excite_trains_phase1_from_a_raised_lateral_error_only():
     from pdhp_lab.config import Robot
 
     sc = replace(small(iters=2), robot=Robot(radius=0.5, x=0.0, y=0.0))      # on the path
-    L, passes = train(sc, variant=Variant(phase1_excite=1.2), seeds=[0])
+    lateral = Variant(phase1_excite=1.2, phase1_excite_x=None, phase1_e_v=None)
+    L, passes = train(sc, variant=lateral, seeds=[0])
     assert L.e0[1] == 0.0 and L.e0_phase1[1] == 1.2
     assert np.array_equal(np.delete(L.e0_phase1, 1), np.delete(L.e0, 1))
     q1 = [pr.q[0, 0] for ph, _, pr in passes if ph == 1]
@@ -427,8 +437,44 @@ def test_phase1_excite_trains_phase1_from_a_raised_lateral_error_only():
     assert all(np.allclose(q, [0.0, 0.0]) for q in q2)
     assert np.allclose(L.result().rollout.p[0, 0, :2], [0.0, 0.0])
     # a start already further off than the excitation is left alone
-    L2 = Learner(replace(sc, robot=Robot(radius=0.5, x=0.0, y=-1.5)), "pdhp", seeds=[0],
-                 variant=Variant(phase1_excite=1.2))
+    L2 = Learner(replace(sc, robot=Robot(radius=0.5, x=0.0, y=-1.5)), "pdhp", seeds=[0], variant=lateral)
     assert np.array_equal(L2.e0_phase1, L2.e0)
     with pytest.raises(ValueError, match="phase1_excite"):
         Variant(phase1_excite=0.0)
+
+
+def test_phase1_also_starts_behind_and_faster_than_the_leader():
+    """D14: phase 1 starts e_x >= phase1_excite_x behind the leader (also from ahead of it) and with
+    e_v = phase1_e_v (the robot faster than the leader, not at rest); phase 2 and the deployed
+    rollout start where the scene says. The default is 1 m behind, 1.5 m off, 0.5 m/s faster."""
+    from pdhp_lab.config import Robot
+
+    sc = replace(small(iters=2), robot=Robot(radius=0.5, x=0.0, y=-1.0))      # 1 m right, at rest
+    V = Variant(phase1_excite=1.2, phase1_excite_x=0.8, phase1_e_v=-0.5)
+    L, passes = train(sc, variant=V, seeds=[0])
+    v_r = float(sc.v_r)
+    assert np.allclose(L.e0[[0, 1, 3]], [0.0, 1.0, v_r])
+    assert np.allclose(L.e0_phase1, [0.8, 1.2, L.e0[2], -0.5, L.e0[4]])
+    q1 = [pr.q[0, 0] for ph, _, pr in passes if ph == 1]
+    q2 = [pr.q[0, 0] for ph, _, pr in passes if ph == 2]
+    assert q1 and q2
+    assert all(np.allclose(q, [-0.8, -1.2]) for q in q1)            # 0.8 m behind, 1.2 m right
+    assert all(np.allclose(q, [0.0, -1.0]) for q in q2)
+    # phase 1's first step: the robot moves at v_r + 0.5 (e_v = -0.5), not from rest
+    K1 = Learner(sc, "pdhp", seeds=[0], variant=V)
+    q = next(K1.iterate(1))[1].q[:, 0]
+    assert np.linalg.norm(q[1] - q[0]) == pytest.approx((v_r + 0.5) * sc.dh, rel=1e-6)
+    # a robot ahead of the leader trains phase 1 from behind it (ahead and faster, it would run
+    # away from the leader); one further behind than the excitation keeps its e_x
+    ahead = Learner(replace(sc, robot=Robot(radius=0.5, x=0.3, y=-1.0)), "pdhp", seeds=[0], variant=V)
+    assert ahead.e0[0] == pytest.approx(-0.3) and ahead.e0_phase1[0] == 0.8
+    behind = Learner(replace(sc, robot=Robot(radius=0.5, x=-1.5, y=-1.0)), "pdhp", seeds=[0], variant=V)
+    assert behind.e0_phase1[0] == pytest.approx(1.5) == behind.e0[0]
+    d = Variant()
+    assert (d.phase1_excite, d.phase1_excite_x, d.phase1_e_v) == (1.5, 1.0, -0.5)
+    lit = Variant.literal()
+    assert (lit.phase1_excite, lit.phase1_excite_x, lit.phase1_e_v) == (None, None, None)
+    with pytest.raises(ValueError, match="phase1_excite_x"):
+        Variant(phase1_excite_x=-1.0)
+    with pytest.raises(ValueError, match="phase1_e_v"):
+        Variant(phase1_e_v=float("nan"))

@@ -411,22 +411,28 @@ def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(
 
 
 
-def test_train_says_when_phase1_does_not_start_where_the_robot_is():
-    """D12: a robot on the path (or closer than 1 m to it) trains phase 1 from 1 m off; the
-    message line says so at Train. From 1 m off, as every preset starts, nothing is said."""
+def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
+    """D12, D14: phase 1 trains from at least 1 m behind the leader and 1.5 m off the path, 0.5 m/s
+    faster than the leader; the message line says so at Train, with where the robot starts.
+    With the paper's start (Variant.literal) there is nothing to say."""
     from dataclasses import replace as dc_replace
 
+    from pdhp_lab.app.run import phase1_note
+    from pdhp_lab.learn import Variant
+
     sc = short_scenario(obstacles=((8.0, 0.3, 1.0),), it1=2, it2=2)
-    for y, said in ((0.0, True), (-0.4, True), (-1.0, False)):
+    v_r = float(sc.v_r)
+    for y in (0.0, -0.4, -1.0, -2.0):
         s = Session(scenario=dc_replace(sc, robot=dc_replace(sc.robot, y=y)), pace="as fast as possible")
         try:
             s.train()
             msg = s.snapshot()["message"]
             assert s.wait(timeout=60) == "done"
-            if said:
-                assert msg.startswith("Phase 1 trains from 1.00 m off the path: the robot starts "
-                                      f"{abs(y):.2f} m from it"), msg
-            else:
-                assert msg == "", msg
+            off = max(abs(y), 1.5)
+            assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader and {off:.2f} m off the path, "
+                                  f"at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f} m/s)"), msg
+            assert f"The robot starts {abs(y):.2f} m off the path at 0.00 m/s" in msg, msg
         finally:
             s.close_session()
+    assert phase1_note(sc, Variant.literal()) == ""
+    assert phase1_note(sc, Variant(phase1_e_v=None, phase1_excite_x=None, phase1_excite=1.0)) == ""   # 1 m off

@@ -12,6 +12,7 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 from pdhp_lab.paths import LinePath
+from reference import SCENE_START
 
 
 def fd_grad(E, W, h=1e-6):
@@ -40,8 +41,8 @@ def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed, nlms):
     """(24), (27): W -= alpha dE/dW; the default divides the step by 1 + ||h||^2 (NLMS)."""
     sc = one_step()
     P = sc.params
-    # from the scene's own start (phase1_excite=None: the test follows e(0) of p0)
-    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms, phase1_excite=None))
+    # from the scene's own start (SCENE_START: the test follows e(0) of p0)
+    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms, **SCENE_START))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
@@ -69,9 +70,10 @@ def test_cs_rl_critic_target_includes_the_barrier_costate():
     # start inside the collision boundary so B_o > 0 (built directly: no validation)
     sc = one_step(obstacles=(Obstacle(x=0.8, y=-0.4, radius=0.5),), robot=Robot(radius=0.5, x=0.0, y=-0.4))
     P = sc.params
-    # the printed reading: support r + r_o, no passing-side rotation, literal step
+    # the printed reading: features tanh(e), the scenario's mu, support r + r_o, no passing-side
+    # rotation, literal step
     L = Learner(sc, "cs-rl", seeds=[3], variant=Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False,
-                                                        phase1_excite=None))
+                                                        cs_features="error", cs_mu_ratio=False, **SCENE_START))
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
@@ -108,7 +110,7 @@ def test_linear_quadratic_critic_approaches_the_riccati_costate():
     rng = np.random.default_rng(0)
     base = Scenario(name="lq", path=LinePath(length_m=2.0), obstacles=())
     base = base.with_params(max_iter_phase1=1, init_scale=0.5)
-    V = Variant(activation="linear")
+    V = Variant(activation="linear", **SCENE_START)      # the random starts are the excitation
     lead = leader_of(base)
     A = jac_f(np.zeros(5), lead.p_r[0], base.dh)
     Bm = jac_g(base.dh)

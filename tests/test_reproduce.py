@@ -20,7 +20,7 @@ def test_reproduce_quick_report_numbers_are_computed(tmp_path):
     for name in R["figures"]:
         assert (out / name).stat().st_size > 5000, name
     # Table I: counts are consistent with the per-test clearances they came from
-    for m in ("pdhp", "cs-rl"):
+    for m in ("pdhp", "cs-rl", "cs-rl-literal"):
         for lr in LRS:
             t = R["table1"][m][str(lr)]
             assert t["tests"] == R["n_tests"] == len(t["min_clearance_m"])

@@ -84,13 +84,14 @@ def test_converged_flags_say_which_seeds_the_eps_criterion_stopped(preset, v_r):
 
 
 @pytest.mark.slow
-def test_random_scenes_hold_what_d12_and_d13_measured():
+def test_random_scenes_hold_what_d12_to_d14_measured():
     """The 1 012 category scenes x 5 seeds (pdhp_lab.scenes, as `pdhp-lab reproduce` runs them):
-    95.4 % success and 5 collisions were measured with D12 and D13 (docs/algorithm.md; the issue's
-    target, 99 % without collision, is not met). A change that loses ground here fails."""
+    with D12-D14, 5 037 successes (99.5 %) and 2 collisions were measured (docs/algorithm.md). The
+    issue's success target (>= 99 %, 5 010 runs) is held; its other one, no collision, is not met,
+    and a change that collides more often fails."""
     from pdhp_lab.scenes import category_scenes, run_scenes, summary
 
     c = summary(run_scenes(category_scenes(46, seed=2026), 5))
     assert c["runs"] == 5060
-    assert c["success"] >= 4800 and c["collided"] <= 5, c
+    assert c["success"] >= 5010 and c["collided"] <= 2, c
 

@@ -144,12 +144,13 @@ def test_weights_round_trip_reproduces_the_deployed_rollout():
 
 
 def test_an_obstacle_aware_cs_rl_weights_file_deploys_with_its_field_term():
-    """A file records the Variant that trained it: CS-based RL with obstacle features deploys by
-    (35) with its eta (frozen), the paper's CS-based RL with W_c, learning online."""
+    """A file records the Variant that trained it: CS-based RL with obstacle features (warm, D15, or
+    in one phase) deploys by (35) with its eta (frozen), the paper's CS-based RL with W_c, learning
+    online."""
     from pdhp_lab.learn import Learner, Variant
 
     sc = small()
-    for V, field in ((Variant(cs_features="field"), True), (Variant(), False)):
+    for V, field in ((Variant(), True), (Variant(cs_warm=False), True), (Variant(cs_features="error"), False)):
         L = Learner(sc, "cs-rl", seeds=[0], variant=V)
         for ph in L.phases():
             for _ in L.iterate(ph):
@@ -162,7 +163,7 @@ def test_an_obstacle_aware_cs_rl_weights_file_deploys_with_its_field_term():
         assert (pol.use_field, pol.learn_online) == (field, not field)
         ro = simulate(sc, pol, n=1)
         assert np.array_equal(ro.p, res.rollout.p)
-        # the field run learned eta in its one phase; the paper's CS-based RL never touches it
+        # the field runs learned eta (warm: in phase 2); the paper's CS-based RL never touches it
         assert (np.abs(L.eta - L.eta_init).max() > 1e-6) == field
 
 
@@ -284,21 +285,28 @@ def test_a_loaded_weights_file_re_serialises_and_keeps_its_variant():
 
 
 def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start():
-    """Files that do not record phase1_excite predate it (D12): their phase 1 trained from the
-    scene's own start, whatever today's default; a file that records it keeps its value. The
-    same for actor_rate_speed (D13)."""
+    """A file that does not record a Variant field added since the format (weights.LATER_FIELDS)
+    was trained without it, whatever today's default; a file that records one keeps its value.
+    The history: before D12 no phase1_excite, actor_rate_speed, phase1_excite_x, phase1_e_v; with
+    D12 and D13 (before D14) phase1_excite and actor_rate_speed but not the D14 fields."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
-    assert doc["variant"]["phase1_excite"] == Variant().phase1_excite == 1.0
-    del doc["variant"]["phase1_excite"]
-    assert load_weights(json.dumps(doc), "old")["variant_obj"] == Variant(phase1_excite=None)
-    doc["variant"]["phase1_excite"] = 1.25
-    assert load_weights(json.dumps(doc), "new")["variant_obj"].phase1_excite == 1.25
-    # the sub-actor rate per metre (D13) likewise: a file without it trained at one rate per step
-    assert doc["variant"]["actor_rate_speed"] is True
-    del doc["variant"]["actor_rate_speed"]
-    assert load_weights(json.dumps(doc), "older")["variant_obj"] == Variant(phase1_excite=1.25, actor_rate_speed=False)
+    today = Variant()
+    assert (today.phase1_excite, today.phase1_excite_x, today.phase1_e_v, today.actor_rate_speed) == (1.5, 1.0, -0.5,
+                                                                                                    True)
+    assert load_weights(json.dumps(doc), "today")["variant_obj"] == today
+    before_d14 = dict(doc["variant"], phase1_excite=1.0)
+    del before_d14["phase1_excite_x"], before_d14["phase1_e_v"]
+    got = load_weights(json.dumps(dict(doc, variant=before_d14)), "d12")["variant_obj"]
+    assert got == Variant(phase1_excite=1.0, phase1_excite_x=None, phase1_e_v=None)
+    before_d12 = dict(before_d14)
+    del before_d12["phase1_excite"], before_d12["actor_rate_speed"]
+    got = load_weights(json.dumps(dict(doc, variant=before_d12)), "old")["variant_obj"]
+    assert got == Variant(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, actor_rate_speed=False)
+    # a recorded value is kept, also one that is not today's default
+    got = load_weights(json.dumps(dict(doc, variant=dict(before_d12, phase1_excite=1.25))), "x")["variant_obj"]
+    assert got.phase1_excite == 1.25 and got.phase1_e_v is None
 
 
 def test_eval_cli_unreadable_weights_path_exit_2(tmp_path, capsys):

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..config import Scenario
 from ..deploy import what_if
-from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer
+from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer, max_passes
 from ..methods import LEARNERS
 from .plots import RunHistory
 from .state import BUSY, Part, WhatIf, validated
@@ -125,8 +125,7 @@ class LiveMixin:
     def _retrain_too_slow(self) -> str:
         """(under _lock) Why retrain on change should be off for this scenario ("" if it is fine)."""
         sc = self._scenario
-        p = sc.params
-        iters = p.max_iter_phase1 + (p.max_iter_phase2 if sc.obstacles and self.method == "pdhp" else 0)
+        iters = max_passes(sc, self.method)
         est = sc.steps * iters * self.n_seeds * SEED_STEP_S
         last = self._live_last.get("seconds", 0.0) if self._live_last.get("scenario") == sc else 0.0
         t = max(est, last)

@@ -30,14 +30,18 @@ from .state import BUSY, MAX_TRAJ_POINTS, PACES, Evaluation, Kept, Part, State, 
 __all__ = ["RunMixin"]
 
 
-def phase1_note(sc: Scenario) -> str:
-    """The message line at Train when phase 1 will not start where the robot is (D12), else ""."""
+def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
+    """The message line at Train when phase 1 will not start where the robot is (D12, D14), else ""."""
     e0 = tracking_error(leader_of(sc).p_r[0], np.asarray(sc.robot.p0, dtype=float))
-    e1 = phase1_start(e0, Variant())
-    if e1[1] == e0[1]:
+    e1 = phase1_start(e0, variant)
+    if np.array_equal(e1, e0):
         return ""
-    return (f"Phase 1 trains from {abs(e1[1]):.2f} m off the path: the robot starts {abs(e0[1]):.2f} m from it, "
-            "too close to learn from (D12). Phase 2 and the replay start at the robot.")
+    v_r = float(sc.v_r)
+    ahead = "behind" if e1[0] >= 0 else "ahead of"
+    return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader and {abs(e1[1]):.2f} m off the path, "
+            f"at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f} m/s), so that it learns every part of the "
+            f"error (D12, D14). The robot starts {abs(e0[1]):.2f} m off the path at {v_r - e0[3]:.2f} m/s: "
+            "phase 2 and the replay start there.")
 
 
 class RunMixin:

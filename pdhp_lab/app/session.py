@@ -250,7 +250,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         sc = self._run_scenario or self._scenario
         p = sc.params
         method = self._run_method if self._state != "idle" else self.method
-        return p.max_iter_phase1 + (p.max_iter_phase2 if (sc.obstacles and method == "pdhp") else 0)
+        return p.max_iter_phase1 if method in MPCS else learn.max_passes(sc, method)
 
     def _progress_pct(self) -> float:
         if self._state == "done":
@@ -284,7 +284,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
     def _input_bounds(self):
         """(under _lock) The bounds (|a_v|, |a_omega|) of the replayed run's input (D7), or None."""
         t = self._trained
-        if t is None or t.method != "pdhp" or t.variant.u_max is None or t.variant.u_max_mode != "total":
+        if (t is None or not learn.uses_field(t.method, t.variant) or t.variant.u_max is None
+                or t.variant.u_max_mode != "total"):
             return None
         return tuple(float(b) for b in t.variant.u_max)
 

@@ -46,13 +46,13 @@ _set_cache_dir()
 from .variant import Variant  # noqa: E402
 from .setup import init_weights, side_signs  # noqa: E402
 from .policy import PDHPPolicy, deployed, uses_field  # noqa: E402
-from .learner import CHUNK_SEED_STEPS, W_MAX, Learner, PassResult, TrainResult, phase1_start  # noqa: E402
+from .learner import CHUNK_SEED_STEPS, W_MAX, Learner, PassResult, TrainResult, max_passes, phase1_start, phases  # noqa: E402
 from .trainer import DoneEvent, ErrorEvent, IterationEvent, Status, Trainer  # noqa: E402
 
 __all__ = ["Variant", "Learner", "PassResult", "TrainResult", "PDHPPolicy", "deployed", "uses_field", "Trainer",
            "IterationEvent",
            "DoneEvent", "ErrorEvent", "Status", "init_weights", "side_signs", "W_MAX", "CHUNK_SEED_STEPS",
-           "warm", "warm_in_background", "warming", "user_cache_dir", "phase1_start"]
+           "warm", "warm_in_background", "warming", "user_cache_dir", "phase1_start", "phases", "max_passes"]
 
 _warm_thread: threading.Thread | None = None
 _warm_error: list[str] = []

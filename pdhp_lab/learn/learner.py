@@ -29,7 +29,8 @@ from .policy import PDHPPolicy, deployed
 from .setup import LAUNCH_LOCK, consts, init_weights, leader_array, obstacle_table, pack
 from .variant import Variant
 
-__all__ = ["Learner", "PassResult", "TrainResult", "W_MAX", "CHUNK_SEED_STEPS", "phase1_start"]
+__all__ = ["Learner", "PassResult", "TrainResult", "W_MAX", "CHUNK_SEED_STEPS", "phase1_start", "phases",
+           "max_passes"]
 
 W_MAX = 1e6               # |weight| beyond this counts as divergence
 CHUNK_SEED_STEPS = 40_000  # a pass runs in kernel calls of about this many seed-steps (10-20 ms), so
@@ -39,12 +40,34 @@ CHUNK_SEED_STEPS = 40_000  # a pass runs in kernel calls of about this many seed
 
 def phase1_start(e0: np.ndarray, variant: Variant) -> np.ndarray:
     """e(0) of phase 1's passes (and CS-based RL's): the scene's e0 with |e_y| raised to at least
-    ``variant.phase1_excite`` [m], same sign, + when e_y = 0 (also -0.0) (D12)."""
+    ``variant.phase1_excite`` [m], same sign, + when e_y = 0 (also -0.0) (D12); e_x raised to at
+    least ``phase1_excite_x`` [m] (the robot behind the leader) and e_v set to ``phase1_e_v``
+    [m/s] (D14). None keeps the scene's component."""
     e = np.array(e0, dtype=float)
-    x = variant.phase1_excite
-    if x is not None and abs(e[1]) < x:
-        e[1] = float(x) if e[1] >= 0.0 else -float(x)
+    y = variant.phase1_excite
+    if y is not None and abs(e[1]) < y:
+        e[1] = float(y) if e[1] >= 0.0 else -float(y)
+    if variant.phase1_excite_x is not None:
+        e[0] = max(e[0], float(variant.phase1_excite_x))
+    if variant.phase1_e_v is not None:
+        e[3] = float(variant.phase1_e_v)
     return e
+
+
+def phases(method: str, n_obs: int, variant: Variant) -> list[int]:
+    """The phases a training runs: P-DHP 1 and 2 (1 alone without obstacles); CS-based RL one
+    phase, or P-DHP's phase 1 then its shaped phase 2 when warm-started (D15)."""
+    if not n_obs:
+        return [1]
+    if method == "cs-rl":
+        return [1, 2] if variant.cs_warm and variant.cs_features == "field" else [1]
+    return [1, 2]
+
+
+def max_passes(sc: Scenario, method: str, variant: Variant = Variant()) -> int:
+    """The most passes a training of ``method`` on ``sc`` runs: the caps of its phases."""
+    P = sc.params
+    return sum(P.max_iter_phase1 if ph == 1 else P.max_iter_phase2 for ph in phases(method, len(sc.obstacles), variant))
 
 
 @dataclass
@@ -102,6 +125,10 @@ class Learner:
         self.obs = obstacle_table(sc, variant)
         self.c = consts(sc, variant, method)
         self.cv = pack(self.c)
+        self.cs_warm = self.c.csf and variant.cs_warm     # CS-based RL: P-DHP's phase 1, then the shaped phase (D15)
+        if self.cs_warm:
+            self.cv1 = pack(consts(sc, variant, "pdhp"))                  # phase 1 without obstacles
+            self.cv = pack(self.c._replace(ca1=0.0, cc1=0.0))             # W_a, W_c kept in phase 2
         self.lead_k = leader_array(self.lead)
         n = self.n_obs
         ws = [init_weights(s, n, self.P.init_scale) for s in self.seeds]
@@ -145,9 +172,7 @@ class Learner:
 
     # -- schedule ---------------------------------------------------------------
     def phases(self) -> list[int]:
-        if self.method == "cs-rl":
-            return [1]
-        return [1, 2] if self.n_obs else [1]
+        return phases(self.method, self.n_obs, self.variant)
 
     def max_iterations(self, phase: int) -> int:
         return self.P.max_iter_phase1 if phase == 1 else self.P.max_iter_phase2
@@ -191,20 +216,23 @@ class Learner:
         in kernel calls of about CHUNK_SEED_STEPS seed-steps; ``poll()`` between the calls."""
         N, Kp, M = self.N, self.K, self.keep
         active = np.ascontiguousarray(active, dtype=np.bool_)
-        csf = self.c.csf                           # CS-based RL with obstacle features: its own pass
+        # CS-based RL with obstacle features: its own pass, in its one phase or, warm, in phase 2
+        csf = self.c.csf and (phase == 2 or not self.cs_warm)
         st = np.zeros((N, K.state_width(self.n_obs if phase == 2 or csf else 0)))
         q = np.empty((Kp + 1, M, 2))
-        qn = np.empty((Kp + 1, M, 2)) if phase == 2 else None
+        qn = np.empty((Kp + 1, M, 2)) if phase == 2 and not csf else None
+        cv1 = self.cv1 if self.cs_warm else self.cv
+        e_csf = self.e0 if self.cs_warm else self.e0_phase1
         chunk = max(1, CHUNK_SEED_STEPS // N)
         k0 = 0
         while k0 < Kp:
             k1 = min(Kp, k0 + chunk)
             with LAUNCH_LOCK:
                 if csf:
-                    K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
+                    K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, e_csf, st, self.W_a, self.W_c,
                                self.eta, self.rho, active, q)
                 elif phase == 1:
-                    K.pass1(k0, k1, self.lead_k, self.cv, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
+                    K.pass1(k0, k1, self.lead_k, cv1, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
                             active, q)
                 else:
                     K.pass2(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,

@@ -104,10 +104,14 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
     else:                          # the literal gradient of E_a,o = |2 R2 (eta phi) - eps_d|^2, row i
         ca2 = (2.0 * P.beta_a) * (2.0 * R2) ** 2
     umode = 0 if V.u_max is None else (2 if V.u_max_mode == "total" else 1)
+    mu = float(P.mu)
+    if method == "cs-rl" and V.cs_mu_ratio and np.mean(Q2) > 0:   # D15: barrier against tracking as in r_2
+        mu *= float(np.mean(Q1) / np.mean(Q2))
+    cs_scale = V.actor_rate_scale if V.cs_rate_scale is None else V.cs_rate_scale
     vec = lambda a: tuple(float(x) for x in np.asarray(a, dtype=float))   # noqa: E731
     return K.Consts(
         gamma=float(P.gamma), dh=dh, literal=bool(V.literal_error_model), linear=V.activation == "linear",
-        ff=bool(V.feedforward_ur), mu=float(P.mu),
+        ff=bool(V.feedforward_ur), mu=mu,
         q1=vec(2.0 * Q1), Q1=vec(Q1), R1=vec(R1), kd=vec(0.5 * P.gamma * dh / R1),
         ca1=2.0 * P.alpha_a, cc1=2.0 * P.alpha_c, nlms1=bool(V.phase1_nlms),
         cs=method == "cs-rl" and len(sc.obstacles) > 0,
@@ -120,7 +124,7 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))),
         hold=-1.0 if V.hold_margin is None else float(V.hold_margin), fade=float(V.side_fade),
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
-        csf_a=float(P.alpha_a * V.actor_rate_scale), csf_c=float(P.alpha_c))
+        csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c))
 
 
 def leader_array(lead) -> np.ndarray:

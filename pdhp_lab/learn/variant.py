@@ -1,7 +1,7 @@
 """Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
 
 ``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
-printed equations. docs/algorithm.md (D1-D13) and docs/learner-findings.md give the measured
+printed equations. docs/algorithm.md (D1-D15) and docs/learner-findings.md give the measured
 effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
@@ -86,22 +86,48 @@ class Variant:
     """CS-based RL: rotate grad B in its critic target towards the passing side (side,
     side_bias_deg), the same symmetry break as P-DHP's phi_o."""
 
-    cs_features: str = "error"
+    cs_features: str = "field"
     """CS-based RL's features: "error" (h = tanh(e) only, the paper's structure: blind to the
-    obstacle, 0/100) or "field" (h = [tanh(e); phi_o]: per obstacle the gated field feature of
-    the deployed law, with weights eta_o in the actor and rho_o in the critic, all trained in one
-    phase on the world with obstacles; deployed by (35) without online learning)."""
+    obstacle, 0/100; its deployed policy keeps learning online) or "field" (h = [tanh(e); phi_o]:
+    per obstacle the gated field feature of the deployed law, with weights eta_o in the actor and
+    rho_o in the critic; deployed by (35) with frozen weights)."""
+
+    cs_warm: bool = True
+    """CS-based RL with "field" features learns path following first: phase 1 is P-DHP's (no
+    obstacles), then one shaped phase on the world with obstacles trains eta_o and rho_o from the
+    robot's start, with W_a, W_c kept (D15). False: everything at once from random weights, in one
+    phase (0/100). Ignored with "error" features."""
+
+    cs_mu_ratio: bool = True
+    """CS-based RL's shaping weight is mu * mean(diag Q1) / mean(diag Q2) (1000 with the paper's
+    Q1 = I, Q2 = 0.001 I): its cost r_1 + mu_CS B weighs the barrier against tracking as P-DHP's r_2
+    does (D15; with Q2 = 0 the scenario's mu). False: the scenario's mu, as P-DHP's (the paper gives
+    one mu)."""
+
+    cs_rate_scale: Optional[float] = 0.001
+    """CS-based RL's eta_o rate = alpha_a * this (D15; tuned, docs/learner-findings.md). None: the
+    P-DHP sub-actor's actor_rate_scale."""
 
     hold_margin: Optional[float] = None
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
     whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
 
-    phase1_excite: Optional[float] = 1.0
+    phase1_excite: Optional[float] = 1.5
     """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
     at least this [m] (same sign; + when e_y = 0): a robot that starts on the path gives phase 1
-    nothing to learn from (D12). Phase 2 and the deployed rollout start from the scene's own e(0).
-    1.0 m leaves every preset (which start 1 m off the path) as it was. None: the paper's (train
-    from the scene's start)."""
+    nothing to learn from (D12; 1.5 m since D14). Phase 2 and the deployed rollout start from the
+    scene's own e(0). None: the paper's (train from the scene's start)."""
+
+    phase1_excite_x: Optional[float] = 1.0
+    """Phase 1's start also has its along-track error e_x raised to at least this [m]: the robot
+    at least this far behind the leader, also where the scene puts it ahead (D14; ahead and
+    faster, phase 1 diverges at 2 m/s). None: the scene's e_x."""
+
+    phase1_e_v: Optional[float] = -0.5
+    """Phase 1's start has the speed error e_v = v_r - v set to this [m/s] (-0.5: the robot 0.5 m/s
+    faster than the leader, closing in) instead of the scene's (a robot at rest: e_v = v_r) (D14).
+    Without along-track excitation phase 1 barely learns the a_v loop, and a fast robot is still
+    0.1-0.4 m behind at the end of the path after a late detour. None: the scene's e_v."""
 
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
@@ -120,6 +146,8 @@ class Variant:
         for name in ("critic_margin", "actor_rate_scale", "eta_prior"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.cs_rate_scale is not None and self.cs_rate_scale < 0:
+            raise ValueError(f"Variant.cs_rate_scale must be >= 0 or None, got {self.cs_rate_scale!r}")
         if self.hold_margin is not None and self.hold_margin < 0:
             raise ValueError(f"Variant.hold_margin must be >= 0 or None, got {self.hold_margin!r}")
         if self.u_max is not None:
@@ -134,8 +162,9 @@ class Variant:
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
         if not float(self.side_fade) >= 0.0:
             raise ValueError(f"Variant.side_fade must be >= 0, got {self.side_fade!r}")
-        if self.phase1_excite is not None and not float(self.phase1_excite) > 0.0:
-            raise ValueError(f"Variant.phase1_excite must be > 0 or None, got {self.phase1_excite!r}")
+        for name in ("phase1_excite", "phase1_excite_x"):
+            if getattr(self, name) is not None and not float(getattr(self, name)) > 0.0:
+                raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
 
@@ -158,4 +187,6 @@ class Variant:
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
-                   phase1_excite=None, actor_rate_speed=False)
+                   phase1_excite=None, phase1_excite_x=None, phase1_e_v=None,
+                   actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
+                   cs_rate_scale=None)
