@@ -430,8 +430,8 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
             assert s.wait(timeout=60) == "done"
             off = max(abs(y), 1.5)
             assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader and {off:.2f} m off the path, "
-                                  f"at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f} m/s)"), msg
-            assert f"The robot starts {abs(y):.2f} m off the path at 0.00 m/s" in msg, msg
+                                  f"at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f})"), msg
+            assert msg.endswith(f"the robot: {abs(y):.2f} m off the path, at 0.00 m/s."), msg
         finally:
             s.close_session()
     assert phase1_note(sc, Variant.literal()) == ""

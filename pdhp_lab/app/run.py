@@ -39,9 +39,8 @@ def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
     v_r = float(sc.v_r)
     ahead = "behind" if e1[0] >= 0 else "ahead of"
     return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader and {abs(e1[1]):.2f} m off the path, "
-            f"at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f} m/s), so that it learns every part of the "
-            f"error (D12, D14). The robot starts {abs(e0[1]):.2f} m off the path at {v_r - e0[3]:.2f} m/s: "
-            "phase 2 and the replay start there.")
+            f"at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f}) (D12, D14). Phase 2 and the replay start at "
+            f"the robot: {abs(e0[1]):.2f} m off the path, at {v_r - e0[3]:.2f} m/s.")
 
 
 class RunMixin:
