@@ -121,7 +121,7 @@ def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None
     out.mkdir(parents=True, exist_ok=True)
     n_tests = 10 if quick else 100
     n_t2 = n_tests                       # the issue's targets are medians over 100 seeds
-    steps_total = len(LRS) * 2 + 1 + len(SPEEDS) * 3 + 1 + len(CONVERGENCE_PRESETS) + 1
+    steps_total = len(LRS) * len(TABLE1_ROWS) + 1 + len(SPEEDS) * 4 + 1 + len(CONVERGENCE_PRESETS) + 1
     done = [0]
 
     def tick(text):
@@ -187,20 +187,16 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
         sc = replace(three, v_r=v)
         row = {}
         Lp, resp, _ = _train(sc, "pdhp", range(n_t2))
-        ok = [m for m in resp.metrics if m["success"]]
-        pick = ok if ok else resp.metrics
-        row["pdhp"] = {
-            "path_length_m": float(np.median([m["path_length_m"] for m in pick])),
-            "J_e": float(np.median([m["J_e"] for m in pick])),
-            "success": len(ok), "seeds": len(resp.metrics),
-            "min_clearance_m": float(min(m["min_clearance_m"] for m in resp.metrics)),
-            "phase2_converged": int(Lp.converged[2].sum()),
-        }
+        row["pdhp"] = _learner_row(Lp, resp)
+        Lc, resc, _ = _train(sc, "cs-rl", range(n_t2))      # the warm-started baseline (D15), not in the paper
+        row["cs-rl"] = _learner_row(Lc, resc)
+        tick(f"Table II: CS-based RL at v_r = {v}")
         best = int(np.argmax([m["success"] for m in resp.metrics]))
         if v == 1.0:
             timing["pdhp"] = _policy_timing(sc, Lp.W_a[best], Lp.eta[best])
         if v == SPEEDS[-1]:
             fig9["pdhp"] = resp.rollout.q[:, best].copy()
+            fig9["cs-rl"] = resc.rollout.q[:, int(np.argmax([m["success"] for m in resc.metrics]))].copy()
         tick(f"Table II: P-DHP at v_r = {v}")
         t2[v] = row
     for v in SPEEDS:
@@ -226,6 +222,17 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
     tick("figures and report")
     _write(out, R)
     return R
+
+
+def _learner_row(L, res) -> dict:
+    """Table II's numbers for a trained learner: medians over its successful seeds (all if none)."""
+    ok = [m for m in res.metrics if m["success"]]
+    pick = ok if ok else res.metrics
+    return {"path_length_m": float(np.median([m["path_length_m"] for m in pick])),
+            "J_e": float(np.median([m["J_e"] for m in pick])),
+            "success": len(ok), "seeds": len(res.metrics),
+            "min_clearance_m": float(min(m["min_clearance_m"] for m in res.metrics)),
+            "phase2_converged": int(L.converged[2].sum())}
 
 
 def _targets(R: dict, n_tests: int, tick) -> dict:
@@ -371,7 +378,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
 
     fig, ax = plt.subplots(figsize=(11, 4))
     obstacles(ax, replace(three, v_r=SPEEDS[-1]))
-    for k, style in (("pdhp", "-"), ("mpc-dc", "--"), ("mpc-lc", ":")):
+    for k, style in (("pdhp", "-"), ("cs-rl", "-."), ("mpc-dc", "--"), ("mpc-lc", ":")):
         if k in fig9:
             ax.plot(fig9[k][:, 0], fig9[k][:, 1], style, lw=1.4, label=k)
     ax.legend(fontsize=8)
@@ -429,16 +436,17 @@ def _write(out: Path, R: dict) -> None:
                  f"below the safe bound in {sum(x < 0 for x in c)}/{len(c)} tests")
     L += ["", "![Fig. 8](fig8_clearance.png)", "",
           "## Table II — three-obstacles: path length and J_e", "",
-          f"P-DHP: median over the successful seeds of {R['n_seeds_table2']} (all seeds if none succeeded). "
-          "MPCs: one closed-loop run each.", "",
+          f"P-DHP and CS-based RL: median over the successful seeds of {R['n_seeds_table2']} (all seeds if none "
+          "succeeded). MPCs: one closed-loop run each. The paper's Table II has no CS-based RL; ours is the "
+          "warm-started one of Table I (D15).", "",
           "| v_r | method | path length [m] | paper | J_e | paper | success | min clearance [m] |",
           "|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for v in SPEEDS:
         row = R["table2"][v]
-        for m in ("pdhp", "mpc-dc", "mpc-lc"):
+        for m in ("pdhp", "cs-rl", "mpc-dc", "mpc-lc"):
             x = row[m]
-            pl, pj = PAPER["table2"][v][m]
+            pl, pj = PAPER["table2"][v].get(m, ("—", "—"))
             L.append(f"| {v} | {m} | {_f(x['path_length_m'])} | {pl} | {_f(x['J_e'])} | {pj} | "
                      f"{x['success']}/{x['seeds']} | {_f(x['min_clearance_m'])} |")
         if row["pdhp"]["success"] == 0:
@@ -452,6 +460,12 @@ def _write(out: Path, R: dict) -> None:
                                 f"P-DHP on {lab} (the paper reports P-DHP best).")
             else:
                 verdicts.append(f"- v_r = {v}: P-DHP has the smallest {lab}, as in the paper.")
+        cs = row["cs-rl"]
+        if cs["success"]:
+            better = [lab for key, lab in (("path_length_m", "path length"), ("J_e", "J_e"))
+                      if row["pdhp"][key] < cs[key]]
+            verdicts.append(f"- v_r = {v}: against CS-based RL ({cs['success']}/{cs['seeds']}), P-DHP is better on "
+                            f"{' and '.join(better) if better else 'neither path length nor J_e'}.")
     L += [""] + verdicts + ["", "![Fig. 9](fig9_three_obstacles.png)", "",
                             "## Table III — one-step compute time at v_r = 1 (ms)", "",
                             "| part | measured | paper |", "|---|---|---|"]

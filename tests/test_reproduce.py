@@ -37,6 +37,10 @@ def test_reproduce_quick_report_numbers_are_computed(tmp_path):
                 assert f"{x[k]:.3f}" in md
             pl, pj = PAPER["table2"][v][m]
             assert x["path_length_m"] != pl and x["J_e"] != pj
+        # the warm-started CS-based RL beside them (the paper's Table II has none)
+        x = R["table2"][str(v)]["cs-rl"]
+        assert x["seeds"] == R["n_seeds_table2"] and 0 <= x["success"] <= x["seeds"]
+        assert f"| {v} | cs-rl | {x['path_length_m']:.3f} | — | {x['J_e']:.3f} | — | {x['success']}/{x['seeds']} |" in md
     # Table III: timings measured in this run (the MPCs' in their worker processes)
     t3 = R["table3_ms"]
     for k in ("path_following", "collision_avoidance", "total", "mpc-dc", "mpc-lc"):
