@@ -49,6 +49,8 @@ class Reference:
             self.e0_1[0] = max(self.e0[0], x)
         if variant.phase1_e_v is not None:
             self.e0_1[3] = variant.phase1_e_v
+        if variant.phase1_e_theta is not None:
+            self.e0_1[2] = variant.phase1_e_theta
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b

@@ -474,6 +474,13 @@ def test_phase1_also_starts_behind_and_faster_than_the_leader():
     assert (d.phase1_excite, d.phase1_excite_x, d.phase1_e_v) == (1.5, 1.0, -0.5)
     lit = Variant.literal()
     assert (lit.phase1_excite, lit.phase1_excite_x, lit.phase1_e_v) == (None, None, None)
+    # phase1_e_theta (off by default) sets the heading error of phase 1's start alone
+    tilted = replace(sc, robot=Robot(radius=0.5, x=0.0, y=-1.0, theta=0.3))
+    L3 = Learner(tilted, "pdhp", seeds=[0], variant=replace(V, phase1_e_theta=0.0))
+    assert L3.e0[2] == pytest.approx(-0.3) and L3.e0_phase1[2] == 0.0
+    assert np.allclose(np.delete(L3.e0_phase1, 2), [0.8, 1.2, -0.5, L3.e0[4]])
+    assert Learner(tilted, "pdhp", seeds=[0], variant=V).e0_phase1[2] == pytest.approx(-0.3)
+    assert Variant().phase1_e_theta is None
     with pytest.raises(ValueError, match="phase1_excite_x"):
         Variant(phase1_excite_x=-1.0)
     with pytest.raises(ValueError, match="phase1_e_v"):

@@ -42,7 +42,7 @@ def phase1_start(e0: np.ndarray, variant: Variant) -> np.ndarray:
     """e(0) of phase 1's passes (and CS-based RL's): the scene's e0 with |e_y| raised to at least
     ``variant.phase1_excite`` [m], same sign, + when e_y = 0 (also -0.0) (D12); e_x raised to at
     least ``phase1_excite_x`` [m] (the robot behind the leader) and e_v set to ``phase1_e_v``
-    [m/s] (D14). None keeps the scene's component."""
+    [m/s] (D14), e_theta to ``phase1_e_theta`` [rad]. None keeps the scene's component."""
     e = np.array(e0, dtype=float)
     y = variant.phase1_excite
     if y is not None and abs(e[1]) < y:
@@ -51,6 +51,8 @@ def phase1_start(e0: np.ndarray, variant: Variant) -> np.ndarray:
         e[0] = max(e[0], float(variant.phase1_excite_x))
     if variant.phase1_e_v is not None:
         e[3] = float(variant.phase1_e_v)
+    if variant.phase1_e_theta is not None:
+        e[2] = float(variant.phase1_e_theta)
     return e
 
 

@@ -129,6 +129,11 @@ class Variant:
     Without along-track excitation phase 1 barely learns the a_v loop, and a fast robot is still
     0.1-0.4 m behind at the end of the path after a late detour. None: the scene's e_v."""
 
+    phase1_e_theta: Optional[float] = None
+    """Phase 1's start has the heading error e_theta set to this [rad] (0: the robot parallel to the
+    path). None: the scene's (the default). Measured, not taken: docs/learner-findings.md ("A start
+    parallel to the path")."""
+
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
 
