@@ -190,7 +190,6 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
         row["pdhp"] = _learner_row(Lp, resp)
         Lc, resc, _ = _train(sc, "cs-rl", range(n_t2))      # the warm-started baseline (D15), not in the paper
         row["cs-rl"] = _learner_row(Lc, resc)
-        tick(f"Table II: CS-based RL at v_r = {v}")
         best = int(np.argmax([m["success"] for m in resp.metrics]))
         if v == 1.0:
             timing["pdhp"] = _policy_timing(sc, Lp.W_a[best], Lp.eta[best])
@@ -198,6 +197,7 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
             fig9["pdhp"] = resp.rollout.q[:, best].copy()
             fig9["cs-rl"] = resc.rollout.q[:, int(np.argmax([m["success"] for m in resc.metrics]))].copy()
         tick(f"Table II: P-DHP at v_r = {v}")
+        tick(f"Table II: CS-based RL at v_r = {v}")
         t2[v] = row
     for v in SPEEDS:
         for kind in ("dc", "lc"):

@@ -127,6 +127,7 @@ class Learner:
         self.obs = obstacle_table(sc, variant)
         self.c = consts(sc, variant, method)
         self.cv = pack(self.c)
+        self.cv1 = self.cv                                # phase 1's constants
         self.cs_warm = self.c.csf and variant.cs_warm     # CS-based RL: P-DHP's phase 1, then the shaped phase (D15)
         if self.cs_warm:
             self.cv1 = pack(consts(sc, variant, "pdhp"))                  # phase 1 without obstacles
@@ -223,7 +224,6 @@ class Learner:
         st = np.zeros((N, K.state_width(self.n_obs if phase == 2 or csf else 0)))
         q = np.empty((Kp + 1, M, 2))
         qn = np.empty((Kp + 1, M, 2)) if phase == 2 and not csf else None
-        cv1 = self.cv1 if self.cs_warm else self.cv
         e_csf = self.e0 if self.cs_warm else self.e0_phase1
         chunk = max(1, CHUNK_SEED_STEPS // N)
         k0 = 0
@@ -234,7 +234,7 @@ class Learner:
                     K.pass_csf(k0, k1, self.lead_k, self.cv, self.obs, e_csf, st, self.W_a, self.W_c,
                                self.eta, self.rho, active, q)
                 elif phase == 1:
-                    K.pass1(k0, k1, self.lead_k, cv1, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
+                    K.pass1(k0, k1, self.lead_k, self.cv1, self.obs, self.e0_phase1, st, self.W_a, self.W_c,
                             active, q)
                 else:
                     K.pass2(k0, k1, self.lead_k, self.cv, self.obs, self.e0, st, self.W_a, self.W_c,
