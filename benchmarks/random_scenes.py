@@ -14,7 +14,7 @@ Two suites:
   scene into --out (JSON lines), then a table per category:
 
       python benchmarks/random_scenes.py --categories SCENES_PER_CATEGORY N_SEEDS
-             [--variant JSON] [--seed S] [--out FILE]
+             [--variant JSON] [--params JSON] [--seed S] [--out FILE]
 """
 from __future__ import annotations
 
@@ -64,7 +64,8 @@ def train(sc: Scenario, n_seeds: int, V: Variant) -> list[dict]:
 
 def run_categories(args) -> int:
     V = replace(Variant(), **json.loads(args.variant))
-    scenes = category_scenes(args.categories, args.seed)
+    params = json.loads(args.params)
+    scenes = [(cat, sc.with_params(**params) if params else sc) for cat, sc in category_scenes(args.categories, args.seed)]
     out = open(args.out, "w") if args.out else None
     t0 = time.perf_counter()
 
@@ -84,7 +85,7 @@ def run_categories(args) -> int:
     print()
     print(speed_table(rows))
     print(f"\n{len(scenes)} scenes x {args.seeds} seeds in {time.perf_counter() - t0:.0f} s "
-          f"(scene seed {args.seed}, variant {args.variant})")
+          f"(scene seed {args.seed}, variant {args.variant}, params {args.params})")
     return 0
 
 
@@ -120,6 +121,7 @@ def main(argv=None) -> int:
     ap.add_argument("--categories", type=int, required=True, metavar="SCENES_PER_CATEGORY")
     ap.add_argument("seeds", type=int)
     ap.add_argument("--variant", default="{}", help="Variant fields as JSON")
+    ap.add_argument("--params", default="{}", help="Params fields as JSON, for every scene (e.g. '{\"detect_half_angle_deg\": 90}')")
     ap.add_argument("--seed", type=int, default=2026, help="scene seed")
     ap.add_argument("--out", help="JSON lines, one per scene")
     return run_categories(ap.parse_args(argv))

@@ -63,7 +63,7 @@ class Params:
     delta_o: float = 1.5                                  # relaxation distance of B_o (36) [m]
     delta_bar_o: float = 5.0                              # relaxation distance of B-bar_o [m]
     r_d: float = 6.0                                      # detection radius (Assumption 1) [m]
-    detect_half_angle_deg: float = 90.0                   # half-angle of the detection sector [deg]
+    detect_half_angle_deg: float = 75.0                   # half-angle of the detection sector [deg] (D16)
     max_iter_phase1: int = 30                             # maximum phase-1 iterations (passes)
     max_iter_phase2: int = 30                             # maximum phase-2 iterations (passes)
     eps1: float = 1e-3                                    # relative-change tolerance on J_r1

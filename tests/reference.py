@@ -17,7 +17,7 @@ from pdhp_lab.learn.setup import init_weights, side_signs
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
 # Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 excitation)
-SCENE_START = dict(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None)
+SCENE_START = dict(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None)
 
 
 def rot(b):
@@ -49,7 +49,7 @@ class Reference:
             self.e0_1[0] = max(self.e0[0], x)
         if variant.phase1_e_v is not None:
             self.e0_1[3] = variant.phase1_e_v
-        if variant.phase1_e_theta is not None:
+        if variant.phase1_e_theta is not None:         # and e_theta = phase1_e_theta (D16)
             self.e0_1[2] = variant.phase1_e_theta
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign
@@ -75,9 +75,17 @@ class Reference:
         P = self.P
         Bb, gB = expanded_field(p[:2], self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
         Rt = rot(p[2]).T
-        seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg)) | self.held(p)
         phi = np.array([self.side(o, p, Rt) @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
         return Bb, phi * seen[:, None]
+
+    def held(self, p):
+        """(n,) bool: the robot within r + r_o + hold_margin of obstacle o, where the field term
+        stays on whatever the detection sector and the switch-off rule say (none without a hold)."""
+        if self.V.hold_margin is None:
+            return np.zeros(self.n, dtype=bool)
+        d = np.linalg.norm(p[:2] - self.q_o, axis=-1)
+        return d < self.r_o + self.sc.robot.radius + self.V.hold_margin
 
     def side(self, o, p, Rt):
         """R(b_o), or with side_fade R(b_o cos(bearing)^fade): full rotation with the obstacle dead
@@ -100,6 +108,7 @@ class Reference:
         else:
             off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
             on = rising & ~off
+        on = on | self.held(p)
         return Bb, phi * on[:, None], on, off
 
     def cs_field(self, q):

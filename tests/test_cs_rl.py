@@ -63,7 +63,7 @@ def test_the_shaping_weight_weighs_the_barrier_as_pdhp_does():
     sc2 = sc.with_params(mu=2.0, Q1=(2.0,) * 5, Q2=(0.0, 0.0, 0.0, 0.0, 0.004))
     assert consts(sc2, Variant(), "cs-rl").mu == pytest.approx(2.0 * 2.0 / 0.0008)
     assert consts(sc.with_params(Q2=(0.0,) * 5), Variant(), "cs-rl").mu == 1.0     # no ratio to take
-    assert consts(sc, Variant(), "cs-rl").csf_a == pytest.approx(0.2 * 0.001)
+    assert consts(sc, Variant(), "cs-rl").csf_a == pytest.approx(0.2 * 0.0005)
     assert consts(sc, Variant(cs_rate_scale=None), "cs-rl").csf_a == pytest.approx(0.2 * 0.0025)
 
 
@@ -100,10 +100,13 @@ def test_cs_rl_table1_over_100_seeds(alpha_a):
 @pytest.mark.slow
 @pytest.mark.parametrize("v_r", (1.0, 1.3, 1.6))
 def test_cs_rl_is_safe_on_three_obstacles_and_pdhp_beats_it(v_r):
-    """Table II for the baseline: 100/100 with J_e 2.1-2.2 against P-DHP's 1.5-1.6 (measured)."""
+    """Table II for the baseline: 100/100, and P-DHP ahead on J_e and path at every speed (measured
+    with D16: J_e 1.689 / 1.798 / 2.017 against P-DHP's 1.683 / 1.654 / 1.691, path 77.22 / 77.10 /
+    77.01 m against 76.81 / 76.69 / 76.42 m; docs/algorithm.md D15)."""
     sc = replace(resolve_scenario("three-obstacles"), v_r=v_r)
     cs, _ = trained(sc, "cs-rl", range(100))
     pd, _ = trained(sc, "pdhp", range(100))
     mc, mp = cs.result().metrics, pd.result().metrics
     assert sum(m["success"] for m in mc) == 100
     assert np.median([m["J_e"] for m in mp]) < np.median([m["J_e"] for m in mc])
+    assert np.median([m["path_length_m"] for m in mp]) < np.median([m["path_length_m"] for m in mc])

@@ -47,7 +47,8 @@ def _variant(fields: dict) -> Variant:
 
 
 def _scenario(case: dict):
-    sc = resolve_scenario(case["preset"])
+    # the golden results were recorded with the detection sector of the time, 90 deg (75 since D16)
+    sc = resolve_scenario(case["preset"]).with_params(detect_half_angle_deg=90.0)
     if case.get("v_r"):
         sc = replace(sc, v_r=case["v_r"])
     if case["passes"]:
@@ -111,9 +112,11 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", {}, 4, {}),
     ("cs-rl", {}, 4, {}),
     ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, {}),
-    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 3 is one that survives here,
-    # from the scene's own start (0.5 m off the path; from D12's and D14's start its phase 1 diverges)
-    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, **SCENE_START), 3, {}),
+    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 6 is one that survives here
+    # (seeds 4 and 6 of 0-7, and 4 amplifies round-off to 4e-9 by the end; seed 3 with the 90 deg
+    # sector before D16), from the scene's own start
+    # (0.5 m off the path; from D12's and D14's start its phase 1 diverges)
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, **SCENE_START), 6, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with
     # the literal phase-1 step it diverges from D14's start too
@@ -122,6 +125,10 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, {}),
     ("pdhp", dict(side_fade=1.5), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
+    # the field term held on near an obstacle while the sector or the gate says off (D16); 1.5 m, so
+    # that the hold engages in this small scene (at 0.35 m the robot never comes that close)
+    ("pdhp", dict(hold_margin=1.5), 4, {"detect_half_angle_deg": 45.0}),
+    ("pdhp", dict(hold_margin=1.5, switch_off="latch"), 4, {}),
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
@@ -474,13 +481,14 @@ def test_phase1_also_starts_behind_and_faster_than_the_leader():
     assert (d.phase1_excite, d.phase1_excite_x, d.phase1_e_v) == (1.5, 1.0, -0.5)
     lit = Variant.literal()
     assert (lit.phase1_excite, lit.phase1_excite_x, lit.phase1_e_v) == (None, None, None)
-    # phase1_e_theta (off by default) sets the heading error of phase 1's start alone
+    # phase1_e_theta (0 by default, D16) sets the heading error of phase 1's start alone
     tilted = replace(sc, robot=Robot(radius=0.5, x=0.0, y=-1.0, theta=0.3))
-    L3 = Learner(tilted, "pdhp", seeds=[0], variant=replace(V, phase1_e_theta=0.0))
+    L3 = Learner(tilted, "pdhp", seeds=[0], variant=V)
     assert L3.e0[2] == pytest.approx(-0.3) and L3.e0_phase1[2] == 0.0
     assert np.allclose(np.delete(L3.e0_phase1, 2), [0.8, 1.2, -0.5, L3.e0[4]])
-    assert Learner(tilted, "pdhp", seeds=[0], variant=V).e0_phase1[2] == pytest.approx(-0.3)
-    assert Variant().phase1_e_theta is None
+    keep = Learner(tilted, "pdhp", seeds=[0], variant=replace(V, phase1_e_theta=None))
+    assert keep.e0_phase1[2] == pytest.approx(-0.3)
+    assert Variant().phase1_e_theta == 0.0 and Variant.literal().phase1_e_theta is None
     with pytest.raises(ValueError, match="phase1_excite_x"):
         Variant(phase1_excite_x=-1.0)
     with pytest.raises(ValueError, match="phase1_e_v"):

@@ -412,9 +412,9 @@ def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(
 
 
 def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
-    """D12, D14: phase 1 trains from at least 1 m behind the leader and 1.5 m off the path, 0.5 m/s
-    faster than the leader; the message line says so at Train, with where the robot starts.
-    With the paper's start (Variant.literal) there is nothing to say."""
+    """D12, D14, D16: phase 1 trains from at least 1 m behind the leader and 1.5 m off the path,
+    parallel to it, 0.5 m/s faster than the leader; the message line says so at Train, with where
+    the robot starts. With the paper's start (Variant.literal) there is nothing to say."""
     from dataclasses import replace as dc_replace
 
     from pdhp_lab.app.run import phase1_note
@@ -430,9 +430,15 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
             assert s.wait(timeout=60) == "done"
             off = max(abs(y), 1.5)
             assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader and {off:.2f} m off the path, "
-                                  f"at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f})"), msg
-            assert msg.endswith(f"the robot: {abs(y):.2f} m off the path, at 0.00 m/s."), msg
+                                  f"parallel to the path, at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f})"), msg
+            assert msg.endswith(f"the robot: {abs(y):.2f} m off the path, parallel to the path, at 0.00 m/s."), msg
         finally:
             s.close_session()
+    # a robot turned 0.3 rad (17 deg) from the path: phase 1 still trains parallel to it (D16)
+    tilted = dc_replace(sc, robot=dc_replace(sc.robot, y=-1.0, theta=0.3))
+    msg = phase1_note(tilted)
+    assert "1.50 m off the path, parallel to the path, at" in msg, msg
+    # (e_y is the robot-frame lateral error: 1 m * cos 0.3 = 0.96 m)
+    assert msg.endswith("the robot: 0.96 m off the path, 17° to the path, at 0.00 m/s."), msg
     assert phase1_note(sc, Variant.literal()) == ""
     assert phase1_note(sc, Variant(phase1_e_v=None, phase1_excite_x=None, phase1_excite=1.0)) == ""   # 1 m off

@@ -226,7 +226,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
-    active = 0
+    active = n_held = 0
     for k in (300, 301):
         p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
                              np.ones(N), np.zeros(N)])
@@ -245,6 +245,11 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         on = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
         if variant.switch_off == "step":
             on &= Bb > prev
+        if variant.hold_margin is not None:   # held on near the obstacle, whatever sector and gate say (D16)
+            r_o = np.array([o.radius for o in sc.obstacles])
+            held = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1) < sc.robot.radius + r_o + variant.hold_margin
+            on |= held
+            n_held += int((held & ~detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))).sum())
         du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
         want = np.tanh(e) @ W_a + lead.u_r[k]
         if variant.u_max is not None and variant.u_max_mode == "field":
@@ -256,3 +261,5 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         active += int(on[0].any())
         prev, p_prev = Bb, p
     assert active == 2, "the field term must be exercised at both steps"
+    if variant.hold_margin is not None and N > 1:
+        assert n_held > 0, "the hold must be exercised where the sector alone says off"

@@ -50,6 +50,12 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
         low = min(m["min_clearance_m"] for m in ms)
         assert low >= 0.05, f"lowest clearance {low:.3f} m"
     if preset == "single-obstacle":
+        # the issue "Avoidance that wins", met since D16 (0.295 m / 0.325 m / 51.37 m measured):
+        # clearance 0.05-0.5 m (lowest >= 0.05, median <= 0.5) and a path of at most 51.4 m
+        clear = [m["min_clearance_m"] for m in ms]
+        assert min(clear) >= 0.05 and np.median(clear) <= 0.5, (min(clear), np.median(clear))
+        path = float(np.median([m["path_length_m"] for m in ms]))
+        assert path <= 51.4, f"path median {path:.3f} m"
         # "converged within 30": stopped by its tolerance before the cap of 30 passes
         within = sum(0 < m["phase1_iterations"] < L.P.max_iter_phase1 and not m["diverged"] for m in ms)
         assert L.P.max_iter_phase1 == 30
@@ -84,14 +90,14 @@ def test_converged_flags_say_which_seeds_the_eps_criterion_stopped(preset, v_r):
 
 
 @pytest.mark.slow
-def test_random_scenes_hold_what_d12_to_d14_measured():
+def test_random_scenes_meet_the_issue_targets():
     """The 1 012 category scenes x 5 seeds (pdhp_lab.scenes, as `pdhp-lab reproduce` runs them):
-    with D12-D14, 5 037 successes (99.5 %) and 2 collisions were measured (docs/algorithm.md). The
-    issue's success target (>= 99 %, 5 010 runs) is held; its other one, no collision, is not met,
-    and a change that collides more often fails."""
+    with D12-D16, 5 060 successes of 5 060 and no collision were measured (docs/algorithm.md; also
+    on scene seeds 7, 11 and 12). The issue's targets are held: >= 99 % success (5 010 runs) and
+    no collision."""
     from pdhp_lab.scenes import category_scenes, run_scenes, summary
 
     c = summary(run_scenes(category_scenes(46, seed=2026), 5))
     assert c["runs"] == 5060
-    assert c["success"] >= 5010 and c["collided"] <= 2, c
+    assert c["success"] >= 5010 and c["collided"] == 0, c
 

@@ -31,16 +31,21 @@ __all__ = ["RunMixin"]
 
 
 def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
-    """The message line at Train when phase 1 will not start where the robot is (D12, D14), else ""."""
+    """The message line at Train when phase 1 will not start where the robot is (D12, D14, D16), else ""."""
     e0 = tracking_error(leader_of(sc).p_r[0], np.asarray(sc.robot.p0, dtype=float))
     e1 = phase1_start(e0, variant)
     if np.array_equal(e1, e0):
         return ""
     v_r = float(sc.v_r)
     ahead = "behind" if e1[0] >= 0 else "ahead of"
+
+    def heading(e):          # e_theta = theta_r - theta [rad]
+        d = float(np.degrees(e[2]))
+        return "parallel to the path" if abs(d) < 0.05 else f"{abs(d):.0f}° to the path"
+
     return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader and {abs(e1[1]):.2f} m off the path, "
-            f"at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f}) (D12, D14). Phase 2 and the replay start at "
-            f"the robot: {abs(e0[1]):.2f} m off the path, at {v_r - e0[3]:.2f} m/s.")
+            f"{heading(e1)}, at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f}) (D12, D14, D16). Phase 2 and the "
+            f"replay start at the robot: {abs(e0[1]):.2f} m off the path, {heading(e0)}, at {v_r - e0[3]:.2f} m/s.")
 
 
 class RunMixin:

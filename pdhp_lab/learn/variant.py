@@ -1,7 +1,7 @@
 """Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
 
 ``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
-printed equations. docs/algorithm.md (D1-D15) and docs/learner-findings.md give the measured
+printed equations. docs/algorithm.md (D1-D16) and docs/learner-findings.md give the measured
 effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
@@ -104,13 +104,16 @@ class Variant:
     does (D15; with Q2 = 0 the scenario's mu). False: the scenario's mu, as P-DHP's (the paper gives
     one mu)."""
 
-    cs_rate_scale: Optional[float] = 0.001
-    """CS-based RL's eta_o rate = alpha_a * this (D15; tuned, docs/learner-findings.md). None: the
-    P-DHP sub-actor's actor_rate_scale."""
+    cs_rate_scale: Optional[float] = 0.0005
+    """CS-based RL's eta_o rate = alpha_a * this (D15; tuned, docs/learner-findings.md: 0.001 with
+    the 90 deg sector, 0.0005 since D16's 75 deg one, where 0.001 stalls or collides on
+    three-obstacles at 1.3-1.6 m/s). None: the P-DHP sub-actor's actor_rate_scale."""
 
-    hold_margin: Optional[float] = None
+    hold_margin: Optional[float] = 0.35
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
-    whatever Algorithm 1 l. 27-28 says (None: the paper's rule alone)."""
+    whatever Algorithm 1 l. 27-28 and the detection sector say (D16): an obstacle beside or just
+    behind the robot is still known, so the narrow sector (Params.detect_half_angle_deg, 75 deg)
+    cannot let the robot turn back into it. None: the paper's rule alone."""
 
     phase1_excite: Optional[float] = 1.5
     """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
@@ -129,10 +132,10 @@ class Variant:
     Without along-track excitation phase 1 barely learns the a_v loop, and a fast robot is still
     0.1-0.4 m behind at the end of the path after a late detour. None: the scene's e_v."""
 
-    phase1_e_theta: Optional[float] = None
+    phase1_e_theta: Optional[float] = 0.0
     """Phase 1's start has the heading error e_theta set to this [rad] (0: the robot parallel to the
-    path). None: the scene's (the default). Measured, not taken: docs/learner-findings.md ("A start
-    parallel to the path")."""
+    path, D16). From the scene's heading, a robot heading away from a curving path makes phase 1
+    diverge in its first pass (14 of 5 060 random-scene runs). None: the scene's e_theta."""
 
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
@@ -192,6 +195,6 @@ class Variant:
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
-                   phase1_excite=None, phase1_excite_x=None, phase1_e_v=None,
-                   actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
+                   phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
+                   hold_margin=None, actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
                    cs_rate_scale=None)
