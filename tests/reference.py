@@ -16,7 +16,7 @@ from pdhp_lab.fields import barrier_field, detected, expanded_field
 from pdhp_lab.learn.setup import init_weights, side_signs
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
-# Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 excitation)
+# Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 / D16 start)
 SCENE_START = dict(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None)
 
 
@@ -49,7 +49,7 @@ class Reference:
             self.e0_1[0] = max(self.e0[0], x)
         if variant.phase1_e_v is not None:
             self.e0_1[3] = variant.phase1_e_v
-        if variant.phase1_e_theta is not None:         # and e_theta = phase1_e_theta (D16)
+        if variant.phase1_e_theta is not None:         # heading error e_theta (D16)
             self.e0_1[2] = variant.phase1_e_theta
         sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
         b = -np.deg2rad(variant.side_bias_deg) * sign

@@ -112,10 +112,10 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", {}, 4, {}),
     ("cs-rl", {}, 4, {}),
     ("pdhp", dict(switch_off="latch", u_max_mode="field", critic_field="tight"), 4, {}),
-    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 6 is one that survives here
-    # (seeds 4 and 6 of 0-7, and 4 amplifies round-off to 4e-9 by the end; seed 3 with the 90 deg
-    # sector before D16), from the scene's own start
-    # (0.5 m off the path; from D12's and D14's start its phase 1 diverges)
+    # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 6 is one that survives here,
+    # from the scene's own start (0.5 m off the path; from D12's and D14's start its phase 1
+    # diverges). Of seeds 0-7 only 4 and 6 survive, and 4 amplifies round-off to 4e-9 by the end
+    # (before D16, with the 90 deg sector, seed 3 survived)
     ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, **SCENE_START), 6, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with

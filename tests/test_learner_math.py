@@ -242,14 +242,15 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         fy = -s * gB[..., 0] + c * gB[..., 1]
         cb, sb = np.cos(b), np.sin(b)
         phi = np.stack([cb * fx - sb * fy, sb * fx + cb * fy], -1)
-        on = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        seen = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        on = seen.copy()
         if variant.switch_off == "step":
             on &= Bb > prev
         if variant.hold_margin is not None:   # held on near the obstacle, whatever sector and gate say (D16)
             r_o = np.array([o.radius for o in sc.obstacles])
             held = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1) < sc.robot.radius + r_o + variant.hold_margin
             on |= held
-            n_held += int((held & ~detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))).sum())
+            n_held += int((held & ~seen).sum())
         du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
         want = np.tanh(e) @ W_a + lead.u_r[k]
         if variant.u_max is not None and variant.u_max_mode == "field":
