@@ -24,7 +24,7 @@ def main(argv) -> int:
     chosen = setup.side_signs
     try:
         for combo in itertools.product((1.0, -1.0), repeat=n_obs):
-            setup.side_signs = lambda sc, q_o, c=combo: np.array(c)
+            setup.side_signs = lambda sc, q_o, headon=None, c=combo: np.array(c)
             out, _, _ = phase2_sweep.run(preset, n, {})
             print(f"sides {combo}: success {out['success']}/{n}, lowest clearance {out['min_clear_min']:.3f} m, "
                   f"J_e {out['J_e_med']:.3f}, path {out['path_med']:.2f} m", flush=True)

@@ -51,7 +51,10 @@ class Reference:
             self.e0_1[3] = variant.phase1_e_v
         if variant.phase1_e_theta is not None:         # heading error e_theta (D16)
             self.e0_1[2] = variant.phase1_e_theta
-        sign = side_signs(sc, self.q_o) if variant.side == "offset" else np.ones(self.n)
+        if variant.side == "none":
+            sign = np.ones(self.n)
+        else:                                   # D1; "curve": near-head-on ones on the inside of the bend
+            sign = side_signs(sc, self.q_o, variant.side_headon if variant.side == "curve" else None)
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b
         self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)

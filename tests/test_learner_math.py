@@ -209,7 +209,8 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles."""
     from pdhp_lab.fields import detected, expanded_field
-    from pdhp_lab.learn import PDHPPolicy, side_signs
+    from pdhp_lab.learn import PDHPPolicy
+    from pdhp_lab.learn.setup import variant_sides
     from pdhp_lab.scenario_io import resolve_scenario
 
     sc = resolve_scenario("three-obstacles")
@@ -222,7 +223,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     pol.reset(N)
     lead = leader_of(sc)
     q_o = np.array([[o.x, o.y] for o in sc.obstacles])
-    sides = side_signs(sc, q_o)
+    sides = variant_sides(sc, q_o, variant)
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
@@ -264,3 +265,34 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     assert active == 2, "the field term must be exercised at both steps"
     if variant.hold_margin is not None and N > 1:
         assert n_held > 0, "the hold must be exercised where the sector alone says off"
+
+
+def test_the_curve_side_rule_passes_near_head_on_obstacles_on_the_inside_of_the_bend():
+    """Variant(side="curve") (not the default; docs/learner-findings.md): an obstacle within
+    side_headon of the path is passed on the inside of the path's bend there; others as D1."""
+    from pdhp_lab.evaluate import obstacle_arrays
+    from pdhp_lab.learn.setup import side_signs, variant_sides
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario("three-obstacles")
+    q_o = obstacle_arrays(sc)[0]
+    # obstacles 1 and 3 lie 0.10 and 0.06 m right of the path where it bends right, 2 on the
+    # path where it bends left: D1 passes all three on the left, the curve rule right, left, right
+    assert list(variant_sides(sc, q_o, Variant())) == [1.0, 1.0, 1.0]
+    assert list(variant_sides(sc, q_o, Variant(side="curve"))) == [-1.0, 1.0, -1.0]
+    # ... and the kernel's obstacle table rotates phi_o accordingly (b_o = -70 deg * side)
+    from pdhp_lab.learn import kernel as K
+    from pdhp_lab.learn.setup import obstacle_table
+    assert list(-np.sign(obstacle_table(sc, Variant(side="curve"))[:, K.O_SB])) == [-1.0, 1.0, -1.0]
+    assert list(side_signs(sc, q_o, 0.08)) == [1.0, 1.0, -1.0]    # within 8 cm: obstacles 2 and 3, not 1
+    assert list(variant_sides(sc, q_o, Variant(side="none"))) == [1.0, 1.0, 1.0]
+    # farther off the path than side_headon: away from the offset, as D1, whatever the bend
+    far = replace(sc, obstacles=(Obstacle(x=16.0, y=1.0, radius=0.7),))
+    assert side_signs(far, obstacle_arrays(far)[0], 0.25)[0] == side_signs(far, obstacle_arrays(far)[0])[0] == 1.0
+    # no bend (single-obstacle's straight line): head-on stays on the left
+    line = resolve_scenario("single-obstacle")
+    assert variant_sides(line, obstacle_arrays(line)[0], Variant(side="curve"))[0] == 1.0
+    with pytest.raises(ValueError, match="side_headon"):
+        Variant(side_headon=-0.1)
+    with pytest.raises(ValueError, match="side"):
+        Variant(side="inside")

@@ -15,7 +15,8 @@ from ..fields import effective_delta_o
 from . import kernel as K
 from .variant import Variant
 
-__all__ = ["consts", "pack", "obstacle_table", "side_signs", "init_weights", "leader_array", "LAUNCH_LOCK"]
+__all__ = ["consts", "pack", "obstacle_table", "side_signs", "variant_sides", "init_weights", "leader_array",
+           "LAUNCH_LOCK"]
 
 # One kernel launch at a time: numba's fallback threading layer ("workqueue", used when neither
 # OpenMP nor TBB is installed) must not be entered from two threads at once, and two parallel
@@ -35,21 +36,37 @@ def init_weights(seed: int, n_obs: int, scale: float) -> dict:
     }
 
 
-def side_signs(sc: Scenario, q_o: np.ndarray) -> np.ndarray:
+def side_signs(sc: Scenario, q_o: np.ndarray, headon: float | None = None) -> np.ndarray:
     """Passing side per obstacle (D1): +1 left, -1 right of the path direction.
 
     An obstacle whose centre lies left of the path (closest point) is passed on
     the right and vice versa; a head-on obstacle (offset below 1 mm) on the left.
+    With ``headon`` [m] (``Variant.side = "curve"``, not the default) an obstacle within that
+    distance of the path is passed on the inside of the path's bend there (the
+    sign of its curvature, where |curvature| > 1e-3 1/m).
     """
     if not len(q_o):
         return np.zeros(0)
     s, pt, _ = sc.path.closest(q_o)
     s = np.atleast_1d(s)
     pt = np.atleast_2d(pt)
-    _, heading, _ = sc.path.sample(s)
+    _, heading, kappa = sc.path.sample(s)
     t = np.stack([np.cos(heading), np.sin(heading)], -1)
     off = t[:, 0] * (q_o[:, 1] - pt[:, 1]) - t[:, 1] * (q_o[:, 0] - pt[:, 0])   # > 0: obstacle left
-    return np.where(off > 1e-3, -1.0, 1.0)
+    sign = np.where(off > 1e-3, -1.0, 1.0)
+    if headon is None:
+        return sign
+    kappa = np.atleast_1d(kappa)
+    inside = np.where(kappa > 1e-3, 1.0, np.where(kappa < -1e-3, -1.0, sign))
+    return np.where(np.abs(off) < headon, inside, sign)
+
+
+def variant_sides(sc: Scenario, q_o: np.ndarray, variant: Variant) -> np.ndarray:
+    """The passing sides ``variant.side`` chooses (D1; "curve": near-head-on obstacles on the inside
+    of the bend); +1 for every obstacle with "none"."""
+    if variant.side == "none":
+        return np.ones(len(q_o))
+    return side_signs(sc, q_o, variant.side_headon if variant.side == "curve" else None)
 
 
 def _profile(rho, kappa, delta) -> np.ndarray:
@@ -80,7 +97,7 @@ def obstacle_table(sc: Scenario, variant: Variant) -> np.ndarray:
     obs[:, K.O_X], obs[:, K.O_Y] = q_o[:, 0], q_o[:, 1]
     obs[:, K.O_RSUM] = r + r_o
     # passing left means the obstacle must appear to the right: rotate phi_o clockwise
-    sign = side_signs(sc, q_o) if variant.side == "offset" else np.ones(n)
+    sign = variant_sides(sc, q_o, variant)
     rotate = bool(variant.side_bias_deg)
     b = -np.deg2rad(variant.side_bias_deg) * sign if rotate else np.zeros(n)
     obs[:, K.O_CB], obs[:, K.O_SB] = np.cos(b), np.sin(b)

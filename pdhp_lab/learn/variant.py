@@ -36,7 +36,13 @@ class Variant:
 
     side: str = "offset"
     """Passing side (D1): "offset" (away from the obstacle's offset to the path, left when
-    head-on) or "none" (the symmetric field, literal)."""
+    head-on), "curve" (as "offset", but an obstacle within side_headon of the path where it bends
+    is passed on the inside of the bend; measured, not taken: docs/learner-findings.md, the end)
+    or "none" (the symmetric field, literal)."""
+
+    side_headon: float = 0.25
+    """With side "curve": an obstacle whose centre is within this [m] of the path counts as head-on
+    and is passed on the inside of the path's bend there (|curvature| > 1e-3 1/m; else "offset")."""
 
     side_bias_deg: float = 70.0
     """Rotate phi_o by this angle [deg] towards the passing side (0 = literal)."""
@@ -151,7 +157,7 @@ class Variant:
             if f.type in ("float", "int") or (f.type == "Optional[float]" and v is not None):
                 if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                     raise ValueError(f"Variant.{f.name} must be a finite number, got {v!r}")
-        for name in ("critic_margin", "actor_rate_scale", "eta_prior"):
+        for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.cs_rate_scale is not None and self.cs_rate_scale < 0:
@@ -162,7 +168,7 @@ class Variant:
             object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
                               ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
-                              ("side", ("offset", "none")), ("cs_field", ("tight", "expanded")),
+                              ("side", ("offset", "curve", "none")), ("cs_field", ("tight", "expanded")),
                               ("cs_features", ("error", "field"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
