@@ -13,7 +13,7 @@ import numpy as np
 
 from pdhp_lab.evaluate import leader_of, obstacle_arrays
 from pdhp_lab.fields import barrier_field, detected, expanded_field
-from pdhp_lab.learn.setup import init_weights, side_signs
+from pdhp_lab.learn.setup import init_weights, variant_sides
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
 # Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 / D16 start)
@@ -51,10 +51,7 @@ class Reference:
             self.e0_1[3] = variant.phase1_e_v
         if variant.phase1_e_theta is not None:         # heading error e_theta (D16)
             self.e0_1[2] = variant.phase1_e_theta
-        if variant.side == "none":
-            sign = np.ones(self.n)
-        else:                                   # D1; "curve": near-head-on ones on the inside of the bend
-            sign = side_signs(sc, self.q_o, variant.side_headon if variant.side == "curve" else None)
+        sign = variant_sides(sc, self.q_o, variant)      # D1 (the kernel's own rule, not mirrored)
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b
         self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)
