@@ -34,8 +34,11 @@ class Reference:
         self.q_o, self.r_o = obstacle_arrays(sc)
         self.n = len(self.r_o)
         w = init_weights(seed, self.n, self.P.init_scale)
-        if variant.eta_prior and self.n:
-            w["eta"] = w["eta"] - variant.eta_prior * np.eye(2)
+        prior = variant.eta_prior                        # D4; CS-based RL's own when set (D15)
+        if method == "cs-rl" and variant.cs_eta_prior is not None:
+            prior = variant.cs_eta_prior
+        if prior and self.n:
+            w["eta"] = w["eta"] - prior * np.eye(2)
         self.W = w
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         # phase 1 (and CS-based RL) start |e_y| >= phase1_excite off the path (D12), e_x >=
@@ -86,6 +89,23 @@ class Reference:
             return np.zeros(self.n, dtype=bool)
         d = np.linalg.norm(p[:2] - self.q_o, axis=-1)
         return d < self.r_o + self.sc.robot.radius + self.V.hold_margin
+
+    def give_way(self, k, u_bar, p):
+        """D17: u_bar with its feedback part W_a^T h scaled by prod_o w_o^ubar_fade,
+        w_o = clip((d_o - r - r_o) / (r_d - r - r_o), 0, 1), on a_omega (and a_v with "both")."""
+        V = self.V
+        p_fade = V.ubar_fade                             # CS-based RL's own when set (D15)
+        if self.method == "cs-rl" and V.cs_ubar_fade is not None:
+            p_fade = V.cs_ubar_fade
+        if not p_fade or not self.n:
+            return u_bar
+        rs = self.r_o + self.sc.robot.radius
+        d = np.linalg.norm(p[:2] - self.q_o, axis=-1)
+        w = np.clip((d - rs) / (self.P.r_d - rs), 0.0, 1.0)
+        s = float(np.prod(w ** p_fade))
+        ff = self.lead.u_r[k] if V.feedforward_ur else np.zeros(2)
+        scale = np.array([s if V.ubar_fade_inputs == "both" else 1.0, s])
+        return ff + scale * (u_bar - ff)
 
     def side(self, o, p, Rt):
         """R(b_o), or with side_fade R(b_o cos(bearing)^fade): full rotation with the obstacle dead
@@ -195,7 +215,7 @@ class Reference:
         rs, qs = [], [p[:2]]
         for k in range(L.K):
             h = self.h(e)
-            u_bar = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)
+            u_bar = self.give_way(k, W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0), p)   # (25), D17
             du_o = np.array([eta[o] @ phi[o] for o in range(n)])
             du = self.bound(du_o.sum(0), u_bar)
             u = u_bar + du                                                           # (31), (35)
@@ -247,7 +267,7 @@ def pass_csf(R):
     rs, qs = [], [p[:2]]
     for k in range(L.K):
         h = R.h(e)
-        u_bar = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)
+        u_bar = R.give_way(k, W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0), p)    # (25), D17
         u = u_bar + R.bound(sum(eta[o] @ phi[o] for o in range(n)), u_bar)           # (35)
         B, gB = R.tight(p[:2])
         du_r = u - L.u_r[k]

@@ -101,8 +101,8 @@ def test_cs_rl_table1_over_100_seeds(alpha_a):
 @pytest.mark.parametrize("v_r", (1.0, 1.3, 1.6))
 def test_cs_rl_is_safe_on_three_obstacles_and_pdhp_beats_it(v_r):
     """Table II for the baseline: 100/100, and P-DHP ahead on J_e and path at every speed (measured
-    with D16: J_e 1.689 / 1.798 / 2.017 against P-DHP's 1.683 / 1.654 / 1.691, path 77.22 / 77.10 /
-    77.01 m against 76.81 / 76.69 / 76.42 m; docs/algorithm.md D15)."""
+    with D18: J_e 1.728 / 1.814 / 2.001 against P-DHP's 1.648 / 1.607 / 1.769, path 76.40 / 76.20 /
+    75.55 m against 75.65 / 75.73 / 75.31 m; docs/algorithm.md D15, D18)."""
     sc = replace(resolve_scenario("three-obstacles"), v_r=v_r)
     cs, _ = trained(sc, "cs-rl", range(100))
     pd, _ = trained(sc, "pdhp", range(100))
@@ -110,3 +110,21 @@ def test_cs_rl_is_safe_on_three_obstacles_and_pdhp_beats_it(v_r):
     assert sum(m["success"] for m in mc) == 100
     assert np.median([m["J_e"] for m in mp]) < np.median([m["J_e"] for m in mc])
     assert np.median([m["path_length_m"] for m in mp]) < np.median([m["path_length_m"] for m in mc])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("v_r", (1.0, 1.3, 1.6))
+def test_pdhp_paths_on_three_obstacles_are_shorter_than_both_mpcs(v_r):
+    """Table II, the issue "Avoidance that wins": the median P-DHP path of 100 seeds is shorter than
+    the closed loops of MPC-lc and MPC-dc at every speed (measured with D18: 75.65 / 75.73 / 75.31 m
+    against MPC-lc's 76.47 / 76.22 / 75.96 m). Its J_e is not below MPC-lc's (docs/algorithm.md)."""
+    from pdhp_lab.evaluate import rollout_metrics, simulate
+    from pdhp_lab.mpc import MPCController
+
+    sc = replace(resolve_scenario("three-obstacles"), v_r=v_r)
+    pd, _ = trained(sc, "pdhp", range(100))
+    path = np.median([m["path_length_m"] for m in pd.result().metrics])
+    for kind in ("lc", "dc"):
+        m = rollout_metrics(sc, simulate(sc, MPCController(sc, kind), compiled=False))[0]
+        assert m["success"], kind
+        assert path < m["path_length_m"], (kind, path, m["path_length_m"])

@@ -115,8 +115,10 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # the literal steps (D6, D8) are unstable (docs/algorithm.md): seed 6 is one that survives here,
     # from the scene's own start (0.5 m off the path; from D12's and D14's start its phase 1
     # diverges). Of seeds 0-7 only 4 and 6 survive, and 4 amplifies round-off to 4e-9 by the end
-    # (before D16, with the 90 deg sector, seed 3 survived)
-    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, **SCENE_START), 6, {}),
+    # (before D16, with the 90 deg sector, seed 3 survived). With D17's prior (6) and give-way no
+    # seed of 0-11 survives, so the case keeps the prior 8 and no give-way of D16
+    ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, eta_prior=8.0,
+                  ubar_fade=0.0, **SCENE_START), 6, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with
     # the literal phase-1 step it diverges from D14's start too
@@ -124,6 +126,9 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
                    **SCENE_START), 4, {"mu": 0.01}),
     ("pdhp", dict(switch_off="none", critic_field="tight", activation="linear", u_max=None), 4, {}),
     ("pdhp", dict(side_fade=1.5), 4, {}),
+    # path following gives way near obstacles (D17): the default is a_omega at 0.35; both inputs, off
+    ("pdhp", dict(ubar_fade=0.7, ubar_fade_inputs="both"), 4, {}),
+    ("pdhp", dict(ubar_fade=0.0), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
     # the field term held on near an obstacle while the sector or the gate says off (D16); 1.5 m, so
     # that the hold engages in this small scene (at 0.35 m the robot never comes that close)
@@ -134,7 +139,7 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # 200 steps), so the comparison runs at lower rates
     # (and with the scenario's mu: at mu = 1000, D15, they diverge)
     ("cs-rl", dict(cs_features="field", cs_warm=False, cs_mu_ratio=False), 4, {"alpha_a": 0.02, "alpha_c": 0.05}),
-    ("cs-rl", dict(cs_features="field", cs_warm=False, cs_mu_ratio=False, eta_prior=0.0, switch_off="latch",
+    ("cs-rl", dict(cs_features="field", cs_warm=False, cs_mu_ratio=False, cs_eta_prior=0.0, switch_off="latch",
                    phase1_nlms=False, u_max=None), 4, {"alpha_a": 0.01, "alpha_c": 0.02}),
     # warm-started (the default, D15) with the scenario's mu and P-DHP's sub-actor rate scale
     ("cs-rl", dict(cs_mu_ratio=False, cs_rate_scale=None), 4, {}),

@@ -155,7 +155,13 @@ def _phase2_expected(sc, V, W):
     h = np.tanh(e)
     Bb, phi = phi_at(e, 0)
     assert Bb > 0                                                # the field term is on (B_bar rises from 0)
-    u = W["W_a"].T @ h + lead.u_r[0] + W["eta"][0] @ phi         # (31)
+    fb = W["W_a"].T @ h                                          # actor-1's feedback, given way (D17)
+    if V.ubar_fade:
+        p0 = pose_from_error(e, lead.p_r[0])
+        w = np.clip((np.linalg.norm(p0[:2] - q_o[0]) - r - r_o[0]) / (P.r_d - r - r_o[0]), 0.0, 1.0)
+        fb = fb * np.array([w ** V.ubar_fade if V.ubar_fade_inputs == "both" else 1.0, w ** V.ubar_fade])
+        assert w < 1.0                                           # the give-way is exercised
+    u = fb + lead.u_r[0] + W["eta"][0] @ phi                     # (31)
     e1 = error_step(e, u, lead.p_r[0], lead.u_r[0], sc.dh)
     Bb1, phi1 = phi_at(e1, 1)
     assert Bb1 > Bb                                              # still approaching: on at k + 1
@@ -203,11 +209,14 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
 
 @pytest.mark.parametrize("N", [64, 1], ids=["batched", "one-robot-scalar-path"])
 @pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant(),
-                                     Variant(switch_off="none", u_max_mode="field")],
-                         ids=["unrotated-unbounded", "default", "never-off-field-bounds"])
+                                     Variant(switch_off="none", u_max_mode="field"),
+                                     Variant(ubar_fade=0.7, ubar_fade_inputs="both"), Variant(ubar_fade=0.0)],
+                         ids=["unrotated-unbounded", "default", "never-off-field-bounds", "give-way-both",
+                              "no-give-way"])
 def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
-    on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles."""
+    on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles;
+    W_a^T h(e) given way near the obstacles (D17)."""
     from pdhp_lab.fields import detected, expanded_field
     from pdhp_lab.learn import PDHPPolicy
     from pdhp_lab.learn.setup import variant_sides
@@ -227,7 +236,8 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
-    active = n_held = 0
+    active = n_held = n_given = 0
+    r_sum = sc.robot.radius + np.array([o.radius for o in sc.obstacles])
     for k in (300, 301):
         p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
                              np.ones(N), np.zeros(N)])
@@ -253,7 +263,16 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
             on |= held
             n_held += int((held & ~seen).sum())
         du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
-        want = np.tanh(e) @ W_a + lead.u_r[k]
+        fb = np.tanh(e) @ W_a                 # actor-1's feedback, given way near obstacles (D17)
+        if variant.ubar_fade:
+            d = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1)
+            w = np.clip((d - r_sum) / (P.r_d - r_sum), 0.0, 1.0)
+            g = np.prod(w ** variant.ubar_fade, axis=1)
+            fb[:, 1] *= g
+            if variant.ubar_fade_inputs == "both":
+                fb[:, 0] *= g
+            n_given += int((g < 0.99).sum())
+        want = fb + lead.u_r[k]
         if variant.u_max is not None and variant.u_max_mode == "field":
             du = np.clip(du, -np.asarray(variant.u_max), np.asarray(variant.u_max))
         want = want + du
@@ -265,10 +284,12 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     assert active == 2, "the field term must be exercised at both steps"
     if variant.hold_margin is not None and N > 1:
         assert n_held > 0, "the hold must be exercised where the sector alone says off"
+    if variant.ubar_fade:
+        assert n_given > 0, "the give-way must be exercised"
 
 
 def test_the_curve_side_rule_passes_near_head_on_obstacles_on_the_inside_of_the_bend():
-    """Variant(side="curve") (not the default; docs/learner-findings.md): an obstacle within
+    """Variant(side="curve") (the default since D18, docs/algorithm.md): an obstacle within
     side_headon of the path is passed on the inside of the path's bend there; others as D1."""
     from pdhp_lab.evaluate import obstacle_arrays
     from pdhp_lab.learn.setup import side_signs, variant_sides
@@ -278,8 +299,9 @@ def test_the_curve_side_rule_passes_near_head_on_obstacles_on_the_inside_of_the_
     q_o = obstacle_arrays(sc)[0]
     # obstacles 1 and 3 lie 0.10 and 0.06 m right of the path where it bends right, 2 on the
     # path where it bends left: D1 passes all three on the left, the curve rule right, left, right
-    assert list(variant_sides(sc, q_o, Variant())) == [1.0, 1.0, 1.0]
+    assert list(variant_sides(sc, q_o, Variant(side="offset"))) == [1.0, 1.0, 1.0]
     assert list(variant_sides(sc, q_o, Variant(side="curve"))) == [-1.0, 1.0, -1.0]
+    assert Variant().side == "curve"                               # the default since D18
     # ... and the kernel's obstacle table rotates phi_o accordingly (b_o = -70 deg * side)
     from pdhp_lab.learn import kernel as K
     from pdhp_lab.learn.setup import obstacle_table

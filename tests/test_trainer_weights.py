@@ -289,7 +289,7 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     was trained without it, whatever today's default; a file that records one keeps its value.
     The history: before D12 no phase1_excite, actor_rate_speed, phase1_excite_x, phase1_e_v; with
     D12 and D13 (before D14) phase1_excite and actor_rate_speed but not the D14 fields; before D16
-    neither phase1_e_theta nor hold_margin."""
+    neither phase1_e_theta nor hold_margin; before D17 no ubar_fade (actor-1 never gave way)."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
@@ -297,12 +297,18 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     assert (today.phase1_excite, today.phase1_excite_x, today.phase1_e_v, today.actor_rate_speed) == (1.5, 1.0, -0.5,
                                                                                                     True)
     assert load_weights(json.dumps(doc), "today")["variant_obj"] == today
+    # before D17: no ubar_fade (the file's policy must not give way when it is deployed today)
+    assert today.ubar_fade == 0.35
+    before_d17 = dict(doc["variant"])
+    del before_d17["ubar_fade"]
+    got = load_weights(json.dumps(dict(doc, variant=before_d17)), "d16")["variant_obj"]
+    assert got == Variant(ubar_fade=0.0)
     # before D16: no phase1_e_theta (parallel start) and no hold_margin (the field held on)
     assert (today.phase1_e_theta, today.hold_margin) == (0.0, 0.35)
     before_d16 = dict(doc["variant"])
-    del before_d16["phase1_e_theta"], before_d16["hold_margin"]
+    del before_d16["phase1_e_theta"], before_d16["hold_margin"], before_d16["ubar_fade"]
     got = load_weights(json.dumps(dict(doc, variant=before_d16)), "d15")["variant_obj"]
-    assert got == Variant(phase1_e_theta=None, hold_margin=None)
+    assert got == Variant(phase1_e_theta=None, hold_margin=None, ubar_fade=0.0)
     before_d14 = dict(doc["variant"], phase1_excite=1.0)
     del before_d14["phase1_excite_x"], before_d14["phase1_e_v"]
     got = load_weights(json.dumps(dict(doc, variant=before_d14)), "d12")["variant_obj"]

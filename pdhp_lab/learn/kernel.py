@@ -13,6 +13,7 @@ are the numpy reference of the same formulas, tested against finite differences)
   policy_feature    per obstacle: G = max(r_d - d, 0) and phi_o                              (31), (37), Ass. 1
   barrier_feature   per obstacle: grad B_o and B_o (support r + r_o + critic_margin)          (11), (36)
   gate              Algorithm 1, lines 27-28: the field term is on while B_bar_o rises
+  actor_near/_at    actor-1's u_bar (25), its feedback given way near obstacles (D17, ubar_gain)
   phase1_update     actor-1 / critic-1 online step (22)-(27) (+ mu B_o of CS-based RL)
   pass1 / pass2     one training pass of K steps (phase 1 / CS-RL, phase 2 (28)-(35)), seeds in parallel
   pass_csf          one pass of CS-based RL with obstacle features (Variant.cs_features = "field")
@@ -78,13 +79,15 @@ class Consts(NamedTuple):
     r_d: float                # detection radius [m]
     cos_half: float           # cos of the detection half-angle (Assumption 1)
     hold: float               # the field term stays on within r + r_o + hold of an obstacle [m] (< 0: never)
+    ubar_p: float             # D17: actor-1's feedback scaled by prod_o w_o^ubar_p near obstacles (0: off)
+    ubar_both: bool           # D17 on both inputs (else a_omega only)
     fade: float               # the side rotation b_o scaled by max(cos bearing, 0)^fade (0: fixed b_o)
     csf: bool                 # CS-based RL with obstacle features (pass_csf)
     csf_a: float              # its eta_o step: alpha_a * actor_rate_scale (NLMS along phi_o, as D6)
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
 
 
-CONSTS_LEN = 57            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 59            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -99,7 +102,7 @@ def unpack(cv):
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
                   (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53], cv[54] != 0.0,
-                  cv[55], cv[56])
+                  cv[55], cv[56] != 0.0, cv[57], cv[58])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -165,6 +168,55 @@ def actor(k, h, W_a, lead, ff):
         u0 += lead[k, L_AV]
         u1 += lead[k, L_AW]
     return u0, u1
+
+
+@njit(**JIT)
+def ubar_gain(d, obs, o, c):
+    """D17: w_o^p with w_o = clip((d - r - r_o) / (r_d - r - r_o), 0, 1) at the distance d [m]
+    from obstacle o (1 at and beyond r_d, 0 at the collision boundary); 1 when D17 is off."""
+    rs = obs[o, O_RSUM]
+    if c.ubar_p <= 0.0 or d >= c.r_d or c.r_d <= rs:
+        return 1.0
+    w = (d - rs) / (c.r_d - rs)
+    return w ** c.ubar_p if w > 0.0 else 0.0
+
+
+@njit(**JIT)
+def give_way(k, v0, v1, s, lead, c):
+    """D17: actor-1's input (v0, v1) with its feedback part W_a^T h scaled by s on a_omega (and
+    on a_v with ubar_both); the feed-forward u_r is kept."""
+    if s == 1.0:
+        return v0, v1
+    f0 = lead[k, L_AV] if c.ff else 0.0
+    f1 = lead[k, L_AW] if c.ff else 0.0
+    if c.ubar_both:
+        v0 = f0 + s * (v0 - f0)
+    return v0, f1 + s * (v1 - f1)
+
+
+@njit(**JIT)
+def actor_near(k, h, W_a, lead, c, F, obs):
+    """Actor-1's input in phase 2 (and CS-based RL's shaped phase) with D17, from the distances
+    in the feature rows F[o, 0] = max(r_d - d_o, 0)."""
+    v0, v1 = actor(k, h, W_a, lead, c.ff)
+    if c.ubar_p > 0.0:
+        s = 1.0
+        for o in range(obs.shape[0]):
+            s *= ubar_gain(c.r_d - F[o, 0], obs, o, c)
+        v0, v1 = give_way(k, v0, v1, s, lead, c)
+    return v0, v1
+
+
+@njit(**JIT)
+def actor_at(k, x, y, e, W_a, lead, c, obs):
+    """Actor-1's input of the deployed law with D17, at the robot position (x, y) [m]."""
+    v0, v1 = actor(k, h_of(e, c.linear), W_a, lead, c.ff)
+    if c.ubar_p > 0.0:
+        s = 1.0
+        for o in range(obs.shape[0]):
+            s *= ubar_gain(math.hypot(x - obs[o, O_X], y - obs[o, O_Y]), obs, o, c)
+        v0, v1 = give_way(k, v0, v1, s, lead, c)
+    return v0, v1
 
 
 TINY = 1e-150   # a state component below this is 0 (see flush)
@@ -617,7 +669,7 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
     for k in range(k0, k1):
         ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
         # policy (31), (35): u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)
-        v0, v1 = actor(k, h, W_a, lead, c.ff)
+        v0, v1 = actor_near(k, h, W_a, lead, c, F, obs)
         du0, du1 = _field_input(eta, phi, du_o, v0, v1, c)
         u0, u1 = v0 + du0, v1 + du1
         # stage cost r_2(k) = n (|e - e_bar|^2_Q2 + |du|^2_R2) + mu sum_o B_o(q)   (20)
@@ -798,7 +850,7 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
             off[o] = st[s + P_OFF] > 0.0
     for k in range(k0, k1):
         ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
-        v0, v1 = actor(k, h, W_a, lead, c.ff)
+        v0, v1 = actor_near(k, h, W_a, lead, c, F, obs)
         du0, du1 = _field_input(eta, phi, du_o, v0, v1, c)
         u0, u1 = v0 + du0, v1 + du1
         r = stage_cost_1(e, u0, u1, ur0, ur1, c)
@@ -893,13 +945,13 @@ def pass_csf(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, active, q_ou
 
 @njit(**JIT)
 def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, off):
-    """u(k) = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) at the position (x, y) with heading
+    """u(k) = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) (W_a^T h given way near obstacles, D17) at the position (x, y) with heading
     cos, sin (cth, sth) (35); phi_o switched off per Algorithm 1 l. 27-28 (the gate state
     G_prev (n,) and off (n,) (1.0: off) is updated in place) and outside the detection sector.
     Without ``use_field`` (CS-based RL, no obstacles): unbounded W_a^T h(e) + u_r."""
-    u0, u1 = actor(k, h_of(e, c.linear), W_a, lead, c.ff)
     if not use_field:
-        return u0, u1
+        return actor(k, h_of(e, c.linear), W_a, lead, c.ff)
+    u0, u1 = actor_at(k, x, y, e, W_a, lead, c, obs)
     d0, d1 = field_term(x, y, cth, sth, eta, c, obs, G_prev, off)
     d0, d1 = bound(d0, d1, u0, u1, c)
     return u0 + d0, u1 + d1
@@ -926,7 +978,7 @@ def field_term(x, y, cth, sth, eta, c, obs, G_prev, off):
 @njit(**JIT)
 def input_parts(lead, cv, obs, W_a, eta, use_field, P, E, ubar_out, field_out):
     """The deployed input's parts along a recorded rollout of one robot (P, E (K+1, 5) states
-    and errors): actor-1's u_bar = W_a^T h(e) (+ u_r) (25) and the field term sum_o eta_o phi_o
+    and errors): actor-1's u_bar = W_a^T h(e) (+ u_r) (25), given way near obstacles (D17), and the field term sum_o eta_o phi_o
     before its bound (the gate replayed along the recorded positions), each (K, 2). The applied
     u is bound(u_bar + field) (D7): where the bound is active it differs from their sum."""
     c = unpack(cv)
@@ -934,12 +986,13 @@ def input_parts(lead, cv, obs, W_a, eta, use_field, P, E, ubar_out, field_out):
     G_prev = np.zeros(n)
     off = np.zeros(n)
     for k in range(ubar_out.shape[0]):
-        ubar_out[k, 0], ubar_out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
         if use_field:
+            ubar_out[k, 0], ubar_out[k, 1] = actor_at(k, P[k, 0], P[k, 1], E[k], W_a, lead, c, obs)
             th = P[k, 2]
             field_out[k, 0], field_out[k, 1] = field_term(P[k, 0], P[k, 1], math.cos(th), math.sin(th), eta, c,
                                                           obs, G_prev, off)
         else:
+            ubar_out[k, 0], ubar_out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
             field_out[k, 0] = field_out[k, 1] = 0.0
 
 

@@ -139,8 +139,8 @@ class Learner:
         self.W_c = np.stack([w["W_c"] for w in ws])
         self.eta = np.stack([w["eta"] for w in ws])
         self.rho = np.stack([w["rho"] for w in ws])
-        if variant.eta_prior and n:
-            self.eta -= variant.eta_prior * np.eye(2)
+        if variant.prior(method) and n:
+            self.eta -= variant.prior(method) * np.eye(2)
         self.eta_init = self.eta.copy()
         self.e0 = tracking_error(self.lead.p_r[0], np.asarray(sc.robot.p0, dtype=float))
         self.e0_phase1 = phase1_start(self.e0, variant)     # phase 1 (and CS-RL) from here

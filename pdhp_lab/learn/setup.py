@@ -41,7 +41,7 @@ def side_signs(sc: Scenario, q_o: np.ndarray, headon: float | None = None) -> np
 
     An obstacle whose centre lies left of the path (closest point) is passed on
     the right and vice versa; a head-on obstacle (offset below 1 mm) on the left.
-    With ``headon`` [m] (``Variant.side = "curve"``, not the default) an obstacle within that
+    With ``headon`` [m] (``Variant.side = "curve"``, the default since D18) an obstacle within that
     distance of the path is passed on the inside of the path's bend there (the
     sign of its curvature, where |curvature| > 1e-3 1/m).
     """
@@ -139,7 +139,8 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         gate={"step": 0, "latch": 1, "none": 2}[V.switch_off], tight_critic=V.critic_field == "tight",
         full_target=bool(V.full_target), r_d=float(P.r_d),
         cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))),
-        hold=-1.0 if V.hold_margin is None else float(V.hold_margin), fade=float(V.side_fade),
+        hold=-1.0 if V.hold_margin is None else float(V.hold_margin), ubar_p=V.give_way(method), ubar_both=V.ubar_fade_inputs == "both",
+        fade=float(V.side_fade),
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
         csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c))
 

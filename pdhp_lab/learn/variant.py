@@ -34,11 +34,10 @@ class Variant:
     critic_field: str = "expanded"
     """Feature psi_o of rho_o in (28): "expanded" (the policy's phi_o of B_bar_o) or "tight" (B_o)."""
 
-    side: str = "offset"
+    side: str = "curve"
     """Passing side (D1): "offset" (away from the obstacle's offset to the path, left when
     head-on), "curve" (as "offset", but an obstacle within side_headon of the path where it bends
-    is passed on the inside of the bend; measured, not taken: docs/learner-findings.md, the end)
-    or "none" (the symmetric field, literal)."""
+    is passed on the inside of the bend, D18) or "none" (the symmetric field, literal)."""
 
     side_headon: float = 0.25
     """With side "curve": an obstacle whose centre is within this [m] of the path counts as head-on
@@ -50,6 +49,16 @@ class Variant:
     side_fade: float = 0.0
     """The rotation of phi_o fades with the obstacle's bearing: b_o max(cos bearing, 0)^side_fade
     (full dead ahead, none abeam); 0 = the fixed rotation."""
+
+    ubar_fade: float = 0.35
+    """Path following gives way near an obstacle (D17): in phase 2 and the deployed law (35),
+    actor-1's feedback W_a^T h(e) (not u_r) is scaled by prod_o w_o^ubar_fade,
+    w_o = clip((d_o - r - r_o) / (r_d - r - r_o), 0, 1) (1 at the detection radius, 0 at the
+    collision boundary); on the inputs ``ubar_fade_inputs`` names. 0 = off (literal)."""
+
+    ubar_fade_inputs: str = "steer"
+    """Which of actor-1's inputs give way (``ubar_fade``): "steer" (a_omega only; a_v keeps the
+    robot level with the leader) or "both"."""
 
     switch_off: str = "step"
     """Algorithm 1 l. 27-28: "step" (literal: off while B_bar_o does not increase), "latch"
@@ -82,7 +91,7 @@ class Variant:
     full_target: bool = False
     """Add the policy's (du/de)^T terms to the phase-2 critic target (29) (NOTES 6, D9)."""
 
-    eta_prior: float = 8.0
+    eta_prior: float = 6.0
     """eta_o(0) = -eta_prior I + U(-s, s) (D4); 0 = the paper's uniform initialisation."""
 
     cs_field: str = "tight"
@@ -114,6 +123,15 @@ class Variant:
     """CS-based RL's eta_o rate = alpha_a * this (D15; tuned, docs/learner-findings.md: 0.001 with
     the 90 deg sector, 0.0005 since D16's 75 deg one, where 0.001 stalls or collides on
     three-obstacles at 1.3-1.6 m/s). None: the P-DHP sub-actor's actor_rate_scale."""
+
+    cs_eta_prior: Optional[float] = 8.0
+    """CS-based RL's repulsive prior eta_o(0) = -cs_eta_prior I + U(-s, s) (D15, D17: searched
+    with the give-way, docs/algorithm.md; at P-DHP's 6 it collides on three-obstacles). None:
+    eta_prior."""
+
+    cs_ubar_fade: Optional[float] = 0.25
+    """CS-based RL's give-way of actor-1 near obstacles (P-DHP's ubar_fade, D17), searched with its
+    prior: 0.25 (at 0.35 one seed of 100 collides on three-obstacles at 1.6 m/s). None: ubar_fade."""
 
     hold_margin: Optional[float] = 0.35
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
@@ -160,6 +178,9 @@ class Variant:
         for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("cs_eta_prior", "cs_ubar_fade"):
+            if getattr(self, name) is not None and not float(getattr(self, name)) >= 0.0:
+                raise ValueError(f"Variant.{name} must be >= 0 or None, got {getattr(self, name)!r}")
         if self.cs_rate_scale is not None and self.cs_rate_scale < 0:
             raise ValueError(f"Variant.cs_rate_scale must be >= 0 or None, got {self.cs_rate_scale!r}")
         if self.hold_margin is not None and self.hold_margin < 0:
@@ -168,12 +189,14 @@ class Variant:
             object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
                               ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
-                              ("side", ("offset", "curve", "none")), ("cs_field", ("tight", "expanded")),
+                              ("side", ("offset", "curve", "none")), ("ubar_fade_inputs", ("steer", "both")), ("cs_field", ("tight", "expanded")),
                               ("cs_features", ("error", "field"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
+        if not float(self.ubar_fade) >= 0.0:
+            raise ValueError(f"Variant.ubar_fade must be >= 0, got {self.ubar_fade!r}")
         if not float(self.side_fade) >= 0.0:
             raise ValueError(f"Variant.side_fade must be >= 0, got {self.side_fade!r}")
         for name in ("phase1_excite", "phase1_excite_x"):
@@ -181,6 +204,18 @@ class Variant:
                 raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
+
+    def prior(self, method: str) -> float:
+        """The repulsive prior of ``method``'s field weights eta_o(0) (D4; CS-based RL's, D15)."""
+        if method == "cs-rl" and self.cs_eta_prior is not None:
+            return float(self.cs_eta_prior)
+        return float(self.eta_prior)
+
+    def give_way(self, method: str) -> float:
+        """The exponent of D17's give-way for ``method`` (0: off)."""
+        if method == "cs-rl" and self.cs_ubar_fade is not None:
+            return float(self.cs_ubar_fade)
+        return float(self.ubar_fade)
 
     @classmethod
     def from_mapping(cls, d: dict, base: Optional["Variant"] = None) -> "Variant":
@@ -202,5 +237,5 @@ class Variant:
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
-                   hold_margin=None, actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
-                   cs_rate_scale=None)
+                   hold_margin=None, ubar_fade=0.0, actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
+                   cs_rate_scale=None, cs_eta_prior=None, cs_ubar_fade=None)
