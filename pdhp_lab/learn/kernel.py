@@ -945,8 +945,8 @@ def pass_csf(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, active, q_ou
 
 @njit(**JIT)
 def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, off):
-    """u(k) = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) (W_a^T h given way near obstacles, D17) at the position (x, y) with heading
-    cos, sin (cth, sth) (35); phi_o switched off per Algorithm 1 l. 27-28 (the gate state
+    """u(k) = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) (35), W_a^T h given way near obstacles (D17),
+    at the position (x, y) with heading cos, sin (cth, sth); phi_o switched off per Algorithm 1 l. 27-28 (the gate state
     G_prev (n,) and off (n,) (1.0: off) is updated in place) and outside the detection sector.
     Without ``use_field`` (CS-based RL, no obstacles): unbounded W_a^T h(e) + u_r."""
     if not use_field:
@@ -978,8 +978,8 @@ def field_term(x, y, cth, sth, eta, c, obs, G_prev, off):
 @njit(**JIT)
 def input_parts(lead, cv, obs, W_a, eta, use_field, P, E, ubar_out, field_out):
     """The deployed input's parts along a recorded rollout of one robot (P, E (K+1, 5) states
-    and errors): actor-1's u_bar = W_a^T h(e) (+ u_r) (25), given way near obstacles (D17), and the field term sum_o eta_o phi_o
-    before its bound (the gate replayed along the recorded positions), each (K, 2). The applied
+    and errors): actor-1's u_bar = W_a^T h(e) (+ u_r) (25), given way near obstacles (D17), and the
+    field term sum_o eta_o phi_o before its bound (the gate replayed along the recorded positions), each (K, 2). The applied
     u is bound(u_bar + field) (D7): where the bound is active it differs from their sum."""
     c = unpack(cv)
     n = obs.shape[0]
