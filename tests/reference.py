@@ -34,9 +34,7 @@ class Reference:
         self.q_o, self.r_o = obstacle_arrays(sc)
         self.n = len(self.r_o)
         w = init_weights(seed, self.n, self.P.init_scale)
-        prior = variant.eta_prior                        # D4; CS-based RL's own when set (D15)
-        if method == "cs-rl" and variant.cs_eta_prior is not None:
-            prior = variant.cs_eta_prior
+        prior = variant.prior(method)                    # D4; CS-based RL's own when set (D15)
         if prior and self.n:
             w["eta"] = w["eta"] - prior * np.eye(2)
         self.W = w
@@ -94,9 +92,7 @@ class Reference:
         """D17: u_bar with its feedback part W_a^T h scaled by prod_o w_o^ubar_fade,
         w_o = clip((d_o - r - r_o) / (r_d - r - r_o), 0, 1), on a_omega (and a_v with "both")."""
         V = self.V
-        p_fade = V.ubar_fade                             # CS-based RL's own when set (D15)
-        if self.method == "cs-rl" and V.cs_ubar_fade is not None:
-            p_fade = V.cs_ubar_fade
+        p_fade = V.give_way(self.method)                 # CS-based RL's own when set (D15)
         if not p_fade or not self.n:
             return u_bar
         rs = self.r_o + self.sc.robot.radius

@@ -175,30 +175,22 @@ class Variant:
             if f.type in ("float", "int") or (f.type == "Optional[float]" and v is not None):
                 if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                     raise ValueError(f"Variant.{f.name} must be a finite number, got {v!r}")
-        for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon"):
+        for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon", "ubar_fade", "side_fade"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("cs_eta_prior", "cs_ubar_fade"):
-            if getattr(self, name) is not None and not float(getattr(self, name)) >= 0.0:
+        for name in ("cs_rate_scale", "cs_eta_prior", "cs_ubar_fade", "hold_margin"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0 or None, got {getattr(self, name)!r}")
-        if self.cs_rate_scale is not None and self.cs_rate_scale < 0:
-            raise ValueError(f"Variant.cs_rate_scale must be >= 0 or None, got {self.cs_rate_scale!r}")
-        if self.hold_margin is not None and self.hold_margin < 0:
-            raise ValueError(f"Variant.hold_margin must be >= 0 or None, got {self.hold_margin!r}")
         if self.u_max is not None:
             object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
                               ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
-                              ("side", ("offset", "curve", "none")), ("ubar_fade_inputs", ("steer", "both")), ("cs_field", ("tight", "expanded")),
-                              ("cs_features", ("error", "field"))):
+                              ("side", ("offset", "curve", "none")), ("ubar_fade_inputs", ("steer", "both")),
+                              ("cs_field", ("tight", "expanded")), ("cs_features", ("error", "field"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
-        if not float(self.ubar_fade) >= 0.0:
-            raise ValueError(f"Variant.ubar_fade must be >= 0, got {self.ubar_fade!r}")
-        if not float(self.side_fade) >= 0.0:
-            raise ValueError(f"Variant.side_fade must be >= 0, got {self.side_fade!r}")
         for name in ("phase1_excite", "phase1_excite_x"):
             if getattr(self, name) is not None and not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
