@@ -63,7 +63,13 @@ class Reference:
         self.G = jac_g(sc.dh)
 
     def h(self, e):
-        return e if self.V.activation == "linear" else np.tanh(e)
+        """s tanh(e / s) element-wise (Variant.feature_scale s; all 1: tanh), or e."""
+        s = np.asarray(self.V.feature_scale)
+        return e if self.V.activation == "linear" else s * np.tanh(e / s)
+
+    def dh(self, e):
+        """dh/de element-wise: sech^2(e / s), or 1."""
+        return np.ones(5) if self.V.activation == "linear" else 1.0 / np.cosh(e / np.asarray(self.V.feature_scale)) ** 2
 
     # -- fields -------------------------------------------------------------------------
     def tight(self, q):
@@ -229,7 +235,7 @@ class Reference:
                 lam_d = (2 * self.Q2 @ dev + P.mu * dq_de(e, L.p_r[k]).T @ gB[o]
                          + P.gamma * jac_f(e, L.p_r[k], dh, lit).T @ lam1)          # (29)
                 if V.full_target:
-                    dphi = np.ones(5) if V.activation == "linear" else 1.0 - h * h
+                    dphi = self.dh(e)
                     lam_d = lam_d + P.gamma * dphi * (W_a @ (self.G.T @ lam1))
                 eps_d = -P.gamma * self.G.T @ lam1                                   # (32)
                 T = self.bound(np.linalg.solve(2 * self.R2, eps_d), u_bar)

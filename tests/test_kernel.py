@@ -129,6 +129,11 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # path following gives way near obstacles (D17): the default is a_omega at 0.35; both inputs, off
     ("pdhp", dict(ubar_fade=0.7, ubar_fade_inputs="both"), 4, {}),
     ("pdhp", dict(ubar_fade=0.0), 4, {}),
+    # scaled features h_i = s_i tanh(e_i / s_i) (Variant.feature_scale), and with the (du/de)^T
+    # terms of the full target, which take dh/de
+    ("pdhp", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
+    ("pdhp", dict(full_target=True, feature_scale=(2.0, 1.0, 1.5, 2.0, 1.25)), 4, {}),
+    ("cs-rl", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
     # the field term held on near an obstacle while the sector or the gate says off (D16); 1.5 m, so
     # that the hold engages in this small scene (at 0.35 m the robot never comes that close)
@@ -175,7 +180,11 @@ def test_kernel_equals_an_independent_reference_built_from_model_and_fields(meth
             n_pass += 1
     assert n_pass == (2 if method == "cs-rl" and not warm else 4)
     for key in ("W_a", "W_c", "eta", "rho"):
-        np.testing.assert_allclose(getattr(L, key)[0], R.W[key], rtol=1e-9, atol=1e-12, err_msg=key)
+        # an entry that is a small difference of large terms carries their round-off: the absolute
+        # tolerance is 1e-12 of the array's largest entry (CS-RL's rho with the scaled features
+        # has entries of 355 and of 0.02, which differ by 1.5e-10 between two orders of summation)
+        atol = 1e-12 * max(1.0, float(np.abs(R.W[key]).max()))
+        np.testing.assert_allclose(getattr(L, key)[0], R.W[key], rtol=1e-9, atol=atol, err_msg=key)
     if method == "pdhp" or csf:
         assert np.abs(L.eta[0] - L.eta_init[0]).max() > 1e-6, "the field weights must have learned something"
 

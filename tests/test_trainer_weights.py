@@ -364,7 +364,8 @@ def test_train_cli_literal_and_variant_are_recorded_in_the_weights(tmp_path, cap
     for argv, want in ((["--literal"], Variant.literal()),
                        (["--variant", "{phase1_excite: null, critic_margin: 1.5}"],
                         Variant(phase1_excite=None, critic_margin=1.5)),
-                       (["--literal", "--variant", '{"u_max": [2, 3]}'], dc_replace(Variant.literal(), u_max=(2.0, 3.0)))):
+                       (["--literal", "--variant", '{"u_max": [2, 3]}'], dc_replace(Variant.literal(), u_max=(2.0, 3.0))),
+                       (["--variant", "{feature_scale: [3, 1, 1, 3, 1]}"], Variant(feature_scale=(3, 1, 1, 3, 1)))):
         out = tmp_path / "run"
         assert cli.main(["train", str(f), "--out", str(out), "--quiet", *argv]) == 0
         assert load_weights((out / "weights" / "seed-0.json").read_text(), "w")["variant_obj"] == want
@@ -379,6 +380,9 @@ def test_train_cli_literal_and_variant_are_recorded_in_the_weights(tmp_path, cap
     ("{eta_prior: lots}", "Variant.eta_prior must be a finite number"),
     ("{full_target: 1}", "Variant.full_target must be true or false"),
     ("{side: sideways}", "Variant.side must be one of"),
+    ("{feature_scale: [1, 1, 1]}", "Variant.feature_scale must be five positive numbers"),
+    ("{feature_scale: [1, 1, 0, 1, 1]}", "Variant.feature_scale must be five positive numbers"),
+    ("{feature_scale: [1, 1, true, 1, 1]}", "Variant.feature_scale must be five positive numbers"),
     ("[1, 2]", "--variant: must be a mapping"),
     ("{a: [", "--variant: not a YAML/JSON mapping"),
 ])

@@ -13,7 +13,7 @@ are the numpy reference of the same formulas, tested against finite differences)
   policy_feature    per obstacle: G = max(r_d - d, 0) and phi_o                              (31), (37), Ass. 1
   barrier_feature   per obstacle: grad B_o and B_o (support r + r_o + critic_margin)          (11), (36)
   gate              Algorithm 1, lines 27-28: the field term is on while B_bar_o rises
-  actor_near/_at    actor-1's u_bar (25), its feedback given way near obstacles (D17, ubar_gain)
+  actor_near        actor-1's u_bar (25), its feedback given way near obstacles (D17, ubar_gain)
   phase1_update     actor-1 / critic-1 online step (22)-(27) (+ mu B_o of CS-based RL)
   pass1 / pass2     one training pass of K steps (phase 1 / CS-RL, phase 2 (28)-(35)), seeds in parallel
   pass_csf          one pass of CS-based RL with obstacle features (Variant.cs_features = "field")
@@ -85,9 +85,10 @@ class Consts(NamedTuple):
     csf: bool                 # CS-based RL with obstacle features (pass_csf)
     csf_a: float              # its eta_o step: alpha_a * actor_rate_scale (NLMS along phi_o, as D6)
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
+    hs: tuple                 # (5,) feature scales s: h_i = s_i tanh(e_i / s_i)
 
 
-CONSTS_LEN = 59            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 64            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -102,7 +103,7 @@ def unpack(cv):
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
                   (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53], cv[54] != 0.0,
-                  cv[55], cv[56] != 0.0, cv[57], cv[58])
+                  cv[55], cv[56] != 0.0, cv[57], cv[58], (cv[59], cv[60], cv[61], cv[62], cv[63]))
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -142,21 +143,25 @@ def state_width(n_obs: int) -> int:
 # ======================================================================================
 
 @njit(**JIT)
-def act(x, linear):
-    """h(x) element-wise: tanh (NOTES 5) or the identity."""
-    return x if linear else math.tanh(x)
+def act(x, linear, s):
+    """h(x) element-wise: s tanh(x / s) (NOTES 5; s = 1: tanh) or the identity."""
+    if linear:
+        return x
+    return math.tanh(x) if s == 1.0 else s * math.tanh(x / s)
 
 
 @njit(**JIT)
-def dact(h, linear):
+def dact(h, linear, s):
     """dh/dx as a function of h."""
-    return 1.0 if linear else 1.0 - h * h
+    return 1.0 if linear else 1.0 - (h / s) * (h / s)
 
 
 @njit(**JIT)
-def h_of(e, linear):
-    """The features h(e) of actor-1 and critic-1 (22), (25): element-wise tanh (NOTES 5)."""
-    return (act(e[0], linear), act(e[1], linear), act(e[2], linear), act(e[3], linear), act(e[4], linear))
+def h_of(e, c):
+    """The features h(e) of actor-1 and critic-1 (22), (25): element-wise (scaled) tanh (NOTES 5)."""
+    lin, s = c.linear, c.hs
+    return (act(e[0], lin, s[0]), act(e[1], lin, s[1]), act(e[2], lin, s[2]), act(e[3], lin, s[3]),
+            act(e[4], lin, s[4]))
 
 
 @njit(**JIT)
@@ -203,18 +208,6 @@ def actor_near(k, h, W_a, lead, c, F, obs):
         s = 1.0
         for o in range(obs.shape[0]):
             s *= ubar_gain(c.r_d - F[o, 0], obs, o, c)
-        v0, v1 = give_way(k, v0, v1, s, lead, c)
-    return v0, v1
-
-
-@njit(**JIT)
-def actor_at(k, x, y, e, W_a, lead, c, obs):
-    """Actor-1's input of the deployed law with D17, at the robot position (x, y) [m]."""
-    v0, v1 = actor(k, h_of(e, c.linear), W_a, lead, c.ff)
-    if c.ubar_p > 0.0:
-        s = 1.0
-        for o in range(obs.shape[0]):
-            s *= ubar_gain(math.hypot(x - obs[o, O_X], y - obs[o, O_Y]), obs, o, c)
         v0, v1 = give_way(k, v0, v1, s, lead, c)
     return v0, v1
 
@@ -403,7 +396,7 @@ def phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn):
     u0, u1 = actor(k, h, W_a, lead, c.ff)
     n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e0, e1, e2, e3, e4, ce, se, u0, u1, lead[k, L_V],
                                                              lead[k, L_OM], ur0, ur1, c.dh, c.literal)
-    g = h_of((n0, n1, n2, n3, n4), c.linear)
+    g = h_of((n0, n1, n2, n3, n4), c)
     r = stage_cost_1(e, u0, u1, ur0, ur1, c)
     if not learn and not c.cs:
         return u0, u1, (n0, n1, n2, n3, n4), g, r
@@ -542,8 +535,7 @@ def _pass1_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, learn, q_out, m):
     ce, se = math.cos(e[2]), math.sin(e[2])
     if k0 == 0:
         _record(k0, e, ce, se, lead, obs, st, q_out, m)
-    lin = c.linear
-    h = h_of(e, lin)
+    h = h_of(e, c)
     for k in range(k0, k1):
         _, _, e, h, r = phase1_update(k, e, ce, se, h, W_a, W_c, lead, c, obs, learn)
         _accumulate(st, r, c.gamma)
@@ -592,7 +584,7 @@ def _feats_at(k, e, ce, se, lead, obs, c, out):
 @njit(**JIT)
 def _nominal_step(k, eb, ceb, seb, W_a, lead, c):
     """e_bar(k+1) under the frozen phase-1 policy without obstacles (the nominal error of (20))."""
-    u0, u1 = actor(k, h_of(eb, c.linear), W_a, lead, c.ff)
+    u0, u1 = actor(k, h_of(eb, c), W_a, lead, c.ff)
     r = error_step(eb[0], eb[1], eb[2], eb[3], eb[4], ceb, seb, u0, u1, lead[k, L_V], lead[k, L_OM], lead[k, L_AV],
                    lead[k, L_AW], c.dh, c.literal)
     return (r[0], r[1], r[2], r[3], r[4])
@@ -618,7 +610,6 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
     c = unpack(cv)
     K = lead.shape[0] - 1
     n = obs.shape[0]
-    lin = c.linear
     gam, dh, mu = c.gamma, c.dh, c.mu
     F = np.empty((n, 6))                           # features at k: G, phi, grad B_o, B_o
     F1 = np.empty((n, 6))                          # ... at k + 1
@@ -635,7 +626,7 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
     eb = (st[5], st[6], st[7], st[8], st[9])
     ce, se = math.cos(e[2]), math.sin(e[2])
     ceb, seb = math.cos(eb[2]), math.sin(eb[2])
-    h = h_of(e, lin)
+    h = h_of(e, c)
     if k0 == 0:
         if m >= 0:
             qx, qy, _, _ = position(k0, eb[0], eb[1], ceb, seb, lead)
@@ -690,7 +681,7 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
             _stop_nonfinite(k, k1, K, st, q_out, m)
             return
         ce1, se1 = math.cos(n2), math.sin(n2)
-        g = h_of(e1, lin)
+        g = h_of(e1, c)
         _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
         z = (c.q2[0] * (e[0] - eb[0]), c.q2[1] * (e[1] - eb[1]), c.q2[2] * (e[2] - eb[2]),
              c.q2[3] * (e[3] - eb[3]), c.q2[4] * (e[4] - eb[4]))
@@ -722,11 +713,11 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
                 d4 = t[4] * gam + z[4]
                 if c.full_target:                  # + gamma (du/de)^T grad_g^T lam_o(k+1)  (NOTES 6)
                     gl0, gl1 = -dh * l3, -dh * l4
-                    d0 += (gam * dact(h[0], lin)) * (gl0 * W_a[0, 0] + gl1 * W_a[0, 1])
-                    d1 += (gam * dact(h[1], lin)) * (gl0 * W_a[1, 0] + gl1 * W_a[1, 1])
-                    d2 += (gam * dact(h[2], lin)) * (gl0 * W_a[2, 0] + gl1 * W_a[2, 1])
-                    d3 += (gam * dact(h[3], lin)) * (gl0 * W_a[3, 0] + gl1 * W_a[3, 1])
-                    d4 += (gam * dact(h[4], lin)) * (gl0 * W_a[4, 0] + gl1 * W_a[4, 1])
+                    d0 += (gam * dact(h[0], c.linear, c.hs[0])) * (gl0 * W_a[0, 0] + gl1 * W_a[0, 1])
+                    d1 += (gam * dact(h[1], c.linear, c.hs[1])) * (gl0 * W_a[1, 0] + gl1 * W_a[1, 1])
+                    d2 += (gam * dact(h[2], c.linear, c.hs[2])) * (gl0 * W_a[2, 0] + gl1 * W_a[2, 1])
+                    d3 += (gam * dact(h[3], c.linear, c.hs[3])) * (gl0 * W_a[3, 0] + gl1 * W_a[3, 1])
+                    d4 += (gam * dact(h[4], c.linear, c.hs[4])) * (gl0 * W_a[4, 0] + gl1 * W_a[4, 1])
                 # sub-actor target T_o = eps_o^d / 2R_2 (32), bounded like u
                 T0, T1 = bound(c.kT[0] * l3, c.kT[1] * l4, v0, v1, c)
                 # sub-critic step (30): rho_o -= beta_c (lam_o - lam_o^d) psi_o^T (/ (1 + |psi_o|^2))
@@ -820,7 +811,6 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
     c = unpack(cv)
     K = lead.shape[0] - 1
     n = obs.shape[0]
-    lin = c.linear
     gam, dh, mu = c.gamma, c.dh, c.mu
     F = np.empty((n, 6))                           # features at k: G, phi, grad B_o, B_o
     F1 = np.empty((n, 6))                          # ... at k + 1
@@ -836,7 +826,7 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
         return
     e = (st[0], st[1], st[2], st[3], st[4])
     ce, se = math.cos(e[2]), math.sin(e[2])
-    h = h_of(e, lin)
+    h = h_of(e, c)
     _feats_at(k0, e, ce, se, lead, obs, c, F)
     if k0 == 0:
         _record(k0, e, ce, se, lead, obs, st, q_out, m)
@@ -864,7 +854,7 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
             _stop_nonfinite(k, k1, K, st, q_out, m)
             return
         ce1, se1 = math.cos(n2), math.sin(n2)
-        g = h_of(e1, lin)
+        g = h_of(e1, c)
         _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
         for o in range(n):
             on, off[o] = gate(F1[o, 0], F[o, 0], off[o], c.gate, hold_level(obs, o, c))
@@ -949,10 +939,11 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
     at the position (x, y) with heading cos, sin (cth, sth); phi_o switched off per Algorithm 1 l. 27-28 (the gate state
     G_prev (n,) and off (n,) (1.0: off) is updated in place) and outside the detection sector.
     Without ``use_field`` (CS-based RL, no obstacles): unbounded W_a^T h(e) + u_r."""
+    u0, u1 = actor(k, h_of(e, c), W_a, lead, c.ff)
     if not use_field:
-        return actor(k, h_of(e, c.linear), W_a, lead, c.ff)
-    u0, u1 = actor_at(k, x, y, e, W_a, lead, c, obs)
-    d0, d1 = field_term(x, y, cth, sth, eta, c, obs, G_prev, off)
+        return u0, u1
+    d0, d1, s = field_term(x, y, cth, sth, eta, c, obs, G_prev, off)
+    u0, u1 = give_way(k, u0, u1, s, lead, c)
     d0, d1 = bound(d0, d1, u0, u1, c)
     return u0 + d0, u1 + d1
 
@@ -960,19 +951,25 @@ def policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, of
 @njit(**JIT)
 def field_term(x, y, cth, sth, eta, c, obs, G_prev, off):
     """sum_o eta_o phi_o at (x, y) with heading cos, sin (cth, sth), before the bound of D7;
-    phi_o gated per Algorithm 1 l. 27-28 (G_prev, off updated in place) and by the sector."""
+    phi_o gated per Algorithm 1 l. 27-28 (G_prev, off updated in place) and by the sector; with
+    D17's gain s = prod_o w_o^ubar_p on actor-1's feedback at the same distances: (d0, d1, s)."""
     d0 = d1 = 0.0
+    s = 1.0
     for o in range(obs.shape[0]):
         dx, dy = x - obs[o, O_X], y - obs[o, O_Y]
         fx, fy = cth * dx + sth * dy, cth * dy - sth * dx      # R(theta)^T (q - q_o)
-        G, px, py = policy_feature(fx, fy, math.sqrt(fx * fx + fy * fy), obs, o, c)
+        d = math.sqrt(fx * fx + fy * fy)
+        G, px, py = policy_feature(fx, fy, d, obs, o, c)
         on, is_off = gate(G, G_prev[o], off[o] > 0.0, c.gate, hold_level(obs, o, c))
         off[o] = 1.0 if is_off else 0.0
         G_prev[o] = G
-        if on:
-            d0 += eta[o, 0, 0] * px + eta[o, 0, 1] * py
-            d1 += eta[o, 1, 0] * px + eta[o, 1, 1] * py
-    return d0, d1
+        if not on:
+            px = py = 0.0
+        d0 += eta[o, 0, 0] * px + eta[o, 0, 1] * py
+        d1 += eta[o, 1, 0] * px + eta[o, 1, 1] * py
+        if c.ubar_p > 0.0:
+            s *= ubar_gain(d, obs, o, c)
+    return d0, d1, s
 
 
 @njit(**JIT)
@@ -986,14 +983,15 @@ def input_parts(lead, cv, obs, W_a, eta, use_field, P, E, ubar_out, field_out):
     G_prev = np.zeros(n)
     off = np.zeros(n)
     for k in range(ubar_out.shape[0]):
+        u0, u1 = actor(k, h_of(E[k], c), W_a, lead, c.ff)
         if use_field:
-            ubar_out[k, 0], ubar_out[k, 1] = actor_at(k, P[k, 0], P[k, 1], E[k], W_a, lead, c, obs)
             th = P[k, 2]
-            field_out[k, 0], field_out[k, 1] = field_term(P[k, 0], P[k, 1], math.cos(th), math.sin(th), eta, c,
-                                                          obs, G_prev, off)
+            d0, d1, s = field_term(P[k, 0], P[k, 1], math.cos(th), math.sin(th), eta, c, obs, G_prev, off)
+            u0, u1 = give_way(k, u0, u1, s, lead, c)
+            field_out[k, 0], field_out[k, 1] = d0, d1
         else:
-            ubar_out[k, 0], ubar_out[k, 1] = actor(k, h_of(E[k], c.linear), W_a, lead, c.ff)
             field_out[k, 0] = field_out[k, 1] = 0.0
+        ubar_out[k, 0], ubar_out[k, 1] = u0, u1
 
 
 @njit(**JIT)
@@ -1045,8 +1043,7 @@ def _rollout_one(p0, lead, cv, obs, W_a, W_c, eta, use_field, learn_online, P_ou
             break
         u0, u1 = policy_u(k, x, y, cth, sth, e, W_a, eta, lead, c, obs, use_field, G_prev, off)
         if learn_online:                       # CS-based RL keeps learning online (Section 4.1.2)
-            lin = c.linear
-            h = h_of(e, lin)
+            h = h_of(e, c)
             phase1_update(k, e, math.cos(e[2]), math.sin(e[2]), h, W_a, W_c, lead, c, obs, learn_online)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             u0 = u1 = 0.0
@@ -1116,7 +1113,7 @@ def policy_step(k, p, e, R, lead, cv, obs, mode, u_out):
         u0, u1 = policy_u(k, p[j, 0], p[j, 1], math.cos(p[j, 2]), math.sin(p[j, 2]), ej, W_a, eta, lead, c,
                           obs, use_field, G_prev, off)
         if learn_online:
-            phase1_update(k, ej, math.cos(ej[2]), math.sin(ej[2]), h_of(ej, c.linear), W_a, W_c, lead, c, obs,
+            phase1_update(k, ej, math.cos(ej[2]), math.sin(ej[2]), h_of(ej, c), W_a, W_c, lead, c, obs,
                           learn_online)
         u_out[j, 0], u_out[j, 1] = u0, u1
     return u_out

@@ -142,7 +142,8 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         hold=-1.0 if V.hold_margin is None else float(V.hold_margin),
         ubar_p=V.give_way(method), ubar_both=V.ubar_fade_inputs == "both", fade=float(V.side_fade),
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
-        csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c))
+        csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c),
+        hs=vec(V.feature_scale))
 
 
 def leader_array(lead) -> np.ndarray:

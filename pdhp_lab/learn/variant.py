@@ -31,6 +31,11 @@ class Variant:
     activation: str = "tanh"
     """h_a = h_c element-wise: "tanh" (NOTES 5) or "linear" (the linear-quadratic check)."""
 
+    feature_scale: tuple = (1.0, 1.0, 1.0, 1.0, 1.0)
+    """With "tanh": h_i = s_i tanh(e_i / s_i) for e = [e_x, e_y, e_theta, e_v, e_omega], the same
+    slope at e = 0 and saturating at s_i [m, m, rad, m/s, rad/s] instead of 1 (NOTES 5 does not
+    name h). All 1: the element-wise tanh."""
+
     critic_field: str = "expanded"
     """Feature psi_o of rho_o in (28): "expanded" (the policy's phi_o of B_bar_o) or "tight" (B_o)."""
 
@@ -191,6 +196,12 @@ class Variant:
                 raise ValueError(f"Variant.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.u_max is not None and (len(self.u_max) != 2 or min(self.u_max) <= 0):
             raise ValueError(f"Variant.u_max must be two positive bounds or None, got {self.u_max!r}")
+        fs = self.feature_scale
+        if (not isinstance(fs, (tuple, list)) or len(fs) != 5
+                or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                           for x in fs)):
+            raise ValueError(f"Variant.feature_scale must be five positive numbers, got {fs!r}")
+        object.__setattr__(self, "feature_scale", tuple(float(x) for x in fs))
         for name in ("phase1_excite", "phase1_excite_x"):
             if getattr(self, name) is not None and not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
