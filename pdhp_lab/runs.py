@@ -90,14 +90,14 @@ def variant_changes(variant) -> str:
 def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None = None,
           progress: Progress | None = None, variant=None):
     """Train in this thread with a progress display; returns the TrainResult."""
-    from .learn import DoneEvent, ErrorEvent, IterationEvent, Trainer, Variant
+    from .learn import DoneEvent, ErrorEvent, IterationEvent, Trainer, Variant, max_passes
     from .learn import phases as phases_of
 
     box = {}
     V = Variant() if variant is None else variant
     phases = phases_of(method, len(sc.obstacles), V)
     maxes = {1: sc.params.max_iter_phase1, 2: sc.params.max_iter_phase2}
-    total = sum(maxes[p] for p in phases) or 1
+    total = max_passes(sc, method, V) or 1
 
     def on_event(ev):
         if isinstance(ev, IterationEvent) and progress:

@@ -56,13 +56,19 @@ def phase1_start(e0: np.ndarray, variant: Variant) -> np.ndarray:
     return e
 
 
+def cs_warm(method: str, n_obs: int, variant: Variant) -> bool:
+    """CS-based RL warm-started (D15): P-DHP's phase 1 without obstacles, then its shaped phase
+    with the obstacle features (only where it has obstacles and sees them)."""
+    return method == "cs-rl" and n_obs > 0 and variant.cs_features == "field" and variant.cs_warm
+
+
 def phases(method: str, n_obs: int, variant: Variant) -> list[int]:
     """The phases a training runs: P-DHP 1 and 2 (1 alone without obstacles); CS-based RL one
     phase, or P-DHP's phase 1 then its shaped phase 2 when warm-started (D15)."""
     if not n_obs:
         return [1]
     if method == "cs-rl":
-        return [1, 2] if variant.cs_warm and variant.cs_features == "field" else [1]
+        return [1, 2] if cs_warm(method, n_obs, variant) else [1]
     return [1, 2]
 
 
@@ -128,7 +134,7 @@ class Learner:
         self.c = consts(sc, variant, method)
         self.cv = pack(self.c)
         self.cv1 = self.cv                                # phase 1's constants
-        self.cs_warm = self.c.csf and variant.cs_warm     # CS-based RL: P-DHP's phase 1, then the shaped phase (D15)
+        self.cs_warm = cs_warm(method, self.n_obs, variant)   # P-DHP's phase 1, then the shaped phase
         if self.cs_warm:
             self.cv1 = pack(consts(sc, variant, "pdhp"))                  # phase 1 without obstacles
             self.cv = pack(self.c._replace(ca1=0.0, cc1=0.0))             # W_a, W_c kept in phase 2
