@@ -16,23 +16,25 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 
 
-def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray, e0: np.ndarray | None = None) -> float:
+def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray, e0: np.ndarray | None = None,
+                      s=(1.5, 1.25, 1.5, 1.5, 2.0)) -> float:
     """One pass of K steps from the error e0 (default: the scene's e(0)), W_a (5, 2) and W_c (5, 5)
-    updated in place (NLMS steps, feed-forward u_r, tanh features: the default reading); returns
-    J_r1 of the pass."""
+    updated in place (NLMS steps, feed-forward u_r, features s tanh(e / s) with the default
+    Variant.feature_scale s: the default reading); returns J_r1 of the pass."""
     P, dh = sc.params, sc.dh
     lead = leader_of(sc)
     Q1, R1, _, _ = P.matrices()
     G = jac_g(dh)
     R1_inv = np.linalg.inv(R1)
     e = tracking_error(lead.p_r[0], np.asarray(sc.robot.p0, dtype=float)) if e0 is None else np.array(e0, dtype=float)
+    s = np.asarray(s, dtype=float)
     r = np.empty(lead.K)
     for k in range(lead.K):
         p_r, u_r = lead.p_r[k], lead.u_r[k]
-        h = np.tanh(e)
+        h = s * np.tanh(e / s)
         u = W_a.T @ h + u_r                                          # actor-1 (25)
         e1 = error_step(e, u, p_r, u_r, dh)                          # error model (6)
-        lam1 = W_c.T @ np.tanh(e1)                                   # critic-1 at k+1 (22)
+        lam1 = W_c.T @ (s * np.tanh(e1 / s))                         # critic-1 at k+1 (22)
         lam_d = 2 * Q1 @ e + P.gamma * jac_f(e, p_r, dh).T @ lam1    # target (23)
         u_d = -0.5 * P.gamma * R1_inv @ G.T @ lam1 + u_r             # target (26)
         step = 1.0 / (1.0 + h @ h)                                   # NLMS (D8)
@@ -56,7 +58,7 @@ def compare(preset: str = "single-obstacle", seed: int = 0) -> dict:
     L = Learner(sc, "pdhp", seeds=[seed], keep=0)
     W_a, W_c = L.W_a[0].copy(), L.W_c[0].copy()
     t0 = time.perf_counter()
-    J_np = numpy_phase1_pass(sc, W_a, W_c, L.e0_phase1)      # the start of phase 1 (D12, D14)
+    J_np = numpy_phase1_pass(sc, W_a, W_c, L.e0_phase1, L.variant.feature_scale)   # phase 1's start (D12, D14)
     t_np = time.perf_counter() - t0
     times = []
     for _ in range(5):                                               # best of 5 (the kernel is warm)

@@ -20,6 +20,12 @@ from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tra
 SCENE_START = dict(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None)
 
 
+def features(e, V):
+    """h(e) = s tanh(e / s) element-wise (Variant.feature_scale s, NOTES 5), or e with "linear"."""
+    s = np.asarray(V.feature_scale)
+    return e if V.activation == "linear" else s * np.tanh(e / s)
+
+
 def rot(b):
     return np.array([[np.cos(b), -np.sin(b)], [np.sin(b), np.cos(b)]])
 
@@ -63,9 +69,7 @@ class Reference:
         self.G = jac_g(sc.dh)
 
     def h(self, e):
-        """s tanh(e / s) element-wise (Variant.feature_scale s; all 1: tanh), or e."""
-        s = np.asarray(self.V.feature_scale)
-        return e if self.V.activation == "linear" else s * np.tanh(e / s)
+        return features(e, self.V)
 
     def dh(self, e):
         """dh/de element-wise: sech^2(e / s), or 1."""

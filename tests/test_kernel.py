@@ -116,9 +116,10 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # from the scene's own start (0.5 m off the path; from D12's and D14's start its phase 1
     # diverges). Of seeds 0-7 only 4 and 6 survive, and 4 amplifies round-off to 4e-9 by the end
     # (before D16, with the 90 deg sector, seed 3 survived). With D17's prior (6) and give-way no
-    # seed of 0-11 survives, so the case keeps the prior 8 and no give-way of D16
+    # seed of 0-11 survives, so the case keeps the prior 8, no give-way, the 2 m critic margin and the
+    # plain tanh features of D16 (with D19's it diverges too)
     ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, eta_prior=8.0,
-                  ubar_fade=0.0, **SCENE_START), 6, {}),
+                  ubar_fade=0.0, critic_margin=2.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), **SCENE_START), 6, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with
     # the literal phase-1 step it diverges from D14's start too

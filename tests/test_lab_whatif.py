@@ -21,6 +21,7 @@ from pdhp_lab.deploy import Trained, map_obstacles, what_if
 from pdhp_lab.evaluate import Rollout, cost_breakdown, leader_of, passing_sides
 from pdhp_lab.learn import Learner
 from pdhp_lab.scenario_io import resolve_scenario
+from reference import features
 
 from test_app import scene_nodes, short_scenario
 
@@ -116,17 +117,18 @@ def test_policy_parts_add_up_and_match_actor_one(single):
     umax = np.asarray(t.variant.u_max)
     assert np.allclose(np.clip(ubar + field, -umax, umax), u, atol=1e-12)
     assert np.abs(ubar).max() > umax[0], "the start saturates: the bound is exercised here"
-    # u_bar = W_a^T tanh(e) + u_r (eq. 25 with the feed-forward), its a_omega feedback given way
+    # u_bar = W_a^T h(e) + u_r (eq. 25 with the feed-forward; h = s tanh(e / s), D19), its a_omega feedback given way
     # near the obstacle by w^ubar_fade, w = clip((d - r - r_o) / (r_d - r - r_o), 0, 1) (D17), from numpy
     e = np.asarray(w.rollout.e)[:-1, 0]
     lead = leader_of(w.scenario)
-    fb = np.tanh(e) @ t.W_a
+    fb = features(e, t.variant) @ t.W_a
     q = np.asarray(w.rollout.p)[:-1, 0, :2]
     o = w.scenario.obstacles[0]
     rs = w.scenario.robot.radius + o.radius
     d = np.linalg.norm(q - [o.x, o.y], axis=1)
     g = np.clip((d - rs) / (w.scenario.params.r_d - rs), 0.0, 1.0) ** t.variant.ubar_fade
-    assert t.variant.ubar_fade > 0 and g.min() < 0.5, "the give-way is exercised"
+    # exercised: w^0.2 (D19) falls to 0.56 on this rollout, so a wrong gain cannot hide in the 1e-10 below
+    assert t.variant.ubar_fade > 0 and g.min() < 0.7, "the give-way is exercised"
     fb[:, 1] *= g
     ref = fb + lead.u_r[: len(e)]
     assert np.allclose(ubar, ref, atol=1e-10)

@@ -12,7 +12,7 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 from pdhp_lab.paths import LinePath
-from reference import SCENE_START
+from reference import SCENE_START, features
 
 
 def fd_grad(E, W, h=1e-6):
@@ -42,17 +42,18 @@ def test_phase1_updates_are_gradient_steps_of_E_c_and_E_a(seed, nlms):
     sc = one_step()
     P = sc.params
     # from the scene's own start (SCENE_START: the test follows e(0) of p0)
-    L = Learner(sc, "pdhp", seeds=[seed], variant=Variant(phase1_nlms=nlms, **SCENE_START))
+    V = Variant(phase1_nlms=nlms, **SCENE_START)
+    L = Learner(sc, "pdhp", seeds=[seed], variant=V)
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
     lead = leader_of(sc)
     Q1, R1, _, _ = P.matrices()
     e = tracking_error(lead.p_r[0], np.array(sc.robot.p0))
-    h = np.tanh(e)
+    h = features(e, V)
     u = W0["W_a"].T @ h + lead.u_r[0]
     e1 = error_step(e, u, lead.p_r[0], lead.u_r[0], sc.dh)
-    lam1 = W0["W_c"].T @ np.tanh(e1)
+    lam1 = W0["W_c"].T @ features(e1, V)
     lam_d = 2 * Q1 @ e + P.gamma * jac_f(e, lead.p_r[0], sc.dh).T @ lam1          # eq. (23)
     u_d = -0.5 * P.gamma * np.linalg.inv(R1) @ jac_g(sc.dh).T @ lam1 + lead.u_r[0]  # eq. (26)
     E_c = lambda W: float(np.sum((W.T @ h - lam_d) ** 2))                           # E_c(k)
@@ -72,18 +73,19 @@ def test_cs_rl_critic_target_includes_the_barrier_costate():
     P = sc.params
     # the printed reading: features tanh(e), the scenario's mu, support r + r_o, no passing-side
     # rotation, literal step
-    L = Learner(sc, "cs-rl", seeds=[3], variant=Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False,
-                                                        cs_features="error", cs_mu_ratio=False, **SCENE_START))
+    V = Variant(phase1_nlms=False, critic_margin=0.0, cs_side=False, cs_features="error", cs_mu_ratio=False,
+                feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), **SCENE_START)
+    L = Learner(sc, "cs-rl", seeds=[3], variant=V)
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}
     run_one_pass(L, 1)
     W1 = {k: np.array(v) for k, v in L.weights(0).items()}
     lead = leader_of(sc)
     Q1, _, _, _ = P.matrices()
     e = tracking_error(lead.p_r[0], np.array(sc.robot.p0))
-    h = np.tanh(e)
+    h = features(e, V)
     u = W0["W_a"].T @ h + lead.u_r[0]
     e1 = error_step(e, u, lead.p_r[0], lead.u_r[0], sc.dh)
-    lam1 = W0["W_c"].T @ np.tanh(e1)
+    lam1 = W0["W_c"].T @ features(e1, V)
     q = position_from_error(e, lead.p_r[0])
     B, gB = barrier_field(q, np.array([[0.8, -0.4]]), [0.5], 0.5, P.kappa_o, P.delta_o)
     assert B[0] > 0
@@ -152,7 +154,7 @@ def _phase2_expected(sc, V, W):
         return Bb[0], np.array([c * gBb[0, 0] + s * gBb[0, 1], -s * gBb[0, 0] + c * gBb[0, 1]])
 
     e = tracking_error(lead.p_r[0], np.array(sc.robot.p0))     # e_bar(0) = e(0)
-    h = np.tanh(e)
+    h = features(e, V)
     Bb, phi = phi_at(e, 0)
     assert Bb > 0                                                # the field term is on (B_bar rises from 0)
     fb = W["W_a"].T @ h                                          # actor-1's feedback, given way (D17)
@@ -165,7 +167,7 @@ def _phase2_expected(sc, V, W):
     e1 = error_step(e, u, lead.p_r[0], lead.u_r[0], sc.dh)
     Bb1, phi1 = phi_at(e1, 1)
     assert Bb1 > Bb                                              # still approaching: on at k + 1
-    lam1 = P.mu_c * W["W_c"].T @ np.tanh(e1) + W["rho"][0] @ phi1                      # (28) at k + 1
+    lam1 = P.mu_c * W["W_c"].T @ features(e1, V) + W["rho"][0] @ phi1                      # (28) at k + 1
     q = pose_from_error(e, lead.p_r[0])[:2]
     _, gB = barrier_field(q, q_o, r_o + V.critic_margin, r, P.kappa_o, P.delta_o)
     lam_d = 2 * Q2 @ (e - e) + P.mu * dq_de(e, lead.p_r[0]).T @ gB[0] \
@@ -263,7 +265,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
             on |= held
             n_held += int((held & ~seen).sum())
         du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
-        fb = np.tanh(e) @ W_a                 # actor-1's feedback, given way near obstacles (D17)
+        fb = features(e, variant) @ W_a       # actor-1's feedback, given way near obstacles (D17)
         if variant.ubar_fade:
             d = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1)
             w = np.clip((d - r_sum) / (P.r_d - r_sum), 0.0, 1.0)

@@ -50,7 +50,7 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
         low = min(m["min_clearance_m"] for m in ms)
         assert low >= 0.05, f"lowest clearance {low:.3f} m"
     if preset == "single-obstacle":
-        # the issue "Avoidance that wins", met since D16 (0.295 m / 0.325 m / 51.37 m measured):
+        # the issue "Avoidance that wins", met since D16 (D19: 0.217 m / 0.250 m / 51.38 m measured):
         # clearance 0.05-0.5 m (lowest >= 0.05, median <= 0.5) and a path of at most 51.4 m
         clear = [m["min_clearance_m"] for m in ms]
         assert min(clear) >= 0.05 and np.median(clear) <= 0.5, (min(clear), np.median(clear))

@@ -289,7 +289,8 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     was trained without it, whatever today's default; a file that records one keeps its value.
     The history: before D12 no phase1_excite, actor_rate_speed, phase1_excite_x, phase1_e_v; with
     D12 and D13 (before D14) phase1_excite and actor_rate_speed but not the D14 fields; before D16
-    neither phase1_e_theta nor hold_margin; before D17 no ubar_fade (actor-1 never gave way)."""
+    neither phase1_e_theta nor hold_margin; before D17 no ubar_fade (actor-1 never gave way); before
+    D19 no feature_scale (the plain tanh)."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
@@ -297,8 +298,14 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     assert (today.phase1_excite, today.phase1_excite_x, today.phase1_e_v, today.actor_rate_speed) == (1.5, 1.0, -0.5,
                                                                                                     True)
     assert load_weights(json.dumps(doc), "today")["variant_obj"] == today
+    # before D19: no feature_scale (the file's features are the plain tanh, whatever today's scales)
+    assert today.feature_scale == (1.5, 1.25, 1.5, 1.5, 2.0)
+    before_d19 = dict(doc["variant"])
+    del before_d19["feature_scale"]
+    got = load_weights(json.dumps(dict(doc, variant=before_d19)), "d18")["variant_obj"]
+    assert got == Variant(feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0))
     # before D17: no ubar_fade (the file's policy must not give way when it is deployed today)
-    assert today.ubar_fade == 0.35
+    assert today.ubar_fade == 0.2
     before_d17 = dict(doc["variant"])
     del before_d17["ubar_fade"]
     got = load_weights(json.dumps(dict(doc, variant=before_d17)), "d16")["variant_obj"]

@@ -31,10 +31,11 @@ class Variant:
     activation: str = "tanh"
     """h_a = h_c element-wise: "tanh" (NOTES 5) or "linear" (the linear-quadratic check)."""
 
-    feature_scale: tuple = (1.0, 1.0, 1.0, 1.0, 1.0)
+    feature_scale: tuple = (1.5, 1.25, 1.5, 1.5, 2.0)
     """With "tanh": h_i = s_i tanh(e_i / s_i) for e = [e_x, e_y, e_theta, e_v, e_omega], the same
     slope at e = 0 and saturating at s_i [m, m, rad, m/s, rad/s] instead of 1 (NOTES 5 does not
-    name h). All 1: the element-wise tanh."""
+    name h; D19: the way back from an obstacle starts where tanh saturates). All 1: the
+    element-wise tanh (literal)."""
 
     critic_field: str = "expanded"
     """Feature psi_o of rho_o in (28): "expanded" (the policy's phi_o of B_bar_o) or "tight" (B_o)."""
@@ -55,7 +56,7 @@ class Variant:
     """The rotation of phi_o fades with the obstacle's bearing: b_o max(cos bearing, 0)^side_fade
     (full dead ahead, none abeam); 0 = the fixed rotation."""
 
-    ubar_fade: float = 0.35
+    ubar_fade: float = 0.2
     """Path following gives way near an obstacle (D17): in phase 2 and the deployed law (35),
     actor-1's feedback W_a^T h(e) (not u_r) is scaled by prod_o w_o^ubar_fade,
     w_o = clip((d_o - r - r_o) / (r_d - r - r_o), 0, 1) (1 at the detection radius, 0 at the
@@ -83,8 +84,8 @@ class Variant:
     path at every speed (a slow robot makes more steps, so more updates, per obstacle it passes).
     Unchanged at v_r = 1 m/s. False: the same rate per step at every speed."""
 
-    critic_margin: float = 2.0
-    """Extra support [m] of B_o in r_2 / (29) and in CS-RL's cost (D3); 0 = literal."""
+    critic_margin: float = 1.5
+    """Extra support [m] of B_o in r_2 / (29) and in CS-RL's cost (D3; 2 m until D19); 0 = literal."""
 
     u_max: Optional[tuple] = (4.0, 8.0)
     """(|a_v|, |a_omega|) bounds [m/s^2, rad/s^2] (D7); None = literal (unbounded)."""
@@ -96,8 +97,9 @@ class Variant:
     full_target: bool = False
     """Add the policy's (du/de)^T terms to the phase-2 critic target (29) (NOTES 6, D9)."""
 
-    eta_prior: float = 6.0
-    """eta_o(0) = -eta_prior I + U(-s, s) (D4); 0 = the paper's uniform initialisation."""
+    eta_prior: float = 5.0
+    """eta_o(0) = -eta_prior I + U(-s, s) (D4; 8 until D17, 6 until D19); 0 = the paper's uniform
+    initialisation."""
 
     cs_field: str = "tight"
     """CS-based RL shaping cost mu B: "tight" B_o (+ critic_margin) or "expanded" B_bar_o."""
@@ -240,5 +242,6 @@ class Variant:
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
-                   hold_margin=None, ubar_fade=0.0, actor_rate_speed=False, cs_features="error", cs_warm=False, cs_mu_ratio=False,
+                   hold_margin=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
+                   cs_features="error", cs_warm=False, cs_mu_ratio=False,
                    cs_rate_scale=None, cs_eta_prior=None, cs_ubar_fade=None)
