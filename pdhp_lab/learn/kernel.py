@@ -145,9 +145,7 @@ def state_width(n_obs: int) -> int:
 @njit(**JIT)
 def act(x, linear, s):
     """h(x) element-wise: s tanh(x / s) (NOTES 5; s = 1: tanh) or the identity."""
-    if linear:
-        return x
-    return math.tanh(x) if s == 1.0 else s * math.tanh(x / s)
+    return x if linear else s * math.tanh(x / s)    # s = 1: x / 1 and 1 * tanh are exact
 
 
 @njit(**JIT)
