@@ -220,6 +220,19 @@ def test_a_stopped_sweep_resumes_to_the_same_results_as_an_uninterrupted_one(bas
         run_sweep(other, out, resume=True)
 
 
+def test_a_sweep_whose_variant_has_tuple_fields_resumes(base, tmp_path):
+    """u_max and feature_scale are tuples in a Variant and lists in spec.yaml: --resume must see
+    the same spec (it once refused it as "another spec")."""
+    s = parse_spec(spec_of(base, seeds=1, axes=[{"name": "mu", "values": [1.0]}],
+                           variant={"feature_scale": [1, 1, 1, 1, 1], "u_max": [3, 6]}))
+    out = tmp_path / "tuples"
+    run_sweep(s, out, figures=False)
+    assert yaml.safe_load((out / "spec.yaml").read_text())["variant"] == {
+        "feature_scale": [1.0, 1.0, 1.0, 1.0, 1.0], "u_max": [3.0, 6.0]}
+    again = run_sweep(s, out, resume=True, figures=False)
+    assert again.resumed == 1 and again.cells_done == 1
+
+
 def test_ctrl_c_then_resume_on_the_command_line(base, tmp_path):
     spec = tmp_path / "s.yaml"
     spec.write_text(yaml.safe_dump(spec_of(base, seeds=2, axes=[{"name": "mu", "linspace": {"start": 0.2, "stop": 5.0,

@@ -137,7 +137,9 @@ class SweepSpec:
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "description": self.description, "base": self.base, "methods": list(self.methods),
-             "seeds": self.seeds, "first_seed": self.first_seed, "variant": dict(self.variant), "axes": []}
+             "seeds": self.seeds, "first_seed": self.first_seed,
+             # tuple-valued fields (u_max, feature_scale) as lists, as YAML reads them back (--resume)
+             "variant": {k: list(v) if isinstance(v, tuple) else v for k, v in self.variant}, "axes": []}
         for a in self.axes:
             if a.kind == "values":
                 d["axes"].append({"name": a.name, "values": list(a.values)})
