@@ -16,18 +16,19 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 
 
-def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray, e0: np.ndarray | None = None,
-                      s=(1.5, 1.25, 1.5, 1.5, 2.0)) -> float:
+def numpy_phase1_pass(sc, W_a: np.ndarray, W_c: np.ndarray, e0: np.ndarray | None = None, s=None) -> float:
     """One pass of K steps from the error e0 (default: the scene's e(0)), W_a (5, 2) and W_c (5, 5)
-    updated in place (NLMS steps, feed-forward u_r, features s tanh(e / s) with the default
-    Variant.feature_scale s: the default reading); returns J_r1 of the pass."""
+    updated in place (NLMS steps, feed-forward u_r, features s tanh(e / s) with s the default
+    Variant.feature_scale unless given: the default reading); returns J_r1 of the pass."""
+    from pdhp_lab.learn import Variant
+
     P, dh = sc.params, sc.dh
     lead = leader_of(sc)
     Q1, R1, _, _ = P.matrices()
     G = jac_g(dh)
     R1_inv = np.linalg.inv(R1)
     e = tracking_error(lead.p_r[0], np.asarray(sc.robot.p0, dtype=float)) if e0 is None else np.array(e0, dtype=float)
-    s = np.asarray(s, dtype=float)
+    s = np.asarray(Variant().feature_scale if s is None else s, dtype=float)
     r = np.empty(lead.K)
     for k in range(lead.K):
         p_r, u_r = lead.p_r[k], lead.u_r[k]
