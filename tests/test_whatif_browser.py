@@ -139,6 +139,10 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
             box = page.get_by_label(label, exact=True)
             box.fill(value)
             box.press("Enter")
+        # the typed values must have reached the lab before Run (on a loaded machine 0.3 s was not
+        # always enough: the sweep then ran the default 8 x 8 cells and never showed "/9 cells")
+        wait_until(lambda: [int(lab.gui._axis_widgets[k][3].value) for k in (0, 1)] == [3, 3]
+                   and int(lab.gui.gui_sw_seeds.value) == 4, what="the sweep settings in the lab")
         time.sleep(0.3)
         page.get_by_role("button", name="Run sweep").click()
         seen = set()
