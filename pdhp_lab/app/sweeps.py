@@ -12,7 +12,6 @@ No viser here.
 from __future__ import annotations
 
 import dataclasses
-import json
 import threading
 import time
 import traceback
@@ -220,7 +219,7 @@ class SweepMixin:
             if view is None:
                 raise LabBusy("no sweep yet: run one first")
             specs = list(view.specs)
-        docs = [json.loads(json.dumps(s.to_dict())) for s in specs]      # tuples -> lists for YAML
+        docs = [s.to_dict() for s in specs]                # plain lists and mappings (SweepSpec.to_dict)
         head = f"# exported by pdhp-lab {__version__}: pdhp-lab sweep THIS_FILE --out DIR\n"
         text = head + yaml.safe_dump(docs[0], sort_keys=False, allow_unicode=True)
         for d in docs[1:]:          # Table I: the CS-based RL half is a second spec (one axis each)
