@@ -1,10 +1,13 @@
 """Success counts of P-DHP / CS-based RL over seeds, per preset and Variant.
 
 usage: python benchmarks/phase2_sweep.py PRESET[@v_r] N 'VARIANT_JSON' ['PARAMS_JSON'] [--cs] [--literal]
+                                          [--gamma1=G]
 
   PRESET@1.3  runs the preset at v_r = 1.3 m/s (dataclasses.replace(sc, v_r=1.3))
   VARIANT_JSON  Variant fields overriding the default (or Variant.literal() with --literal)
   PARAMS_JSON   Params overrides, e.g. '{"alpha_a": 0.05}'
+  --gamma1=G    phase 1 trains with the discount G instead of Params.gamma (phase 2 keeps it; an
+                experiment, not a Params field: docs/learner-findings.md, "D20")
 Prints one JSON line with the counts and a few summary numbers.
 """
 import json
@@ -15,7 +18,19 @@ from dataclasses import replace
 import numpy as np
 
 from pdhp_lab.learn import Learner, Variant
+from pdhp_lab.learn.setup import pack
 from pdhp_lab.scenario_io import resolve_scenario
+
+
+class Gamma1Learner(Learner):
+    """Phase 1 with its own discount ``gamma1`` (the costate target (23) and u_d of (26))."""
+    gamma1 = None
+
+    def _pass(self, phase, active, poll=lambda: None):
+        if phase == 1 and self.gamma1 is not None:
+            c = self.c
+            self.cv1 = pack(c._replace(gamma=self.gamma1, kd=tuple(x * self.gamma1 / c.gamma for x in c.kd)))
+        return super()._pass(phase, active, poll)
 
 
 def scenario_at(preset: str):
@@ -25,14 +40,15 @@ def scenario_at(preset: str):
     return replace(sc, v_r=float(vr)) if vr else sc
 
 
-def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0):
+def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0, gamma1=None):
     sc = scenario_at(preset)
     if params:
         sc = sc.with_params(**params)
     base = Variant.literal() if literal else Variant()
     V = replace(base, **var)
     t = time.time()
-    L = Learner(sc, method, seeds=range(seed0, seed0 + N), variant=V)
+    L = (Learner if gamma1 is None else type("G1", (Gamma1Learner,), {"gamma1": gamma1}))(
+        sc, method, seeds=range(seed0, seed0 + N), variant=V)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass
@@ -60,5 +76,6 @@ if __name__ == "__main__":
     method = "cs-rl" if "--cs" in sys.argv else "pdhp"
     var = json.loads(args[2]) if len(args) > 2 else {}
     params = json.loads(args[3]) if len(args) > 3 else {}
-    out, _, _ = run(args[0], int(args[1]), var, params, method, "--literal" in sys.argv)
+    g1 = [float(a.split("=", 1)[1]) for a in sys.argv[1:] if a.startswith("--gamma1=")]
+    out, _, _ = run(args[0], int(args[1]), var, params, method, "--literal" in sys.argv, gamma1=g1[0] if g1 else None)
     print(json.dumps(out), flush=True)

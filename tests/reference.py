@@ -90,13 +90,18 @@ class Reference:
         phi = np.array([self.side(o, p, Rt) @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
         return Bb, phi * seen[:, None]
 
-    def held(self, p):
+    def held(self, p, gate=False):
         """(n,) bool: the robot within r + r_o + hold_margin of obstacle o, where the field term
-        stays on whatever the detection sector and the switch-off rule say (none without a hold)."""
-        if self.V.hold_margin is None:
+        stays on whatever the detection sector says (none without a hold); with ``gate``, within
+        r + r_o + gate_hold (hold_margin when None, D20), where it stays on whatever the switch-off
+        rule says."""
+        m = self.V.hold_margin
+        if gate and self.V.gate_hold is not None:
+            m = self.V.gate_hold
+        if m is None:
             return np.zeros(self.n, dtype=bool)
         d = np.linalg.norm(p[:2] - self.q_o, axis=-1)
-        return d < self.r_o + self.sc.robot.radius + self.V.hold_margin
+        return d < self.r_o + self.sc.robot.radius + m
 
     def give_way(self, k, u_bar, p):
         """D17: u_bar with its feedback part W_a^T h scaled by prod_o w_o^ubar_fade,
@@ -134,7 +139,7 @@ class Reference:
         else:
             off = (off | (~rising & (Bb_prev > 0))) & (Bb > 0)
             on = rising & ~off
-        on = on | self.held(p)
+        on = on | self.held(p, gate=True)
         return Bb, phi * on[:, None], on, off
 
     def cs_field(self, q):

@@ -136,10 +136,13 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", dict(full_target=True, feature_scale=(2.0, 1.0, 1.5, 2.0, 1.25)), 4, {}),
     ("cs-rl", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
-    # the field term held on near an obstacle while the sector or the gate says off (D16); 1.5 m, so
-    # that the hold engages in this small scene (at 0.35 m the robot never comes that close)
-    ("pdhp", dict(hold_margin=1.5), 4, {"detect_half_angle_deg": 45.0}),
-    ("pdhp", dict(hold_margin=1.5, switch_off="latch"), 4, {}),
+    # the field term held on near an obstacle while the sector (D16) or the gate (D20) says off;
+    # 1.5 / 1 m, so that the holds engage in this small scene (at 0.35 / 0.2 m the robot never
+    # comes that close); the gate's hold alone; D16's one hold for both
+    ("pdhp", dict(hold_margin=1.5, gate_hold=1.0), 4, {"detect_half_angle_deg": 45.0}),
+    ("pdhp", dict(hold_margin=1.5, gate_hold=1.0, switch_off="latch"), 4, {}),
+    ("pdhp", dict(hold_margin=None, gate_hold=1.0), 4, {}),
+    ("pdhp", dict(hold_margin=1.5, gate_hold=None), 4, {}),
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
@@ -508,3 +511,27 @@ def test_phase1_also_starts_behind_and_faster_than_the_leader():
         Variant(phase1_excite_x=-1.0)
     with pytest.raises(ValueError, match="phase1_e_v"):
         Variant(phase1_e_v=float("nan"))
+
+
+def test_the_gate_hold_reaches_the_kernel_and_is_checked():
+    """D20: the switch-off of Algorithm 1 is overridden within r + r_o + gate_hold (0.2 m), the
+    sector within r + r_o + hold_margin (0.35 m); gate_hold None is D16's one hold for both, and
+    the literal reading has neither."""
+    from pdhp_lab.learn.setup import consts
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario("single-obstacle")
+    c = consts(sc, Variant(), "pdhp")
+    assert (c.hold, c.hold_g) == (0.35, 0.2)
+    c = consts(sc, Variant(gate_hold=None), "pdhp")
+    assert (c.hold, c.hold_g) == (0.35, 0.35)
+    c = consts(sc, Variant(hold_margin=None), "pdhp")
+    assert (c.hold, c.hold_g) == (-1.0, 0.2)
+    lit = Variant.literal()
+    assert (lit.hold_margin, lit.gate_hold) == (None, None)
+    c = consts(sc, lit, "pdhp")
+    assert (c.hold, c.hold_g) == (-1.0, -1.0)
+    with pytest.raises(ValueError, match="gate_hold"):
+        Variant(gate_hold=-0.1)
+    with pytest.raises(ValueError, match="gate_hold"):
+        Variant(gate_hold="0.2")

@@ -212,9 +212,10 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
 @pytest.mark.parametrize("N", [64, 1], ids=["batched", "one-robot-scalar-path"])
 @pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant(),
                                      Variant(switch_off="none", u_max_mode="field"),
-                                     Variant(ubar_fade=0.7, ubar_fade_inputs="both"), Variant(ubar_fade=0.0)],
+                                     Variant(ubar_fade=0.7, ubar_fade_inputs="both"), Variant(ubar_fade=0.0),
+                                     Variant(gate_hold=None), Variant(hold_margin=1.0, gate_hold=0.6)],
                          ids=["unrotated-unbounded", "default", "never-off-field-bounds", "give-way-both",
-                              "no-give-way"])
+                              "no-give-way", "one-hold-D16", "wide-holds"])
 def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles;
@@ -238,7 +239,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
-    active = n_held = n_given = 0
+    active = n_held = n_given = n_gate_held = 0
     r_sum = sc.robot.radius + np.array([o.radius for o in sc.obstacles])
     for k in (300, 301):
         p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
@@ -256,14 +257,18 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         cb, sb = np.cos(b), np.sin(b)
         phi = np.stack([cb * fx - sb * fy, sb * fx + cb * fy], -1)
         seen = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
-        on = seen.copy()
-        if variant.switch_off == "step":
-            on &= Bb > prev
-        if variant.hold_margin is not None:   # held on near the obstacle, whatever sector and gate say (D16)
-            r_o = np.array([o.radius for o in sc.obstacles])
-            held = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1) < sc.robot.radius + r_o + variant.hold_margin
-            on |= held
+        d_o = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1)
+        r_o = np.array([o.radius for o in sc.obstacles])
+        g_m = variant.hold_margin if variant.gate_hold is None else variant.gate_hold
+        if variant.hold_margin is not None:   # seen near the obstacle, whatever the sector says (D16)
+            held = d_o < sc.robot.radius + r_o + variant.hold_margin
             n_held += int((held & ~seen).sum())
+            seen = seen | held
+        on = seen.copy()
+        if variant.switch_off == "step":      # on while B_bar_o rises, or near it whatever that says (D20)
+            g_held = np.zeros_like(on) if g_m is None else d_o < sc.robot.radius + r_o + g_m
+            on &= (Bb > prev) | g_held
+            n_gate_held += int((seen & g_held & ~(Bb > prev)).sum()) if k == 301 else 0
         du = np.einsum("oij,noj->ni", eta, phi * on[..., None])
         fb = features(e, variant) @ W_a       # actor-1's feedback, given way near obstacles (D17)
         if variant.ubar_fade:
@@ -286,6 +291,8 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     assert active == 2, "the field term must be exercised at both steps"
     if variant.hold_margin is not None and N > 1:
         assert n_held > 0, "the hold must be exercised where the sector alone says off"
+    if variant.switch_off == "step" and N > 1:
+        assert n_gate_held > 0, "the gate's hold must be exercised where B_bar_o does not rise"
     if variant.ubar_fade:
         assert n_given > 0, "the give-way must be exercised"
 

@@ -86,9 +86,10 @@ class Consts(NamedTuple):
     csf_a: float              # its eta_o step: alpha_a * actor_rate_scale (NLMS along phi_o, as D6)
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
     hs: tuple                 # (5,) feature scales s: h_i = s_i tanh(e_i / s_i)
+    hold_g: float             # ... and despite Algorithm 1's switch-off within r + r_o + hold_g [m] (< 0: never, D20)
 
 
-CONSTS_LEN = 64            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 65            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -103,7 +104,7 @@ def unpack(cv):
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
                   (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53], cv[54] != 0.0,
-                  cv[55], cv[56] != 0.0, cv[57], cv[58], (cv[59], cv[60], cv[61], cv[62], cv[63]))
+                  cv[55], cv[56] != 0.0, cv[57], cv[58], (cv[59], cv[60], cv[61], cv[62], cv[63]), cv[64])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -306,7 +307,7 @@ def barrier_feature(fx, fy, d, obs, o):
 def gate(G1, G, off, mode, G_hold):
     """Algorithm 1, lines 27-28 (D10): (on, off) at step k+1 from G(k+1), G(k). "step": on while
     B_bar_o rises; "latch": once it stopped rising, off until the robot leaves the field; "none".
-    Whatever the rule, on while G1 > G_hold (the robot within r + r_o + hold of the obstacle)."""
+    Whatever the rule, on while G1 > G_hold (the robot within r + r_o + hold_g of the obstacle)."""
     if mode == 2:
         return G1 > 0.0, off
     on = G1 > G
@@ -318,10 +319,11 @@ def gate(G1, G, off, mode, G_hold):
 
 @njit(**JIT)
 def hold_level(obs, o, c):
-    """G = max(r_d - d, 0) at d = r + r_o + hold: above it the field term is held on (inf: never)."""
-    if c.hold < 0.0:
+    """G = max(r_d - d, 0) at d = r + r_o + hold_g: above it the field term is held on whatever
+    Algorithm 1's switch-off says (inf: never; D20: a smaller margin than the sector's hold)."""
+    if c.hold_g < 0.0:
         return np.inf
-    return c.r_d - (obs[o, O_RSUM] + c.hold)
+    return c.r_d - (obs[o, O_RSUM] + c.hold_g)
 
 
 @njit(**JIT)

@@ -124,6 +124,7 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
     mu = float(P.mu)
     if method == "cs-rl" and V.cs_mu_ratio and np.mean(Q2) > 0:   # D15: barrier against tracking as in r_2
         mu *= float(np.mean(Q1) / np.mean(Q2))
+    gate_hold = V.hold_margin if V.gate_hold is None else V.gate_hold   # D20 (None: D16's one hold)
     cs_scale = V.actor_rate_scale if V.cs_rate_scale is None else V.cs_rate_scale
     vec = lambda a: tuple(float(x) for x in np.asarray(a, dtype=float))   # noqa: E731
     return K.Consts(
@@ -143,7 +144,8 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         ubar_p=V.give_way(method), ubar_both=V.ubar_fade_inputs == "both", fade=float(V.side_fade),
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
         csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c),
-        hs=vec(V.feature_scale))
+        hs=vec(V.feature_scale),
+        hold_g=-1.0 if gate_hold is None else float(gate_hold))
 
 
 def leader_array(lead) -> np.ndarray:

@@ -146,6 +146,13 @@ class Variant:
     behind the robot is still known, so the narrow sector (Params.detect_half_angle_deg, 75 deg)
     cannot let the robot turn back into it. None: the paper's rule alone."""
 
+    gate_hold: Optional[float] = 0.2
+    """Within r + r_o + gate_hold [m] of the obstacle the field term also stays on where Algorithm 1
+    l. 27-28 would switch it off (B_bar_o not rising: the robot moving away) (D20); ``hold_margin``
+    is then the sector's override only. Between the two the robot may turn back towards the path
+    as soon as it is past the closest approach, while the field still comes back on the moment it
+    closes in again. None: hold_margin for both (D16-D19)."""
+
     phase1_excite: Optional[float] = 1.5
     """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
     at least this [m] (same sign; + when e_y = 0): a robot that starts on the path gives phase 1
@@ -185,7 +192,7 @@ class Variant:
         for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon", "ubar_fade", "side_fade"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("cs_rate_scale", "cs_eta_prior", "cs_ubar_fade", "hold_margin"):
+        for name in ("cs_rate_scale", "cs_eta_prior", "cs_ubar_fade", "hold_margin", "gate_hold"):
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0 or None, got {getattr(self, name)!r}")
         if self.u_max is not None:
@@ -242,6 +249,6 @@ class Variant:
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
-                   hold_margin=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
+                   hold_margin=None, gate_hold=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
                    cs_features="error", cs_warm=False, cs_mu_ratio=False,
                    cs_rate_scale=None, cs_eta_prior=None, cs_ubar_fade=None)
