@@ -209,6 +209,11 @@ class Reference:
         beta_a = P.beta_a * V.actor_rate_scale if V.actor_nlms else P.beta_a
         if V.actor_nlms and V.actor_rate_speed:
             beta_a = beta_a * self.sc.v_r / 1.0              # D13: per metre at v_r [m/s] / (1 m/s)
+        # D21: pass i at phase2_gain, after phase2_decay_from passes times phase2_decay^(i - from)
+        self.i2 = getattr(self, "i2", 0) + 1
+        extra = max(0, self.i2 - V.phase2_decay_from)
+        rate = V.phase2_gain * V.phase2_decay ** extra
+        beta_a, beta_c = rate * beta_a, rate * P.beta_c
 
         gated = self.gated
 
@@ -249,7 +254,7 @@ class Reference:
                 eps_d = -P.gamma * self.G.T @ lam1                                   # (32)
                 T = self.bound(np.linalg.solve(2 * self.R2, eps_d), u_bar)
                 cstep = 1.0 / (1.0 + psi[o] @ psi[o]) if V.normalized_phase2 else 2.0
-                rho[o] -= P.beta_c * cstep * np.outer(lam - lam_d, psi[o])           # (30)
+                rho[o] -= beta_c * cstep * np.outer(lam - lam_d, psi[o])             # (30)
                 if V.actor_nlms:
                     eta[o] -= beta_a / (1.0 + phi[o] @ phi[o]) * np.outer(du_o[o] - T, phi[o])   # (34), D6
                 else:      # the gradient of E_a,o = |2 R2 (eta phi - T)|^2, T = eps_d / 2 R2 bounded like u

@@ -117,9 +117,13 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     # diverges). Of seeds 0-7 only 4 and 6 survive, and 4 amplifies round-off to 4e-9 by the end
     # (before D16, with the 90 deg sector, seed 3 survived). With D17's prior (6) and give-way no
     # seed of 0-11 survives, so the case keeps the prior 8, no give-way, the 2 m critic margin and the
-    # plain tanh features of D16 (with D19's it diverges too)
+    # plain tanh features of D16 (with D19's it diverges too), and the constant phase-2 rates of the
+    # literal reading (D21's gain of 1.5 makes the literal steps diverge here)
     ("pdhp", dict(normalized_phase2=False, actor_nlms=False, phase1_nlms=False, u_max=None, eta_prior=8.0,
-                  ubar_fade=0.0, critic_margin=2.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), **SCENE_START), 6, {}),
+                  ubar_fade=0.0, critic_margin=2.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), phase2_gain=1.0,
+                  phase2_decay=1.0, **SCENE_START), 6, {}),
+    # D21's decay within the two passes of this scene: gain 1.5, decaying from the second pass
+    ("pdhp", dict(phase2_decay_from=1, phase2_decay=0.5), 4, {}),
     ("pdhp", dict(full_target=True, side="none", feedforward_ur=False), 4, {}),
     # CS-RL with the expanded field (kappa_bar = 600) diverges at mu = 1 in this small scene; with
     # the literal phase-1 step it diverges from D14's start too
@@ -535,3 +539,54 @@ def test_the_gate_hold_reaches_the_kernel_and_is_checked():
         Variant(gate_hold=-0.1)
     with pytest.raises(ValueError, match="gate_hold"):
         Variant(gate_hold="0.2")
+
+
+def test_the_phase2_schedule_scales_both_rates_of_each_pass():
+    """D21: pass i of P-DHP's phase 2 learns at phase2_gain (i <= phase2_decay_from) or
+    phase2_gain * phase2_decay^(i - decay_from) times the base rates of (30) and (34). A gain of 2
+    equals doubled rates (actor_rate_scale, beta_c), and a decayed pass equals a pass at the
+    reduced rates, bit for bit."""
+    from pdhp_lab.learn.setup import pack
+
+    V = Variant()
+    assert [V.phase2_rate(i) for i in (1, 18, 19, 20)] == [1.5, 1.5, 1.5 * 0.55, 1.5 * 0.55 ** 2]
+    lit = Variant.literal()
+    assert {lit.phase2_rate(i) for i in range(1, 31)} == {1.0}
+    sc = small(iters=2)
+    const = dict(phase2_gain=1.0, phase2_decay=1.0)
+
+    def phase2(L):
+        for _ in L.iterate(1):
+            pass
+        return [pr.eta for _, pr in L.iterate(2)]
+
+    doubled = phase2(Learner(sc, "pdhp", seeds=[0, 1], variant=replace(V, phase2_gain=2.0, phase2_decay=1.0)))
+    by_rates = phase2(Learner(sc.with_params(beta_c=2 * sc.params.beta_c), "pdhp", seeds=[0, 1],
+                              variant=replace(V, actor_rate_scale=2 * V.actor_rate_scale, **const)))
+    plain = phase2(Learner(sc, "pdhp", seeds=[0, 1], variant=replace(V, **const)))
+    assert len(doubled) == 2
+    for a, b, c in zip(doubled, by_rates, plain):
+        np.testing.assert_array_equal(a, b)
+        assert np.abs(a - c).max() > 1e-6            # the gain reaches the kernel
+    # decay from the second pass on: pass 2 at half the rates
+    decayed = Learner(sc, "pdhp", seeds=[0, 1], variant=replace(V, phase2_gain=1.0, phase2_decay_from=1,
+                                                                  phase2_decay=0.5))
+    got = phase2(decayed)
+    by_hand = Learner(sc, "pdhp", seeds=[0, 1], variant=replace(V, **const))
+    for _ in by_hand.iterate(1):
+        pass
+    active = np.ones(2, dtype=bool)
+    first = by_hand._pass(2, active).eta
+    c = by_hand.c
+    by_hand.cv = pack(c._replace(ca2=tuple(0.5 * x for x in c.ca2), cc2=0.5 * c.cc2))
+    second = by_hand._pass(2, active).eta
+    np.testing.assert_array_equal(got[0], first)
+    np.testing.assert_array_equal(got[1], second)
+    assert np.abs(got[1] - plain[1]).max() > 1e-6
+
+
+def test_the_phase2_schedule_is_checked():
+    for bad in (dict(phase2_gain=0.0), dict(phase2_decay=0.0), dict(phase2_decay=1.5),
+                dict(phase2_decay_from=-1), dict(phase2_decay_from=2.5), dict(phase2_decay_from=True)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            Variant(**bad)

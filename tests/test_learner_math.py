@@ -185,8 +185,10 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
     the default normalised steps point along the same gradients (positive multiples)."""
     sc = one_step(obstacles=(Obstacle(x=3.0, y=0.0, radius=0.5),))
     P = sc.params
+    # the literal steps at the printed rates: D21's gain (1.5 in the first pass) off with them
     V = Variant(side="none", side_bias_deg=0.0, u_max=None, critic_margin=2.5,
-                normalized_phase2=not literal_steps, actor_nlms=not literal_steps)
+                normalized_phase2=not literal_steps, actor_nlms=not literal_steps,
+                phase2_gain=1.0 if literal_steps else Variant().phase2_gain)
     L = Learner(sc, "pdhp", seeds=[5], variant=V)
     run_one_pass(L, 1)                                  # phase 1 (one step), then frozen
     W0 = {k: np.array(v) for k, v in L.weights(0).items()}

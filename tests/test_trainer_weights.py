@@ -290,7 +290,8 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     The history: before D12 no phase1_excite, actor_rate_speed, phase1_excite_x, phase1_e_v; with
     D12 and D13 (before D14) phase1_excite and actor_rate_speed but not the D14 fields; before D16
     neither phase1_e_theta nor hold_margin; before D17 no ubar_fade (actor-1 never gave way); before
-    D19 no feature_scale (the plain tanh); before D20 no gate_hold (one hold for sector and gate)."""
+    D19 no feature_scale (the plain tanh); before D20 no gate_hold (one hold for sector and gate);
+    before D21 no phase-2 schedule (constant rates)."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
@@ -298,39 +299,45 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     assert (today.phase1_excite, today.phase1_excite_x, today.phase1_e_v, today.actor_rate_speed) == (1.5, 1.0, -0.5,
                                                                                                     True)
     assert load_weights(json.dumps(doc), "today")["variant_obj"] == today
+    # before D21: constant phase-2 rates
+    assert (today.phase2_gain, today.phase2_decay_from, today.phase2_decay) == (1.5, 18, 0.55)
+    d20 = dict(phase2_gain=1.0, phase2_decay_from=0, phase2_decay=1.0)
+    before_d21 = {k: v for k, v in doc["variant"].items() if k not in d20}
+    got = load_weights(json.dumps(dict(doc, variant=before_d21)), "d20")["variant_obj"]
+    assert got == Variant(**d20)
     # before D20: no gate_hold (the gate held on as far out as the sector, hold_margin)
     assert (today.gate_hold, today.hold_margin) == (0.2, 0.35)
-    before_d20 = dict(doc["variant"])
+    before_d20 = dict(before_d21)
     del before_d20["gate_hold"]
     got = load_weights(json.dumps(dict(doc, variant=before_d20)), "d19")["variant_obj"]
-    assert got == Variant(gate_hold=None)
+    assert got == Variant(gate_hold=None, **d20)
     # before D19: no feature_scale (the file's features are the plain tanh, whatever today's scales)
     assert today.feature_scale == (1.5, 1.25, 1.5, 1.5, 2.0)
     before_d19 = dict(before_d20)
     del before_d19["feature_scale"]
     got = load_weights(json.dumps(dict(doc, variant=before_d19)), "d18")["variant_obj"]
-    assert got == Variant(gate_hold=None, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0))
+    assert got == Variant(gate_hold=None, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), **d20)
     # before D17: no ubar_fade (the file's policy must not give way when it is deployed today)
     assert today.ubar_fade == 0.2
     before_d17 = dict(before_d20)
     del before_d17["ubar_fade"]
     got = load_weights(json.dumps(dict(doc, variant=before_d17)), "d16")["variant_obj"]
-    assert got == Variant(gate_hold=None, ubar_fade=0.0)
+    assert got == Variant(gate_hold=None, ubar_fade=0.0, **d20)
     # before D16: no phase1_e_theta (parallel start) and no hold_margin (the field held on)
     assert (today.phase1_e_theta, today.hold_margin) == (0.0, 0.35)
     before_d16 = dict(before_d20)
     del before_d16["phase1_e_theta"], before_d16["hold_margin"], before_d16["ubar_fade"]
     got = load_weights(json.dumps(dict(doc, variant=before_d16)), "d15")["variant_obj"]
-    assert got == Variant(phase1_e_theta=None, hold_margin=None, gate_hold=None, ubar_fade=0.0)
+    assert got == Variant(phase1_e_theta=None, hold_margin=None, gate_hold=None, ubar_fade=0.0, **d20)
     before_d14 = dict(before_d20, phase1_excite=1.0)
     del before_d14["phase1_excite_x"], before_d14["phase1_e_v"]
     got = load_weights(json.dumps(dict(doc, variant=before_d14)), "d12")["variant_obj"]
-    assert got == Variant(phase1_excite=1.0, phase1_excite_x=None, phase1_e_v=None, gate_hold=None)
+    assert got == Variant(phase1_excite=1.0, phase1_excite_x=None, phase1_e_v=None, gate_hold=None, **d20)
     before_d12 = dict(before_d14)
     del before_d12["phase1_excite"], before_d12["actor_rate_speed"]
     got = load_weights(json.dumps(dict(doc, variant=before_d12)), "old")["variant_obj"]
     assert got == Variant(phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, actor_rate_speed=False,
-                          gate_hold=None)
+                          gate_hold=None, **d20)
     # a recorded value is kept, also one that is not today's default
     got = load_weights(json.dumps(dict(doc, variant=dict(before_d12, phase1_excite=1.25))), "x")["variant_obj"]
     assert got.phase1_excite == 1.25 and got.phase1_e_v is None

@@ -200,6 +200,8 @@ class Learner:
                 break
             poll()
             was = self.diverged.copy()
+            if phase == 2 and self.method == "pdhp":
+                self.cv = self._phase2_cv(it)
             pr = self._pass(phase, active, poll)
             for j in np.flatnonzero(self.diverged & ~was):
                 self.diverged_at[j] = (phase, it)
@@ -218,6 +220,13 @@ class Learner:
                 live &= ~done
             active = live
             yield it, pr
+
+    def _phase2_cv(self, it: int) -> np.ndarray:
+        """Phase 2's constants for pass ``it``: its rates scaled by D21's schedule."""
+        f = self.variant.phase2_rate(it)
+        if f == 1.0:
+            return pack(self.c)
+        return pack(self.c._replace(ca2=tuple(f * x for x in self.c.ca2), cc2=f * self.c.cc2))
 
     # -- one pass ---------------------------------------------------------------
     def _pass(self, phase: int, active: np.ndarray, poll: Callable[[], None] = lambda: None) -> PassResult:

@@ -175,6 +175,20 @@ class Variant:
     path, D16). From the scene's heading, a robot heading away from a curving path makes phase 1
     diverge in its first pass (14 of 5 060 random-scene runs). None: the scene's e_theta."""
 
+    phase2_gain: float = 1.5
+    """P-DHP's phase-2 rates, sub-critic (30) and sub-actor (34), are this times their base values
+    for the first ``phase2_decay_from`` passes, then decay by ``phase2_decay`` per pass (D21): the
+    detour tightens in fewer passes, and then the weights settle, so that phase 2 stops on eps_2
+    within its 30 passes. 1 (and phase2_decay 1): constant rates (literal). CS-based RL keeps its
+    own rates."""
+
+    phase2_decay_from: int = 18
+    """Passes of phase 2 at ``phase2_gain`` times the base rates before they decay (D21)."""
+
+    phase2_decay: float = 0.55
+    """Per-pass factor of phase 2's rates after ``phase2_decay_from`` passes, in (0, 1]: pass i
+    learns at gain * decay^(i - decay_from) (D21). 1: no decay."""
+
     stop_patience: int = 2
     """A phase stops once |dJ_r| <= eps |J_r| on this many consecutive passes (D11; 1 = literal)."""
 
@@ -214,8 +228,20 @@ class Variant:
         for name in ("phase1_excite", "phase1_excite_x"):
             if getattr(self, name) is not None and not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
+        if not self.phase2_gain > 0.0:
+            raise ValueError(f"Variant.phase2_gain must be > 0, got {self.phase2_gain!r}")
+        if not 0.0 < self.phase2_decay <= 1.0:
+            raise ValueError(f"Variant.phase2_decay must be in (0, 1], got {self.phase2_decay!r}")
+        if isinstance(self.phase2_decay_from, bool) or int(self.phase2_decay_from) != self.phase2_decay_from \
+                or self.phase2_decay_from < 0:
+            raise ValueError(f"Variant.phase2_decay_from must be a whole number >= 0, got {self.phase2_decay_from!r}")
         if int(self.stop_patience) < 1:
             raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
+
+    def phase2_rate(self, i: int) -> float:
+        """The factor of P-DHP's phase-2 rates in pass i (1, 2, ...) (D21)."""
+        n = int(self.phase2_decay_from)
+        return float(self.phase2_gain) * (1.0 if i <= n else float(self.phase2_decay) ** (i - n))
 
     def prior(self, method: str) -> float:
         """The repulsive prior of ``method``'s field weights eta_o(0) (D4; CS-based RL's, D15)."""
@@ -248,6 +274,7 @@ class Variant:
         return cls(critic_field="tight", side="none", side_bias_deg=0.0, switch_off="step",
                    normalized_phase2=False, actor_nlms=False, actor_rate_scale=1.0, critic_margin=0.0,
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
+                   phase2_gain=1.0, phase2_decay=1.0,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
                    hold_margin=None, gate_hold=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
                    cs_features="error", cs_warm=False, cs_mu_ratio=False,
