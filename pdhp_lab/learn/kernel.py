@@ -86,7 +86,7 @@ class Consts(NamedTuple):
     csf_a: float              # its eta_o step: alpha_a * actor_rate_scale (NLMS along phi_o, as D6)
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
     hs: tuple                 # (5,) feature scales s: h_i = s_i tanh(e_i / s_i)
-    hold_g: float             # ... and despite Algorithm 1's switch-off within r + r_o + hold_g [m] (< 0: never, D20)
+    hold_g: float             # on despite Algorithm 1's switch-off within r + r_o + hold_g [m] (< 0: never, D20)
 
 
 CONSTS_LEN = 65            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
