@@ -35,6 +35,8 @@ def test_pdhp_succeeds_on_a_few_seeds(preset, v_r, need):
     L, ms = train(preset, v_r, range(3))
     assert [m["success"] for m in ms] == [True] * 3, [
         (m["seed"], m["collided"], m["min_clearance_m"], m["final_tracking_error_m"]) for m in ms]
+    # D21: phase 2 settles and stops on eps_2 within its 30 passes (100 of 100 seeds measured)
+    assert L.converged[2].all(), (L.iters[2].tolist(), L.converged[2].tolist())
 
 
 @pytest.mark.slow
@@ -45,17 +47,26 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
     failed = [(m["seed"], m["collided"], round(m["min_clearance_m"], 3), round(m["final_tracking_error_m"], 3))
               for m in ms if not m["success"]]
     assert ok >= need, f"{ok}/100 succeeded; failures (seed, collided, clearance, final error): {failed[:10]}"
+    # the issue "Avoidance that wins", met since D21 (100 % measured on every preset): phase 2
+    # stopped by its eps_2 criterion, not by the 30-pass cap, for at least 95 % of the seeds
+    stopped = int(L.converged[2].sum())
+    assert L.P.max_iter_phase2 == 30
+    assert stopped >= 95, f"phase 2 stopped on eps_2 for {stopped}/100 seeds; passes {L.iters[2].tolist()}"
     if preset == "three-obstacles":
         # the issue "Avoidance that wins": at least 0.05 m from every obstacle over all seeds
         low = min(m["min_clearance_m"] for m in ms)
         assert low >= 0.05, f"lowest clearance {low:.3f} m"
     if preset == "single-obstacle":
-        # the issue "Avoidance that wins", met since D16 (D19: 0.217 m / 0.250 m / 51.38 m measured):
+        # the issue "Avoidance that wins", met since D16 (D21: 0.224 m / 0.263 m / 51.36 m measured):
         # clearance 0.05-0.5 m (lowest >= 0.05, median <= 0.5) and a path of at most 51.4 m
         clear = [m["min_clearance_m"] for m in ms]
         assert min(clear) >= 0.05 and np.median(clear) <= 0.5, (min(clear), np.median(clear))
         path = float(np.median([m["path_length_m"] for m in ms]))
         assert path <= 51.4, f"path median {path:.3f} m"
+        # ... and J_e at most 1.2, met since D20 (D21: 1.197 on these seeds; 1.2005 on seeds
+        # 200-299, so this row holds the report's seeds, not a margin)
+        J_e = float(np.median([m["J_e"] for m in ms]))
+        assert J_e <= 1.2, f"J_e median {J_e:.4f}"
         # "converged within 30": stopped by its tolerance before the cap of 30 passes
         within = sum(0 < m["phase1_iterations"] < L.P.max_iter_phase1 and not m["diverged"] for m in ms)
         assert L.P.max_iter_phase1 == 30
