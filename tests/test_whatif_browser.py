@@ -135,15 +135,18 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
     ctx, page = open_lab(browser, lab)
     try:
         page.get_by_role("tab", name="Sweep").click()
-        for label, value in (("Axis 1 cells", "3"), ("Axis 2 cells", "3"), ("Seeds per cell", "4")):
+        # one box at a time, each value in the lab before the next is typed: viser's client sends
+        # the panel's input updates through one 50 ms throttle that keeps only the latest message,
+        # so a box typed within 50 ms of the one before loses its update (the page shows the typed
+        # value, the lab keeps the old one: the sweep then ran 3 x 8 cells and never showed "/9").
+        # A person takes longer than 50 ms from one box to the next.
+        for label, value, held in (("Axis 1 cells", 3, lambda: lab.gui._axis_widgets[0][3].value),
+                                   ("Axis 2 cells", 3, lambda: lab.gui._axis_widgets[1][3].value),
+                                   ("Seeds per cell", 4, lambda: lab.gui.gui_sw_seeds.value)):
             box = page.get_by_label(label, exact=True)
-            box.fill(value)
+            box.fill(str(value))
             box.press("Enter")
-        # the typed values must have reached the lab before Run (on a loaded machine 0.3 s was not
-        # always enough: the sweep then ran the default 8 x 8 cells and never showed "/9 cells")
-        wait_until(lambda: [int(lab.gui._axis_widgets[k][3].value) for k in (0, 1)] == [3, 3]
-                   and int(lab.gui.gui_sw_seeds.value) == 4, what="the sweep settings in the lab")
-        time.sleep(0.3)
+            wait_until(lambda: int(held()) == value, what=f"{label} = {value} in the lab")
         page.get_by_role("button", name="Run sweep").click()
         seen = set()
 
