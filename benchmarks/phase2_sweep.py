@@ -18,19 +18,20 @@ from dataclasses import replace
 import numpy as np
 
 from pdhp_lab.learn import Learner, Variant
-from pdhp_lab.learn.setup import pack
+from pdhp_lab.learn.setup import consts, pack
 from pdhp_lab.scenario_io import resolve_scenario
 
 
 class Gamma1Learner(Learner):
-    """Phase 1 with its own discount ``gamma1`` (the costate target (23) and u_d of (26))."""
+    """Phase 1 with its own discount ``gamma1`` (the costate target (23) and u_d of (26)): phase 1's
+    constants are those of the scenario with Params.gamma = gamma1 (P-DHP's phase 1, also CS-based
+    RL's warm start), phase 2's keep the scenario's."""
     gamma1 = None
 
-    def _pass(self, phase, active, poll=lambda: None):
-        if phase == 1 and self.gamma1 is not None:
-            c = self.c
-            self.cv1 = pack(c._replace(gamma=self.gamma1, kd=tuple(x * self.gamma1 / c.gamma for x in c.kd)))
-        return super()._pass(phase, active, poll)
+    def __init__(self, sc, *args, **kwargs):
+        super().__init__(sc, *args, **kwargs)
+        if self.gamma1 is not None:
+            self.cv1 = pack(consts(sc.with_params(gamma=self.gamma1), self.variant, "pdhp"))
 
 
 def scenario_at(preset: str):

@@ -224,8 +224,6 @@ class Learner:
     def _phase2_cv(self, it: int) -> np.ndarray:
         """Phase 2's constants for pass ``it``: its rates scaled by D21's schedule."""
         f = self.variant.phase2_rate(it)
-        if f == 1.0:
-            return pack(self.c)
         return pack(self.c._replace(ca2=tuple(f * x for x in self.c.ca2), cc2=f * self.c.cc2))
 
     # -- one pass ---------------------------------------------------------------
