@@ -1,6 +1,7 @@
 """MPC-lc / MPC-dc: per-step Ipopt solve time and closed-loop metrics, as JSON.
 
 usage: python benchmarks/bench_mpc.py [--steps 200] [--presets] [--box-rule cover|paper]
+                                     [--discount G] [--only PRESET[@V],...]
 
 Without --presets: median per-step solve time of both MPCs over the first
 STEPS closed-loop steps of the three-obstacles preset (``mpc.bench_mpc``),
@@ -58,11 +59,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200, help="steps of the solve-time benchmark (default 200)")
     ap.add_argument("--presets", action="store_true", help="also full rollouts on the presets")
     ap.add_argument("--box-rule", choices=["cover", "paper"], default="cover", help="MPC-dc boxes")
+    ap.add_argument("--discount", type=float, default=1.0,
+                    help="gamma of the horizon's stage costs (default 1; 0.95 is the learner's, a diagnostic)")
+    ap.add_argument("--only", default=None, help="with --presets: comma-separated preset[@v_r] rows only")
     args = ap.parse_args()
-    cfg = MPCConfig(box_rule=args.box_rule)
+    cfg = MPCConfig(box_rule=args.box_rule, discount=args.discount)
     print(json.dumps(bench_mpc(args.steps, config=cfg)), flush=True)
     if args.presets:
-        for preset, v_r in PRESETS:
+        rows = PRESETS
+        if args.only:
+            rows = [(a.split("@")[0], float(a.split("@")[1]) if "@" in a else None)
+                    for a in args.only.split(",")]
+        for preset, v_r in rows:
             for kind in ("lc", "dc"):
                 print(json.dumps(rollout_row(preset, v_r, kind, cfg)), flush=True)
 

@@ -1,7 +1,7 @@
 """Where J_e comes from: the mean |e| components within r_d of an obstacle, P-DHP against MPC-lc,
 and how much of it lies on the way to each obstacle and how much on the way back.
 
-usage: python benchmarks/error_parts.py PRESET[@v_r] [N_SEEDS] ['VARIANT_JSON']
+usage: python benchmarks/error_parts.py PRESET[@v_r] [N_SEEDS] ['VARIANT_JSON'] [--discount=G] [--gamma1=G]
 
 J_e (evaluate.rollout_metrics) is the mean ||e|| over the steps with an obstacle within r_d;
 this prints its value and the mean |e_x|, |e_y|, |e_theta|, |e_v|, |e_omega| over the same steps
@@ -9,6 +9,9 @@ for one MPC-lc closed loop and for P-DHP seeds 0 .. N-1 (default 3), trained wit
 fields of VARIANT_JSON (default: the defaults). Below each, per obstacle (the nearest one at
 each step): the sum of ||e|| and of |e_y| over the steps within r_d on which the distance to it
 falls ("to", the approach) and the others ("back", from the closest approach on).
+--discount=G also rolls out MPC-lc with its horizon's stage costs discounted by G
+(``MPCConfig.discount``; 0.95 is the learner's gamma). --gamma1=G trains P-DHP's phase 1 with
+the discount G (``phase2_sweep.Gamma1Learner``; phase 2 keeps Params.gamma).
 """
 import json
 import sys
@@ -17,11 +20,11 @@ from dataclasses import replace
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from phase2_sweep import scenario_at  # noqa: E402
+from phase2_sweep import Gamma1Learner, scenario_at  # noqa: E402
 
 from pdhp_lab.evaluate import obstacle_arrays, simulate  # noqa: E402
 from pdhp_lab.learn import Learner, Variant  # noqa: E402
-from pdhp_lab.mpc import MPCController  # noqa: E402
+from pdhp_lab.mpc import MPCConfig, MPCController  # noqa: E402
 
 
 def parts(sc, ro, j):
@@ -58,11 +61,18 @@ def show(label, sc, ro, j):
 
 
 def main(argv) -> int:
+    g = [float(a.split("=", 1)[1]) for a in argv if a.startswith("--discount=")]
+    g1 = [float(a.split("=", 1)[1]) for a in argv if a.startswith("--gamma1=")]
+    argv = [a for a in argv if not a.startswith("--")]
     sc = scenario_at(argv[0])
     n = int(argv[1]) if len(argv) > 1 else 3
     V = replace(Variant(), **json.loads(argv[2])) if len(argv) > 2 else Variant()
     show("mpc-lc", sc, simulate(sc, MPCController(sc, "lc"), compiled=False), 0)
-    L = Learner(sc, "pdhp", seeds=range(n), variant=V)
+    for gamma in g:
+        show(f"lc g{gamma:g}", sc, simulate(sc, MPCController(sc, "lc", MPCConfig(discount=gamma)),
+                                            compiled=False), 0)
+    cls = type("G1", (Gamma1Learner,), {"gamma1": g1[0]}) if g1 else Learner
+    L = cls(sc, "pdhp", seeds=range(n), variant=V)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass

@@ -3,14 +3,14 @@
 Both solve, every Delta h, one nonlinear program with CasADi + Ipopt
 (multiple shooting, forward Euler of eq. 1 at Delta h, horizon N):
 
-  min  sum_{j=1}^{N-1} ||e_j||^2_Q + ||e_N||^2_{Q_f} + sum_{j=0}^{N-1} ||u_j - u_r(k+j)||^2_R
+  min  sum_{j=1}^{N-1} g^j ||e_j||^2_Q + g^N ||e_N||^2_{Q_f} + sum_{j=0}^{N-1} g^j ||u_j - u_r(k+j)||^2_R
        + rho * sum s_{o,j}                                               (stage cost = eq. 9)
   s.t. p_0 = p(k),  p_{j+1} = p_j + dh f(p_j, u_j)                      (eq. 1, Euler)
        |a_v| <= a_v_max, |a_omega| <= a_omega_max, v_min <= v <= v_max
        a_{o,j}^T q_j >= c_{o,j} - s_{o,j},  s >= 0       (one half-plane per obstacle and step)
 
 with e_j = T(theta_j)(p_r(k+j) - p_j) (eqs. 3-4), Q = Q_1, R = R_1 (Params),
-Q_f = terminal_weight * Q_1, and the heading error entering as
+Q_f = terminal_weight * Q_1, g = MPCConfig.discount (1: undiscounted, the default), and the heading error entering as
 2 sin(e_theta / 2) (equal to e_theta to second order, 2 pi periodic).
 The two methods differ only in how the half-plane (a, c) is chosen:
 
@@ -77,6 +77,10 @@ class MPCConfig:
     """|omega| bound [rad/s]; None for none."""
     terminal_weight: float = 1.0
     """Q_f = terminal_weight * Q_1 on the last predicted error e_N."""
+    discount: float = 1.0
+    """gamma of the horizon's stage costs: u_j weighted gamma^j, e_{j+1} gamma^(j+1), as in the
+    learner's return (8). 1 (undiscounted) is the MPCs of the paper and the report; 0.95 (the
+    learner's gamma) is a diagnostic: the MPC then optimises the same discounted cost as P-DHP."""
     slack_weight: float | None = 1e4
     """rho of the L1 (exact) penalty on collision-constraint slacks; None makes them hard."""
     box_rule: Literal["cover", "paper"] = "cover"
@@ -110,6 +114,8 @@ class MPCConfig:
             raise ValueError(f"Sigma must be a symmetric positive semi-definite 2x2, got {self.Sigma}")
         if self.a_v_max <= 0 or self.a_omega_max <= 0:
             raise ValueError("a_v_max and a_omega_max must be > 0")
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount}")
 
 
 def mpc_backoff(a, Sigma, delta: float) -> float:
@@ -237,9 +243,10 @@ class MPCController:
                              x[2] + dh * x[4], x[3] + dh * u[0], x[4] + dh * u[1])
             g.append(X[:, j + 1] - nxt)
             du = u - Ur[:, j]
-            J += ca.mtimes([du.T, R, du])
+            gj = self.cfg.discount ** j
+            J += gj * ca.mtimes([du.T, R, du])
             e = err(X[:, j + 1], Pr[:, j + 1])
-            J += ca.mtimes([e.T, Qf if j == N - 1 else Q, e])
+            J += gj * self.cfg.discount * ca.mtimes([e.T, Qf if j == N - 1 else Q, e])
         for j in range(N):
             for m in range(M):
                 g.append(A[2 * m, j] * X[0, j + 1] + A[2 * m + 1, j] * X[1, j + 1] - C[m, j] + S[m, j])

@@ -84,8 +84,27 @@ def test_config_rejects_bad_values():
         MPCConfig(Sigma=((0.01, 0.02), (0.0, 0.01)))
     with pytest.raises(ValueError):
         MPCConfig(horizon=1)
+    with pytest.raises(ValueError, match="discount"):
+        MPCConfig(discount=0.0)
+    with pytest.raises(ValueError, match="discount"):
+        MPCConfig(discount=1.5)
     with pytest.raises(ValueError):
         MPCController(_short(), kind="xx")
+
+
+def test_a_discounted_horizon_returns_to_the_path_more_slowly():
+    """MPCConfig.discount weighs stage j by gamma^j: with the learner's gamma = 0.95 the MPC
+    optimises a cost that looks about 1 s ahead, so from 2.3 m beside an empty line (robot
+    parallel, at the leader's speed) it returns more slowly than the undiscounted MPC, and more
+    slowly the smaller gamma (the diagnostic of docs/learner-findings.md, "D20")."""
+    sc = _short(obstacles=(), length=6.0)
+    sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, x=0.0, y=-2.3, v=sc.v_r))
+    mean_e = {}
+    for g in (1.0, 0.95, 0.9):
+        ro = simulate(sc, MPCController(sc, "lc", MPCConfig(discount=g)), 1)
+        mean_e[g] = float(np.linalg.norm(ro.e[:100, 0], axis=1).mean())
+    assert mean_e[1.0] < mean_e[0.95] - 0.05, mean_e
+    assert mean_e[0.95] < mean_e[0.9], mean_e
 
 
 # ---------------------------------------------------------------------------
