@@ -50,6 +50,7 @@ Issue 13 ("the lab as a what-if instrument"), in the software-compositing browse
                    meanwhile page round trips (a GUI change in the page -> the
                    server's answer in the DOM) <= 100 ms
   page_load_s      as above, for issue 13's "page interactive <= 2 s"
+  page_load_bare_viser_s  the same for a viser server with only a "Train" button (viser's floor)
 """
 from __future__ import annotations
 
@@ -195,6 +196,21 @@ def page_load(browser, lab, reps: int) -> dict:
         ctx.close()
     return {"runs": [round(v, 3) for v in loads], "median": round(statistics.median(loads), 3),
             "max": round(max(loads), 3), "target_max": 3.0, "ok": statistics.median(loads) <= 3.0}
+
+
+class BareViser:
+    """A viser server with nothing but a "Train" button: what viser's own page costs to load
+    (the floor under the lab's page_load_s)."""
+
+    def __init__(self):
+        import viser
+
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        self.server.gui.add_button("Train")
+        self.url = f"http://127.0.0.1:{self.server.get_port()}"
+
+    def close(self):
+        self.server.stop()
 
 
 def latency(browser, lab, preset: str, it: int) -> dict:
@@ -519,6 +535,10 @@ def main() -> int:
                 lab = Lab(port=0, preset="single-obstacle")
                 pl = page_load(browser, lab, reps)
                 lab.close()
+                bare = BareViser()
+                r["page_load_bare_viser_s"] = {k: v for k, v in page_load(browser, bare, reps).items()
+                                               if k not in ("target_max", "ok")}
+                bare.close()
             browser.close()
             r["page_load_s"] = dict(pl, target_max=2.0, ok=pl["median"] <= 2.0)
             out["issue13"][mode] = r

@@ -39,6 +39,7 @@ def test_bench_lab_smoke_run_prints_every_section():
             assert r[k]["runs"] == 3 and r[k]["median_ms"] > 0 and r[k]["server_sent_median_ms"] > 0, r[k]
         assert set(r["retrain_s"]) == {"single-obstacle", "three-obstacles"}
         assert r["page_load_s"]["median"] > 0
+        assert len(r["page_load_bare_viser_s"]["runs"]) == 2 and r["page_load_bare_viser_s"]["median"] > 0
         assert set(out["targets_issue13"][mode]) == {
             "whatif_ms", "whatif_isolated_ms", "retrain_s single-obstacle", "retrain_s three-obstacles",
             "sweep", "page_load_s"}
