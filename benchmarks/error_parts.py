@@ -11,7 +11,7 @@ each step): the sum of ||e|| and of |e_y| over the steps within r_d on which the
 falls ("to", the approach) and the others ("back", from the closest approach on).
 --discount=G also rolls out MPC-lc with its horizon's stage costs discounted by G
 (``MPCConfig.discount``; 0.95 is the learner's gamma). --gamma1=G trains P-DHP's phase 1 with
-the discount G (``phase2_sweep.Gamma1Learner``; phase 2 keeps Params.gamma).
+the discount G (``Variant.phase1_gamma``; phase 2 keeps Params.gamma).
 """
 import json
 import sys
@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from phase2_sweep import Gamma1Learner, scenario_at  # noqa: E402
+from phase2_sweep import scenario_at  # noqa: E402
 
 from pdhp_lab.evaluate import obstacle_arrays, simulate  # noqa: E402
 from pdhp_lab.learn import Learner, Variant  # noqa: E402
@@ -71,8 +71,9 @@ def main(argv) -> int:
     for gamma in g:
         show(f"lc g{gamma:g}", sc, simulate(sc, MPCController(sc, "lc", MPCConfig(discount=gamma)),
                                             compiled=False), 0)
-    cls = type("G1", (Gamma1Learner,), {"gamma1": g1[0]}) if g1 else Learner
-    L = cls(sc, "pdhp", seeds=range(n), variant=V)
+    if g1:
+        V = replace(V, phase1_gamma=g1[0])
+    L = Learner(sc, "pdhp", seeds=range(n), variant=V)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass

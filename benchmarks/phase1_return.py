@@ -11,21 +11,18 @@ usage: python benchmarks/phase1_return.py [N_SEEDS] [OFFSET_M] [GAMMA1]
    speed: MPC-lc, and actor-1 as trained on single-obstacle (the law (35) without field terms),
    the LQR law of 1 (and the undiscounted one), the mean ||e|| over the first 100 and 200 steps
    and the first step with |e_y| < 0.25 m.
-With GAMMA1, phase 1 trains with that discount instead (phase 2 and the rest unchanged).
+With GAMMA1, phase 1 trains with that discount instead (Variant.phase1_gamma).
 """
 import sys
 from dataclasses import replace
 
 import numpy as np
 
-sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from phase2_sweep import Gamma1Learner  # noqa: E402
-
-from pdhp_lab.evaluate import simulate  # noqa: E402
-from pdhp_lab.learn import PDHPPolicy  # noqa: E402
-from pdhp_lab.model import jac_f, jac_g  # noqa: E402
-from pdhp_lab.mpc import MPCController  # noqa: E402
-from pdhp_lab.scenario_io import resolve_scenario  # noqa: E402
+from pdhp_lab.evaluate import simulate
+from pdhp_lab.learn import Learner, PDHPPolicy, Variant
+from pdhp_lab.model import jac_f, jac_g
+from pdhp_lab.mpc import MPCController
+from pdhp_lab.scenario_io import resolve_scenario
 
 
 def lqr_gain(A, B, Q, R, gamma, tol=1e-12, max_iter=100_000):
@@ -73,10 +70,10 @@ def main(argv) -> int:
     K = lqr_gain(A, B, np.diag(P.Q1), np.diag(P.R1), P.gamma)
     np.set_printoptions(precision=2, suppress=True)
     print(f"discounted LQR, gamma {P.gamma}: u = -K e, -K =\n{-K}")
-    L = type("G1", (Gamma1Learner,), {"gamma1": gamma1})(sc, "pdhp", seeds=range(n))
+    L = Learner(sc, "pdhp", seeds=range(n), variant=Variant(phase1_gamma=gamma1))
     for _ in L.iterate(1):
         pass
-    print(f"phase 1 ({'gamma ' + str(L.gamma1) if L.gamma1 else 'Params.gamma'}): passes {L.iters[1].tolist()}")
+    print(f"phase 1 ({'gamma ' + str(gamma1) if gamma1 else 'Params.gamma'}): passes {L.iters[1].tolist()}")
     for j in range(n):
         print(f"seed {j}: W_a^T =\n{L.W_a[j].T}")
     empty = replace(sc, obstacles=(), robot=replace(sc.robot, y=-offset, v=sc.v_r))

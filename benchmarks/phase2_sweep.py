@@ -6,8 +6,8 @@ usage: python benchmarks/phase2_sweep.py PRESET[@v_r] N 'VARIANT_JSON' ['PARAMS_
   PRESET@1.3  runs the preset at v_r = 1.3 m/s (dataclasses.replace(sc, v_r=1.3))
   VARIANT_JSON  Variant fields overriding the default (or Variant.literal() with --literal)
   PARAMS_JSON   Params overrides, e.g. '{"alpha_a": 0.05}'
-  --gamma1=G    phase 1 trains with the discount G instead of Params.gamma (phase 2 keeps it; an
-                experiment, not a Params field: docs/learner-findings.md, "D20")
+  --gamma1=G    phase 1 trains with the discount G instead of Params.gamma (phase 2 keeps it):
+                short for the Variant field phase1_gamma (docs/learner-findings.md, "D20")
 Prints one JSON line with the counts and a few summary numbers.
 """
 import json
@@ -18,20 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from pdhp_lab.learn import Learner, Variant
-from pdhp_lab.learn.setup import consts, pack
 from pdhp_lab.scenario_io import resolve_scenario
-
-
-class Gamma1Learner(Learner):
-    """Phase 1 with its own discount ``gamma1`` (the costate target (23) and u_d of (26)): phase 1's
-    constants are those of the scenario with Params.gamma = gamma1 (P-DHP's phase 1, also CS-based
-    RL's warm start), phase 2's keep the scenario's."""
-    gamma1 = None
-
-    def __init__(self, sc, *args, **kwargs):
-        super().__init__(sc, *args, **kwargs)
-        if self.gamma1 is not None:
-            self.cv1 = pack(consts(sc.with_params(gamma=self.gamma1), self.variant, "pdhp"))
 
 
 def scenario_at(preset: str):
@@ -47,9 +34,10 @@ def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0, gamm
         sc = sc.with_params(**params)
     base = Variant.literal() if literal else Variant()
     V = replace(base, **var)
+    if gamma1 is not None:
+        V = replace(V, phase1_gamma=gamma1)
     t = time.time()
-    L = (Learner if gamma1 is None else type("G1", (Gamma1Learner,), {"gamma1": gamma1}))(
-        sc, method, seeds=range(seed0, seed0 + N), variant=V)
+    L = Learner(sc, method, seeds=range(seed0, seed0 + N), variant=V)
     for ph in L.phases():
         for _ in L.iterate(ph):
             pass

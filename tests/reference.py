@@ -167,6 +167,7 @@ class Reference:
         L, P, dh, V = self.lead, self.P, self.sc.dh, self.V
         W_a, W_c = self.W["W_a"], self.W["W_c"]
         cs = self.method == "cs-rl" and self.n > 0 and V.cs_features == "error"   # warm "field": P-DHP's phase 1
+        gamma = P.gamma if V.phase1_gamma is None else V.phase1_gamma              # phase 1's own discount
         e = self.e0_1.copy()
         rs, qs = [], [pose_from_error(e, L.p_r[0])[:2]]
         for k in range(L.K):
@@ -174,21 +175,21 @@ class Reference:
             u = W_a.T @ h + (L.u_r[k] if V.feedforward_ur else 0.0)                   # (25)
             e1 = error_step(e, u, L.p_r[k], L.u_r[k], dh, V.literal_error_model)      # (6)
             lam1 = W_c.T @ self.h(e1)                                                 # (22) at k+1
-            lam_d = 2 * self.Q1 @ e + P.gamma * jac_f(e, L.p_r[k], dh, V.literal_error_model).T @ lam1  # (23)
+            lam_d = 2 * self.Q1 @ e + gamma * jac_f(e, L.p_r[k], dh, V.literal_error_model).T @ lam1  # (23)
             r = e @ self.Q1 @ e + (u - L.u_r[k]) @ self.R1 @ (u - L.u_r[k])
             if cs:
                 q = pose_from_error(e, L.p_r[k])[:2]
                 B, gB = self.cs_field(q)
                 lam_d = lam_d + self.mu_cs * dq_de(e, L.p_r[k]).T @ gB
                 r += self.mu_cs * B
-            u_d = -0.5 * P.gamma * np.linalg.solve(self.R1, self.G.T @ lam1) + L.u_r[k]  # (26)
+            u_d = -0.5 * gamma * np.linalg.solve(self.R1, self.G.T @ lam1) + L.u_r[k]  # (26)
             step = 1.0 / (1.0 + h @ h) if V.phase1_nlms else 1.0
             W_c -= 2 * P.alpha_c * step * np.outer(h, W_c.T @ h - lam_d)               # (24)
             W_a -= 2 * P.alpha_a * step * np.outer(h, u - u_d)                         # (27)
             rs.append(r)
             e = e1
             qs.append(pose_from_error(e, L.p_r[k + 1])[:2])
-        return discounted(rs, P.gamma), np.array(qs)
+        return discounted(rs, gamma), np.array(qs)
 
     def nominal(self):
         L, dh, V = self.lead, self.sc.dh, self.V

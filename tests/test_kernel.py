@@ -140,6 +140,11 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", dict(full_target=True, feature_scale=(2.0, 1.0, 1.5, 2.0, 1.25)), 4, {}),
     ("cs-rl", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
     ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
+    # phase 1 with its own discount (Variant.phase1_gamma); phase 2 keeps Params.gamma
+    ("pdhp", dict(phase1_gamma=0.99), 4, {}),
+    ("cs-rl", dict(phase1_gamma=0.9), 4, {}),
+    ("cs-rl", dict(cs_features="error", cs_field="expanded", cs_side=False, cs_mu_ratio=False, phase1_gamma=0.9,
+                   **SCENE_START), 4, {"mu": 0.01}),
     # the field term held on near an obstacle while the sector (D16) or the gate (D20) says off;
     # 1.5 / 1 m, so that the holds engage in this small scene (at 0.35 / 0.2 m the robot never
     # comes that close); the gate's hold alone; D16's one hold for both
@@ -590,3 +595,28 @@ def test_the_phase2_schedule_is_checked():
                 dict(phase2_decay_from=-1), dict(phase2_decay_from=2.5), dict(phase2_decay_from=True)):
         with pytest.raises(ValueError, match=next(iter(bad))):
             Variant(**bad)
+
+
+def test_phase1_gamma_is_phase_1s_discount_alone():
+    """Variant.phase1_gamma replaces Params.gamma in phase 1 only: at Params.gamma it is the default
+    bit for bit; at 0.99 phase 1 equals a training whose Params.gamma is 0.99, and phase 2 does not
+    (it keeps 0.95). Out-of-range values are refused, naming the field."""
+    sc = small()
+    done = {}
+    for key, scn, V in (("default", sc, Variant()), ("same", sc, Variant(phase1_gamma=sc.params.gamma)),
+                        ("g1", sc, Variant(phase1_gamma=0.99)), ("all", sc.with_params(gamma=0.99), Variant())):
+        L = Learner(scn, "pdhp", seeds=[0], variant=V)
+        for _ in L.iterate(1):
+            pass
+        W_a1 = L.W_a.copy()
+        for _ in L.iterate(2):
+            pass
+        done[key] = (W_a1, L.eta.copy())
+    np.testing.assert_array_equal(done["same"][0], done["default"][0])
+    np.testing.assert_array_equal(done["same"][1], done["default"][1])
+    np.testing.assert_array_equal(done["g1"][0], done["all"][0])
+    assert np.abs(done["g1"][0] - done["default"][0]).max() > 1e-3
+    assert np.abs(done["g1"][1] - done["all"][1]).max() > 1e-6
+    for bad in (0.0, 1.5, -0.5, True):
+        with pytest.raises(ValueError, match="phase1_gamma"):
+            Variant(phase1_gamma=bad)

@@ -135,9 +135,12 @@ class Learner:
         self.cv = pack(self.c)
         self.cv1 = self.cv                                # phase 1's constants
         self.cs_warm = cs_warm(method, self.n_obs, variant)   # P-DHP's phase 1, then the shaped phase
+        sc1 = sc if variant.phase1_gamma is None else sc.with_params(gamma=variant.phase1_gamma)
         if self.cs_warm:
-            self.cv1 = pack(consts(sc, variant, "pdhp"))                  # phase 1 without obstacles
+            self.cv1 = pack(consts(sc1, variant, "pdhp"))                 # phase 1 without obstacles
             self.cv = pack(self.c._replace(ca1=0.0, cc1=0.0))             # W_a, W_c kept in phase 2
+        elif sc1 is not sc:
+            self.cv1 = pack(consts(sc1, variant, method))                 # phase 1's own discount
         self.lead_k = leader_array(self.lead)
         n = self.n_obs
         ws = [init_weights(s, n, self.P.init_scale) for s in self.seeds]

@@ -175,6 +175,13 @@ class Variant:
     path, D16). From the scene's heading, a robot heading away from a curving path makes phase 1
     diverge in its first pass (14 of 5 060 random-scene runs). None: the scene's e_theta."""
 
+    phase1_gamma: Optional[float] = None
+    """The discount of phase 1's passes, in (0, 1]: the costate target (23), u_d of (26) and J_r1
+    (P-DHP's phase 1, CS-based RL's warm start, and the only phase of CS-based RL as printed).
+    Phase 2 keeps Params.gamma. None: Params.gamma, the paper's one gamma for both phases. Not a
+    departure: a switch for the finding that the paper's gamma = 0.95 makes actor-1 return to the
+    path slowly (docs/learner-findings.md, "D20" and "MPC-lc with the learner's discount")."""
+
     phase2_gain: float = 1.5
     """P-DHP's phase-2 rates, sub-critic (30) and sub-actor (34), are this times their base values
     for the first ``phase2_decay_from`` passes, then decay by ``phase2_decay`` per pass (D21): the
@@ -228,6 +235,8 @@ class Variant:
         for name in ("phase1_excite", "phase1_excite_x"):
             if getattr(self, name) is not None and not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"Variant.{name} must be > 0 or None, got {getattr(self, name)!r}")
+        if self.phase1_gamma is not None and not 0.0 < self.phase1_gamma <= 1.0:
+            raise ValueError(f"Variant.phase1_gamma must be in (0, 1] or None, got {self.phase1_gamma!r}")
         if not self.phase2_gain > 0.0:
             raise ValueError(f"Variant.phase2_gain must be > 0, got {self.phase2_gain!r}")
         if not 0.0 < self.phase2_decay <= 1.0:
