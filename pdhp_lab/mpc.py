@@ -10,8 +10,8 @@ Both solve, every Delta h, one nonlinear program with CasADi + Ipopt
        a_{o,j}^T q_j >= c_{o,j} - s_{o,j},  s >= 0       (one half-plane per obstacle and step)
 
 with e_j = T(theta_j)(p_r(k+j) - p_j) (eqs. 3-4), Q = Q_1, R = R_1 (Params),
-Q_f = terminal_weight * Q_1, g = MPCConfig.discount (1: undiscounted, the default), and the heading error entering as
-2 sin(e_theta / 2) (equal to e_theta to second order, 2 pi periodic).
+Q_f = terminal_weight * Q_1, g = MPCConfig.discount (1, undiscounted, by default), and the
+heading error entering as 2 sin(e_theta / 2) (equal to e_theta to second order, 2 pi periodic).
 The two methods differ only in how the half-plane (a, c) is chosen:
 
 MPC-lc  (Zhu & Alonso-Mora, "Chance-constrained collision avoidance for MAVs in
@@ -79,7 +79,7 @@ class MPCConfig:
     """Q_f = terminal_weight * Q_1 on the last predicted error e_N."""
     discount: float = 1.0
     """gamma of the horizon's stage costs: u_j weighted gamma^j, e_{j+1} gamma^(j+1), as in the
-    learner's return (8). 1 (undiscounted) is the MPCs of the paper and the report; 0.95 (the
+    learner's return (8). 1 (undiscounted, as an MPC usually is) is the report's; 0.95 (the
     learner's gamma) is a diagnostic: the MPC then optimises the same discounted cost as P-DHP."""
     slack_weight: float | None = 1e4
     """rho of the L1 (exact) penalty on collision-constraint slacks; None makes them hard."""
