@@ -12,7 +12,7 @@ J_e = mean ||e(k)|| over k in K, with K read three ways:
           sector (Params.detect_half_angle_deg, our 75 deg: D16; the paper gives no angle)
 One MPC-lc and one MPC-dc closed loop, and the median over P-DHP seeds 0 .. N-1 (default 100),
 per preset (default: three-obstacles at 1.0 / 1.3 / 1.6 m/s and single-obstacle). Prints one
-JSON line per preset. Only the r_d reading is a target; the others show how much the comparison
+JSON line per preset (evaluate.j_e_by_reading). Only the r_d reading is a target; the others show how much the comparison
 hangs on the reading (docs/algorithm.md, "What the targets measure").
 """
 import json
@@ -23,27 +23,9 @@ import numpy as np
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from phase2_sweep import scenario_at  # noqa: E402
 
-from pdhp_lab.evaluate import obstacle_arrays, simulate  # noqa: E402
+from pdhp_lab.evaluate import J_E_READINGS, j_e_by_reading, simulate  # noqa: E402
 from pdhp_lab.learn import Learner  # noqa: E402
 from pdhp_lab.mpc import MPCController  # noqa: E402
-
-READINGS = ("r_d", "ahead", "sector")
-
-
-def j_e_by_reading(sc, ro, j: int) -> dict:
-    """J_e of robot j of rollout ``ro`` under each reading of K (NaN where K is empty)."""
-    q_o, _ = obstacle_arrays(sc)
-    p, e = ro.p[:, j], ro.e[:, j]
-    d = q_o[None] - p[:, None, :2]                                   # robot -> obstacle (K+1, n, 2)
-    dist = np.linalg.norm(d, axis=-1)
-    fwd = d[..., 0] * np.cos(p[:, 2])[:, None] + d[..., 1] * np.sin(p[:, 2])[:, None]
-    within = dist <= sc.params.r_d
-    cos_half = np.cos(np.deg2rad(sc.params.detect_half_angle_deg))
-    K = {"r_d": within.any(1), "ahead": (within & (fwd > 0)).any(1),
-         "sector": (within & (fwd >= cos_half * dist)).any(1)}
-    n = np.linalg.norm(e, axis=-1)
-    return {k: float(n[m].mean()) if m.any() else float("nan") for k, m in K.items()}
-
 
 def main(argv) -> int:
     n = int(argv[0]) if argv else 100
@@ -53,14 +35,14 @@ def main(argv) -> int:
         out = {"preset": pre}
         for kind in ("lc", "dc"):
             ro = simulate(sc, MPCController(sc, kind), compiled=False)
-            out[f"mpc-{kind}"] = {k: round(v, 3) for k, v in j_e_by_reading(sc, ro, 0).items()}
+            out[f"mpc-{kind}"] = {k: round(float(v[0]), 3) for k, v in j_e_by_reading(sc, ro).items()}
         L = Learner(sc, "pdhp", seeds=range(n))
         for ph in L.phases():
             for _ in L.iterate(ph):
                 pass
         ro = L.result().rollout
-        per_seed = [j_e_by_reading(sc, ro, j) for j in range(n)]
-        out["pdhp (median)"] = {k: round(float(np.nanmedian([s[k] for s in per_seed])), 3) for k in READINGS}
+        J = j_e_by_reading(sc, ro)
+        out["pdhp (median)"] = {k: round(float(np.nanmedian(J[k])), 3) for k in J_E_READINGS}
         print(json.dumps(out), flush=True)
     return 0
 

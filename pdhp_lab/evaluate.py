@@ -20,6 +20,7 @@ This module imports numpy only.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Optional, Protocol
@@ -32,7 +33,8 @@ from .model import global_step, tracking_error
 from .paths import Leader, leader
 
 __all__ = ["Controller", "Rollout", "simulate", "rollout_metrics", "leader_of",
-           "obstacle_arrays", "cost_breakdown", "passing_sides", "SUCCESS_TOL_M", "DIVERGED_STATE"]
+           "obstacle_arrays", "cost_breakdown", "passing_sides", "j_e_by_reading", "J_E_READINGS",
+           "SUCCESS_TOL_M", "DIVERGED_STATE"]
 
 SUCCESS_TOL_M = 0.1      # back on the path: final position error below this [m]
 DIVERGED_STATE = 1e3     # an |e| component beyond this means the rollout diverged
@@ -177,6 +179,39 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
             "step_time_us_median": step_us,
             "success": bool((not div) and (not collided) and passed[j] and final_err[j] < SUCCESS_TOL_M),
         })
+    return out
+
+
+J_E_READINGS = ("r_d", "ahead", "sector")
+
+
+def j_e_by_reading(sc: Scenario, ro: Rollout) -> dict:
+    """J_e per robot, {reading: (N,)}, under three readings of the paper's interval K ("the time
+    interval in obstacle avoidance", Section 4.1.2), on the rollout's arrays (p, e):
+      "r_d"     some obstacle's centre within r_d of the robot: the J_e of rollout_metrics, and the
+                reading the targets use
+      "ahead"   some obstacle within r_d with its centre in front of the robot (bearing < 90 deg),
+                that is an obstacle still to be passed
+      "sector"  some obstacle within r_d and within the detection sector of Assumption 1
+                (Params.detect_half_angle_deg)
+    NaN where K is empty (no obstacle, or never in the sector)."""
+    q_o, _ = obstacle_arrays(sc)
+    K1, N = ro.p.shape[:2]
+    if not len(q_o):
+        return {k: np.full(N, np.nan) for k in J_E_READINGS}
+    d = q_o[None, None] - ro.p[:, :, None, :2]                         # robot -> obstacle (K+1, N, n, 2)
+    dist = np.linalg.norm(d, axis=-1)
+    th = ro.p[:, :, 2][..., None]
+    fwd = d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)              # along the heading [m]
+    within = dist <= sc.params.r_d
+    cos_half = math.cos(math.radians(sc.params.detect_half_angle_deg))
+    K = {"r_d": within.any(2), "ahead": (within & (fwd > 0)).any(2),
+         "sector": (within & (fwd >= cos_half * dist)).any(2)}
+    n = np.linalg.norm(ro.e, axis=-1)                                   # (K+1, N)
+    out = {}
+    for k, m in K.items():
+        cnt = m.sum(0)
+        out[k] = np.divide((n * m).sum(0), cnt, out=np.full(N, np.nan), where=cnt > 0)
     return out
 
 

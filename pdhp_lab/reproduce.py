@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Scenario
-from .evaluate import obstacle_arrays, rollout_metrics, simulate
+from .evaluate import J_E_READINGS, j_e_by_reading, obstacle_arrays, rollout_metrics, simulate
 from .learn import Learner, PDHPPolicy
 from .scenario_io import resolve_scenario
 
@@ -92,7 +92,8 @@ def _mpc_run(sc_doc: dict, kind: str) -> dict:
     ro = simulate(sc, ctrl, n=1)
     m = rollout_metrics(sc, ro)[0]
     return {"metrics": m, "solver_failures": int(ctrl.failures),
-            "solve_ms": float(np.median(ctrl.solve_times_s) * 1e3), "q": ro.q[:, 0].copy()}
+            "solve_ms": float(np.median(ctrl.solve_times_s) * 1e3), "q": ro.q[:, 0].copy(),
+            "J_e_by_reading": {k: _nan_median(v) for k, v in j_e_by_reading(sc, ro).items()}}
 
 
 def _mpc_pool(jobs: list[tuple[float, str, Scenario]], workers: int):
@@ -135,7 +136,8 @@ def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None
     pool, mpc = _mpc_pool(jobs, workers)
     try:
         return _reproduce(out, R_base={"quick": quick, "n_tests": n_tests, "n_seeds_table2": n_t2,
-                                              "mpc_workers": workers},
+                                              "mpc_workers": workers,
+                                              "detect_half_angle_deg": three.params.detect_half_angle_deg},
                           n_tests=n_tests, n_t2=n_t2, three=three, mpc=mpc, tick=tick, t_start=t_start)
     finally:
         if pool is not None:
@@ -206,7 +208,8 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
             t2[v][f"mpc-{kind}"] = {"path_length_m": m["path_length_m"], "J_e": m["J_e"],
                                     "success": int(m["success"]), "seeds": 1,
                                     "min_clearance_m": m["min_clearance_m"],
-                                    "solver_failures": r["solver_failures"]}
+                                    "solver_failures": r["solver_failures"],
+                                    "J_e_by_reading": r["J_e_by_reading"]}
             if v == 1.0:
                 timing[f"mpc-{kind}"] = r["solve_ms"]
             if v == SPEEDS[-1]:
@@ -228,11 +231,38 @@ def _learner_row(L, res) -> dict:
     """Table II's numbers for a trained learner: medians over its successful seeds (all if none)."""
     ok = [m for m in res.metrics if m["success"]]
     pick = ok if ok else res.metrics
+    idx = [j for j, m in enumerate(res.metrics) if m["success"]] or list(range(len(res.metrics)))
+    readings = j_e_by_reading(L.sc, res.rollout)
     return {"path_length_m": float(np.median([m["path_length_m"] for m in pick])),
             "J_e": float(np.median([m["J_e"] for m in pick])),
             "success": len(ok), "seeds": len(res.metrics),
             "min_clearance_m": float(min(m["min_clearance_m"] for m in res.metrics)),
-            "phase2_converged": int(L.converged[2].sum())}
+            "phase2_converged": int(L.converged[2].sum()),
+            # J_e under the other readings of the interval K (evaluate.j_e_by_reading; not targets)
+            "J_e_by_reading": {k: _nan_median(v[idx]) for k, v in readings.items()}}
+
+
+def _readings_table(R: dict) -> list[str]:
+    """Table II's J_e under the three readings of its interval K (not targets)."""
+    names = {"r_d": "an obstacle within r_d (the J_e above)", "ahead": "within r_d and ahead (not yet passed)",
+             "sector": "within r_d and in the ±{:g}° sector".format(R["detect_half_angle_deg"])}
+    L = ["The paper's J_e averages over \"the time interval in obstacle avoidance\". The J_e above, and the "
+         "targets, read that as every step with an obstacle within r_d; two other readings of the same runs "
+         "(evaluate.j_e_by_reading; docs/algorithm.md, \"What the targets measure\"):", "",
+         "| v_r | K: the steps with | pdhp | cs-rl | mpc-dc | mpc-lc |", "|---|---|---|---|---|---|"]
+    for v in SPEEDS:
+        row = R["table2"][v]
+        for k in J_E_READINGS:
+            L.append(f"| {v} | {names[k]} | " + " | ".join(
+                _f(row[m]["J_e_by_reading"][k]) for m in ("pdhp", "cs-rl", "mpc-dc", "mpc-lc")) + " |")
+    return L
+
+
+def _nan_median(x) -> float | None:
+    """The median of the finite entries of x; None if there is none (JSON has no NaN)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(np.median(x)) if len(x) else None
 
 
 def _targets(R: dict, n_tests: int, tick) -> dict:
@@ -466,7 +496,7 @@ def _write(out: Path, R: dict) -> None:
                       if row["pdhp"][key] < cs[key]]
             verdicts.append(f"- v_r = {v}: against CS-based RL ({cs['success']}/{cs['seeds']}), P-DHP is better on "
                             f"{' and '.join(better) if better else 'neither path length nor J_e'}.")
-    L += [""] + verdicts + ["", "![Fig. 9](fig9_three_obstacles.png)", "",
+    L += [""] + verdicts + [""] + _readings_table(R) + ["", "![Fig. 9](fig9_three_obstacles.png)", "",
                             "## Table III — one-step compute time at v_r = 1 (ms)", "",
                             "| part | measured | paper |", "|---|---|---|"]
     t3 = R["table3_ms"]

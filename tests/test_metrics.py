@@ -1,0 +1,51 @@
+"""evaluate.j_e_by_reading: J_e under the three readings of the paper's interval K, checked on a
+hand-made pass by an obstacle whose intervals follow from the geometry in closed form."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pdhp_lab.config import Obstacle, Scenario
+from pdhp_lab.evaluate import Rollout, j_e_by_reading, rollout_metrics
+from pdhp_lab.paths import LinePath
+
+
+def _straight_pass(obstacles):
+    """Robot on y = 0, heading +x, x = 0 .. 20 m in 0.05 m steps; ||e|| = x (e_x = x)."""
+    x = np.arange(401) * 0.05
+    p = np.zeros((401, 1, 5))
+    p[:, 0, 0] = x
+    e = np.zeros((401, 1, 5))
+    e[:, 0, 0] = x
+    sc = Scenario(path=LinePath(length_m=20.0), obstacles=obstacles)
+    ro = Rollout(p=p, e=e, u=np.zeros((400, 1, 2)), step_time_s=np.zeros(400), diverged=np.zeros(1, bool))
+    return sc, ro, x
+
+
+def test_the_three_intervals_follow_the_geometry():
+    # obstacle 3 m beside the line at x = 10: within r_d = 6 m while |x - 10| <= sqrt(27); ahead
+    # while x < 10; in the +-75 deg sector while 10 - x >= 3 / tan(75 deg)
+    sc, ro, x = _straight_pass((Obstacle(10.0, 3.0, 0.5),))
+    P = sc.params
+    assert (P.r_d, P.detect_half_angle_deg) == (6.0, 75.0)
+    half = math.sqrt(P.r_d ** 2 - 9.0)
+    near = np.abs(x - 10.0) <= half
+    expected = {"r_d": x[near].mean(), "ahead": x[near & (x < 10.0)].mean(),
+                "sector": x[near & (10.0 - x >= 3.0 / math.tan(math.radians(75.0)))].mean()}
+    got = j_e_by_reading(sc, ro)
+    for k, v in expected.items():
+        assert got[k].shape == (1,)
+        assert abs(got[k][0] - v) < 1e-12, (k, got[k], v)
+    # the three are different intervals here: ahead and sector end before the obstacle is abeam
+    assert got["sector"][0] < got["ahead"][0] < got["r_d"][0]
+    # "r_d" is the J_e of rollout_metrics (the report's and the targets')
+    assert abs(rollout_metrics(sc, ro)[0]["J_e"] - got["r_d"][0]) < 1e-12
+
+
+def test_an_empty_interval_is_nan():
+    sc, ro, _ = _straight_pass(())
+    assert all(np.isnan(v[0]) for v in j_e_by_reading(sc, ro).values())
+    # an obstacle beyond r_d of the whole run: every interval empty
+    sc, ro, _ = _straight_pass((Obstacle(10.0, 9.0, 0.5),))
+    assert all(np.isnan(v[0]) for v in j_e_by_reading(sc, ro).values())
