@@ -196,7 +196,7 @@ def j_e_by_reading(sc: Scenario, ro: Rollout) -> dict:
                 (Params.detect_half_angle_deg)
     NaN where K is empty (no obstacle, or never in the sector)."""
     q_o, _ = obstacle_arrays(sc)
-    K1, N = ro.p.shape[:2]
+    N = ro.p.shape[1]
     if not len(q_o):
         return {k: np.full(N, np.nan) for k in J_E_READINGS}
     d = q_o[None, None] - ro.p[:, :, None, :2]                         # robot -> obstacle (K+1, N, n, 2)

@@ -229,9 +229,9 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
 
 def _learner_row(L, res) -> dict:
     """Table II's numbers for a trained learner: medians over its successful seeds (all if none)."""
-    ok = [m for m in res.metrics if m["success"]]
-    pick = ok if ok else res.metrics
-    idx = [j for j, m in enumerate(res.metrics) if m["success"]] or list(range(len(res.metrics)))
+    ok = [j for j, m in enumerate(res.metrics) if m["success"]]
+    idx = ok or list(range(len(res.metrics)))
+    pick = [res.metrics[j] for j in idx]
     readings = j_e_by_reading(L.sc, res.rollout)
     return {"path_length_m": float(np.median([m["path_length_m"] for m in pick])),
             "J_e": float(np.median([m["J_e"] for m in pick])),
