@@ -12,8 +12,9 @@ J_e = mean ||e(k)|| over k in K, with K read three ways:
           sector (Params.detect_half_angle_deg, our 75 deg: D16; the paper gives no angle)
 One MPC-lc and one MPC-dc closed loop, and the median over P-DHP seeds 0 .. N-1 (default 100),
 per preset (default: three-obstacles at 1.0 / 1.3 / 1.6 m/s and single-obstacle). Prints one
-JSON line per preset (evaluate.j_e_by_reading). Only the r_d reading is a target; the others show how much the comparison
-hangs on the reading (docs/algorithm.md, "What the targets measure").
+JSON line per preset (evaluate.j_e_by_reading). Only the r_d reading is a target; the others
+show how much the comparison hangs on the reading (docs/algorithm.md, "What the targets
+measure").
 """
 import json
 import sys
@@ -26,6 +27,7 @@ from phase2_sweep import scenario_at  # noqa: E402
 from pdhp_lab.evaluate import J_E_READINGS, j_e_by_reading, simulate  # noqa: E402
 from pdhp_lab.learn import Learner  # noqa: E402
 from pdhp_lab.mpc import MPCController  # noqa: E402
+
 
 def main(argv) -> int:
     n = int(argv[0]) if argv else 100
