@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = [
     "radial_barrier", "field", "barrier_field", "effective_delta_o", "DELTA_FRACTION", "expanded_field",
-    "detected", "overlapping_pairs",
+    "detected", "heading_meets", "overlapping_pairs",
 ]
 
 
@@ -105,6 +105,20 @@ def detected(p, q_o, r_d, half_angle):
     bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
     # a centre at the robot's own position has no bearing: it is perceived
     return (d <= r_d) & ((np.abs(bearing) <= half_angle) | (d == 0.0))
+
+
+def heading_meets(p, q_o, radius):
+    """The collision cone (D22): the robot's heading ray, from q = p[..., :2] along the heading
+    p[..., 2], meets the circle of ``radius`` [m] (scalar or per obstacle) round each obstacle
+    centre, or q lies inside that circle. Returns a bool mask (..., n)."""
+    p = np.asarray(p, dtype=float)
+    q_o = np.asarray(q_o, dtype=float).reshape(-1, 2)
+    diff = q_o - p[..., None, :2]
+    c, s = np.cos(p[..., None, 2]), np.sin(p[..., None, 2])
+    ahead = c * diff[..., 0] + s * diff[..., 1]           # along the heading [m]
+    lateral = c * diff[..., 1] - s * diff[..., 0]         # left of it [m]
+    d = np.linalg.norm(diff, axis=-1)
+    return (d < radius) | ((ahead > 0.0) & (np.abs(lateral) < radius))
 
 
 def overlapping_pairs(q_o, reach):

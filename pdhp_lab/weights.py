@@ -47,7 +47,8 @@ LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False, "phase1_excite
                 "cs_features": "error", "cs_warm": False, "cs_mu_ratio": False, "cs_rate_scale": None,
                 "phase1_e_theta": None, "hold_margin": None, "gate_hold": None, "ubar_fade": 0.0,
                 "cs_eta_prior": None, "cs_ubar_fade": 0.0, "feature_scale": (1.0, 1.0, 1.0, 1.0, 1.0),
-                "phase2_gain": 1.0, "phase2_decay_from": 0, "phase2_decay": 1.0, "phase1_gamma": None}
+                "phase2_gain": 1.0, "phase2_decay_from": 0, "phase2_decay": 1.0, "phase1_gamma": None,
+                "cone_margin": None}
 
 
 class WeightsError(ValueError):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdhp_lab.evaluate import leader_of, obstacle_arrays
-from pdhp_lab.fields import barrier_field, detected, expanded_field
+from pdhp_lab.fields import barrier_field, detected, expanded_field, heading_meets
 from pdhp_lab.learn.setup import init_weights, variant_sides
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
@@ -86,7 +86,10 @@ class Reference:
         P = self.P
         Bb, gB = expanded_field(p[:2], self.q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
         Rt = rot(p[2]).T
-        seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg)) | self.held(p)
+        seen = detected(p, self.q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        if self.V.cone_margin is not None:               # D22: the heading ray meets the circle
+            seen &= heading_meets(p, self.q_o, self.r_o + self.sc.robot.radius + self.V.cone_margin)
+        seen |= self.held(p)
         phi = np.array([self.side(o, p, Rt) @ Rt @ gB[o] for o in range(self.n)]).reshape(self.n, 2)
         return Bb, phi * seen[:, None]
 

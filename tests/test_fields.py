@@ -243,6 +243,32 @@ def test_detection_matches_robot_frame_computation(q, qo, theta, half, r_d):
     assert bool(fields.detected(p, qo[None], r_d, half)[0]) == expect
 
 
+def test_heading_meets_cases():
+    """D22's collision cone by hand: the robot at the origin heading along +x, a circle of 2 m."""
+    q_o = np.array([[5.0, 1.9], [5.0, 2.1], [5.0, -1.9], [-5.0, 0.0], [-0.5, 1.0], [30.0, 0.0], [0.0, 2.5]])
+    p = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+    assert fields.heading_meets(p, q_o, 2.0).tolist() == [True, False, True, False, True, True, False]
+    # heading along +y: the lateral offset is now x
+    p2 = np.array([0.0, 0.0, np.pi / 2, 1.0, 0.0])
+    assert fields.heading_meets(p2, np.array([[1.9, 5.0], [2.1, 5.0], [0.0, -5.0]]), 2.0).tolist() == [True, False, False]
+    # a radius per obstacle, and a batch of robots
+    assert fields.heading_meets(p, q_o[:2], np.array([1.8, 2.2])).tolist() == [False, True]
+    assert fields.heading_meets(np.stack([p, p2]), q_o, 2.0).shape == (2, 7)
+
+
+@settings(max_examples=300)
+@given(obstacle_xy, obstacle_xy, st.floats(-10, 10), st.floats(0.1, 5.0))
+def test_heading_meets_is_the_rays_distance_to_the_centre(q, qo, theta, radius):
+    """The heading ray q + t (cos theta, sin theta), t >= 0, comes closer than ``radius`` to the
+    centre: sampled along the ray, independent of the robot-frame formula."""
+    q, qo = np.array(q), np.array(qo)
+    t = np.linspace(0.0, 60.0, 120001)
+    ray = q + t[:, None] * np.array([np.cos(theta), np.sin(theta)])
+    closest = np.linalg.norm(ray - qo, axis=1).min()
+    assume(abs(closest - radius) > 1e-3)
+    assert bool(fields.heading_meets(np.array([q[0], q[1], theta, 0.0, 0.0]), qo[None], radius)[0]) == (closest < radius)
+
+
 # ---------------------------------------------------------------------------
 # overlap of influence regions
 

@@ -5,6 +5,7 @@ closed loop against the step-by-step one and its in-loop metrics against the arr
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -152,6 +153,11 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", dict(hold_margin=1.5, gate_hold=1.0, switch_off="latch"), 4, {}),
     ("pdhp", dict(hold_margin=None, gate_hold=1.0), 4, {}),
     ("pdhp", dict(hold_margin=1.5, gate_hold=None), 4, {}),
+    # the collision cone (D22): off (the sector alone, D16-D21); wide and without the hold, so that
+    # it alone switches the field term in this small scene
+    ("pdhp", dict(cone_margin=None), 4, {}),
+    ("pdhp", dict(cone_margin=1.0, hold_margin=None), 4, {}),
+    ("cs-rl", dict(cone_margin=1.0, hold_margin=None), 4, {}),
     # CS-RL with obstacle features learns everything at once from random weights: at the paper's
     # rates its first pass in this small scene is unstable (1e-16 differences grow to 1e-6 within
     # 200 steps), so the comparison runs at lower rates
@@ -523,19 +529,19 @@ def test_phase1_also_starts_behind_and_faster_than_the_leader():
 
 
 def test_the_gate_hold_reaches_the_kernel_and_is_checked():
-    """D20: the switch-off of Algorithm 1 is overridden within r + r_o + gate_hold (0.2 m), the
-    sector within r + r_o + hold_margin (0.35 m); gate_hold None is D16's one hold for both, and
-    the literal reading has neither."""
+    """D20: the switch-off of Algorithm 1 is overridden within r + r_o + gate_hold (0.15 m since
+    D22), the sector and the cone within r + r_o + hold_margin (0.8 m); gate_hold None is D16's one
+    hold for both, and the literal reading has neither."""
     from pdhp_lab.learn.setup import consts
     from pdhp_lab.scenario_io import resolve_scenario
 
     sc = resolve_scenario("single-obstacle")
     c = consts(sc, Variant(), "pdhp")
-    assert (c.hold, c.hold_g) == (0.35, 0.2)
+    assert (c.hold, c.hold_g) == (0.8, 0.15)
     c = consts(sc, Variant(gate_hold=None), "pdhp")
-    assert (c.hold, c.hold_g) == (0.35, 0.35)
+    assert (c.hold, c.hold_g) == (0.8, 0.8)
     c = consts(sc, Variant(hold_margin=None), "pdhp")
-    assert (c.hold, c.hold_g) == (-1.0, 0.2)
+    assert (c.hold, c.hold_g) == (-1.0, 0.15)
     lit = Variant.literal()
     assert (lit.hold_margin, lit.gate_hold) == (None, None)
     c = consts(sc, lit, "pdhp")
@@ -544,6 +550,58 @@ def test_the_gate_hold_reaches_the_kernel_and_is_checked():
         Variant(gate_hold=-0.1)
     with pytest.raises(ValueError, match="gate_hold"):
         Variant(gate_hold="0.2")
+
+
+def test_the_collision_cone_gates_the_field_term():
+    """D22: phi_o acts while the robot's heading ray meets the circle r + r_o + cone_margin round
+    the obstacle, not once the robot heads past it (the sector alone would keep it on), and within
+    r + r_o + hold_margin whatever the heading. The kernel's test is fields.heading_meets; the
+    cone reaches the training; the literal reading and cone_margin None have none."""
+    from pdhp_lab.fields import heading_meets
+    from pdhp_lab.learn import kernel as K
+    from pdhp_lab.learn.setup import consts, obstacle_table
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario("single-obstacle")
+    V = Variant()
+    c, obs = consts(sc, V, "pdhp"), obstacle_table(sc, V)
+    assert c.cone == 0.3 and consts(sc, Variant(cone_margin=None), "pdhp").cone < 0
+    assert Variant.literal().cone_margin is None
+    rs = sc.robot.radius + sc.obstacles[0].radius
+    R = rs + 0.3
+
+    def phi(fx, fy, cc=c):
+        _, px, py = K.policy_feature(fx, fy, math.hypot(fx, fy), obs, 0, cc)
+        return px, py
+
+    # the obstacle 3 m ahead (f = R(theta)^T (q - q_o): f_x < 0), its centre R -+ 0.05 m off the heading
+    assert phi(-3.0, R - 0.05) != (0.0, 0.0) and phi(-3.0, -(R - 0.05)) != (0.0, 0.0)
+    assert phi(-3.0, R + 0.05) == (0.0, 0.0) and phi(-3.0, -(R + 0.05)) == (0.0, 0.0)
+    assert phi(-3.0, R + 0.05, c._replace(cone=-1.0)) != (0.0, 0.0)        # the sector alone: on
+    # abeam, within the hold: on whatever the heading; just outside it: off
+    assert phi(0.0, rs + 0.75) != (0.0, 0.0) and phi(0.0, rs + 0.85) == (0.0, 0.0)
+    # the kernel's cone is fields.heading_meets, in the robot frame
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        q, qo, th, rad = rng.uniform(-4, 4, 2), rng.uniform(-4, 4, 2), rng.uniform(-4, 4), rng.uniform(0.2, 3)
+        ct, st = math.cos(th), math.sin(th)
+        dx, dy = q - qo
+        fx, fy = ct * dx + st * dy, ct * dy - st * dx
+        want = bool(heading_meets(np.array([q[0], q[1], th, 0.0, 0.0]), qo[None], rad)[0])
+        assert K.heading_meets(fx, fy, math.hypot(fx, fy), rad) == want
+    # it reaches the training: without it phase 2 learns other field weights on the small scene
+    small_sc = small(iters=2)
+    Ls = []
+    for v in (V, Variant(cone_margin=None)):
+        L = Learner(small_sc, "pdhp", seeds=[0], variant=v)
+        for ph in L.phases():
+            for _ in L.iterate(ph):
+                pass
+        Ls.append(L)
+    assert np.abs(Ls[0].eta - Ls[1].eta).max() > 1e-6
+    for bad in (-0.1, "0.3", float("nan")):
+        with pytest.raises(ValueError, match="cone_margin"):
+            Variant(cone_margin=bad)
 
 
 def test_the_phase2_schedule_scales_both_rates_of_each_pass():

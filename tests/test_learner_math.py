@@ -215,14 +215,16 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
 @pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant(),
                                      Variant(switch_off="none", u_max_mode="field"),
                                      Variant(ubar_fade=0.7, ubar_fade_inputs="both"), Variant(ubar_fade=0.0),
-                                     Variant(gate_hold=None), Variant(hold_margin=1.0, gate_hold=0.6)],
+                                     Variant(gate_hold=None), Variant(hold_margin=1.0, gate_hold=0.6),
+                                     Variant(cone_margin=None), Variant(cone_margin=1.0, hold_margin=0.2, gate_hold=0.1)],
                          ids=["unrotated-unbounded", "default", "never-off-field-bounds", "give-way-both",
-                              "no-give-way", "one-hold-D16", "wide-holds"])
+                              "no-give-way", "one-hold-D16", "wide-holds", "no-cone-D21", "wide-cone-narrow-holds"])
 def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
-    on while B_bar_o rises (Algorithm 1, l. 27-28), for a batch of poses near three obstacles;
-    W_a^T h(e) given way near the obstacles (D17)."""
-    from pdhp_lab.fields import detected, expanded_field
+    on while B_bar_o rises (Algorithm 1, l. 27-28) and while the heading meets the circle of D22's
+    collision cone, for a batch of poses near three obstacles; W_a^T h(e) given way near the
+    obstacles (D17)."""
+    from pdhp_lab.fields import detected, expanded_field, heading_meets
     from pdhp_lab.learn import PDHPPolicy
     from pdhp_lab.learn.setup import variant_sides
     from pdhp_lab.scenario_io import resolve_scenario
@@ -241,7 +243,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
-    active = n_held = n_given = n_gate_held = 0
+    active = n_held = n_given = n_gate_held = n_coned = 0
     r_sum = sc.robot.radius + np.array([o.radius for o in sc.obstacles])
     for k in (300, 301):
         p = np.column_stack([rng.uniform(8, 40, N), rng.uniform(-3, 3, N), rng.uniform(-0.5, 0.5, N),
@@ -262,6 +264,10 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         d_o = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1)
         r_o = np.array([o.radius for o in sc.obstacles])
         g_m = variant.hold_margin if variant.gate_hold is None else variant.gate_hold
+        if variant.cone_margin is not None:   # D22: only while the heading ray meets the circle
+            cone = heading_meets(p, q_o, sc.robot.radius + r_o + variant.cone_margin)
+            n_coned += int((seen & ~cone).sum())
+            seen = seen & cone
         if variant.hold_margin is not None:   # seen near the obstacle, whatever the sector says (D16)
             held = d_o < sc.robot.radius + r_o + variant.hold_margin
             n_held += int((held & ~seen).sum())
@@ -297,6 +303,8 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
         assert n_gate_held > 0, "the gate's hold must be exercised where B_bar_o does not rise"
     if variant.ubar_fade:
         assert n_given > 0, "the give-way must be exercised"
+    if variant.cone_margin is not None and N > 1:
+        assert n_coned > 0, "the cone must be exercised where the sector alone says on"
 
 
 def test_the_curve_side_rule_passes_near_head_on_obstacles_on_the_inside_of_the_bend():

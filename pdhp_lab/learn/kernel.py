@@ -11,6 +11,7 @@ are the numpy reference of the same formulas, tested against finite differences)
   position          q(e, lead): the robot position from the tracking error                    inverse of (3)
   radial            B^r(d) and dB/dd of the relaxed radial profile                           (11), (36), (37)
   policy_feature    per obstacle: G = max(r_d - d, 0) and phi_o                              (31), (37), Ass. 1
+  heading_meets     the collision cone that gates phi_o (D22)
   barrier_feature   per obstacle: grad B_o and B_o (support r + r_o + critic_margin)          (11), (36)
   gate              Algorithm 1, lines 27-28: the field term is on while B_bar_o rises
   actor_near        actor-1's u_bar (25), its feedback given way near obstacles (D17, ubar_gain)
@@ -87,9 +88,10 @@ class Consts(NamedTuple):
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
     hs: tuple                 # (5,) feature scales s: h_i = s_i tanh(e_i / s_i)
     hold_g: float             # on despite Algorithm 1's switch-off within r + r_o + hold_g [m] (< 0: never, D20)
+    cone: float               # D22: phi_o on only while the heading ray meets the circle r + r_o + cone [m] (< 0: always)
 
 
-CONSTS_LEN = 65            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
+CONSTS_LEN = 66            # floats in the constants vector cv (setup.pack writes it, unpack reads it)
 
 
 @njit(cache=True, nogil=True)
@@ -104,7 +106,7 @@ def unpack(cv):
                   (cv[25], cv[26], cv[27], cv[28], cv[29]), (cv[30], cv[31], cv[32], cv[33], cv[34]),
                   (cv[35], cv[36]), (cv[37], cv[38]), cv[39], cv[40] != 0.0, (cv[41], cv[42]), cv[43] != 0.0, int(cv[44]),
                   (cv[45], cv[46]), int(cv[47]), cv[48] != 0.0, cv[49] != 0.0, cv[50], cv[51], cv[52], cv[53], cv[54] != 0.0,
-                  cv[55], cv[56] != 0.0, cv[57], cv[58], (cv[59], cv[60], cv[61], cv[62], cv[63]), cv[64])
+                  cv[55], cv[56] != 0.0, cv[57], cv[58], (cv[59], cv[60], cv[61], cv[62], cv[63]), cv[64], cv[65])
 
 
 # -- the leader lead (K+1, 9): p_r = [x_r, y_r, theta_r, v_r, omega_r] (2), cos theta_r, sin theta_r,
@@ -271,17 +273,26 @@ def radial(d, prof):
 
 
 @njit(**JIT)
+def heading_meets(fx, fy, d, R):
+    """The collision cone (D22): the robot's heading ray meets the circle of radius R [m] round the
+    obstacle, or the robot is inside it; f = R(theta)^T (q - q_o) [m], d = |f| (fields.heading_meets)."""
+    return d < R or (fx < 0.0 and abs(fy) < R)
+
+
+@njit(**JIT)
 def policy_feature(fx, fy, d, obs, o, c):
     """Obstacle o seen from the robot-frame vector f = R(theta)^T (q - q_o) [m] at distance d:
     G = max(r_d - d, 0) (rises exactly when B_bar_o does) and phi_o = R(b_o) grad B_bar_o in
-    the robot frame, zero outside the detection sector (Assumption 1) (31), (37), except within
+    the robot frame, zero outside the detection sector (Assumption 1) (31), (37) and, with
+    c.cone >= 0, while the heading clears the circle r + r_o + cone (D22), except within
     r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known).
     With c.fade > 0 the rotation is b_o max(cos bearing, 0)^fade (Variant.side_fade)."""
     G = c.r_d - d
     if G < 0.0:
         G = 0.0
     px = py = 0.0
-    if -fx >= c.cos_half * d or (c.hold >= 0.0 and d < obs[o, O_RSUM] + c.hold):
+    seen = -fx >= c.cos_half * d and (c.cone < 0.0 or heading_meets(fx, fy, d, obs[o, O_RSUM] + c.cone))
+    if seen or (c.hold >= 0.0 and d < obs[o, O_RSUM] + c.hold):
         g = radial(d, obs[o, O_EXP:O_EXP + 6])[1] / (d if d > 1e-12 else 1e-12)
         cb, sb = obs[o, O_CB], obs[o, O_SB]
         if c.fade > 0.0:

@@ -145,7 +145,8 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
         csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c),
         hs=vec(V.feature_scale),
-        hold_g=-1.0 if gate_hold is None else float(gate_hold))
+        hold_g=-1.0 if gate_hold is None else float(gate_hold),
+        cone=-1.0 if V.cone_margin is None else float(V.cone_margin))
 
 
 def leader_array(lead) -> np.ndarray:

@@ -49,8 +49,8 @@ class Variant:
     """With side "curve": an obstacle whose centre is within this [m] of the path counts as head-on
     and is passed on the inside of the path's bend there (|curvature| > 1e-3 1/m; else "offset")."""
 
-    side_bias_deg: float = 70.0
-    """Rotate phi_o by this angle [deg] towards the passing side (0 = literal)."""
+    side_bias_deg: float = 75.0
+    """Rotate phi_o by this angle [deg] towards the passing side (0 = literal; 70 until D22)."""
 
     side_fade: float = 0.0
     """The rotation of phi_o fades with the obstacle's bearing: b_o max(cos bearing, 0)^side_fade
@@ -97,9 +97,9 @@ class Variant:
     full_target: bool = False
     """Add the policy's (du/de)^T terms to the phase-2 critic target (29) (NOTES 6, D9)."""
 
-    eta_prior: float = 5.0
-    """eta_o(0) = -eta_prior I + U(-s, s) (D4; 8 until D17, 6 until D19); 0 = the paper's uniform
-    initialisation."""
+    eta_prior: float = 3.5
+    """eta_o(0) = -eta_prior I + U(-s, s) (D4; 8 until D17, 6 until D19, 5 until D22); 0 = the paper's
+    uniform initialisation."""
 
     cs_field: str = "tight"
     """CS-based RL shaping cost mu B: "tight" B_o (+ critic_margin) or "expanded" B_bar_o."""
@@ -131,27 +131,36 @@ class Variant:
     the 90 deg sector, 0.0005 since D16's 75 deg one, where 0.001 stalls or collides on
     three-obstacles at 1.3-1.6 m/s). None: the P-DHP sub-actor's actor_rate_scale."""
 
-    cs_eta_prior: Optional[float] = 8.0
+    cs_eta_prior: Optional[float] = 5.0
     """CS-based RL's repulsive prior eta_o(0) = -cs_eta_prior I + U(-s, s) (D15, D17: searched
-    with the give-way, docs/algorithm.md; at P-DHP's 6 it collides on three-obstacles). None:
-    eta_prior."""
+    with the give-way, docs/algorithm.md; 8 until D22, when it was searched again with the
+    collision cone). None: eta_prior."""
 
-    cs_ubar_fade: Optional[float] = 0.25
+    cs_ubar_fade: Optional[float] = 0.2
     """CS-based RL's give-way of actor-1 near obstacles (P-DHP's ubar_fade, D17), searched with its
-    prior: 0.25 (at 0.35 one seed of 100 collides on three-obstacles at 1.6 m/s). None: ubar_fade."""
+    prior: 0.2 (0.25 until D22; before it, at 0.35 one seed of 100 collided on three-obstacles at
+    1.6 m/s). None: ubar_fade."""
 
-    hold_margin: Optional[float] = 0.35
+    hold_margin: Optional[float] = 0.8
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
-    whatever Algorithm 1 l. 27-28 and the detection sector say (D16): an obstacle beside or just
-    behind the robot is still known, so the narrow sector (Params.detect_half_angle_deg, 75 deg)
-    cannot let the robot turn back into it. None: the paper's rule alone."""
+    whatever Algorithm 1 l. 27-28, the detection sector and the collision cone say (D16; 0.35 until
+    D22): an obstacle beside or just behind the robot is still known, so the narrow sector
+    (Params.detect_half_angle_deg, 75 deg) cannot let the robot turn back into it. None: the
+    paper's rule alone."""
 
-    gate_hold: Optional[float] = 0.2
+    gate_hold: Optional[float] = 0.15
     """Within r + r_o + gate_hold [m] of the obstacle the field term also stays on where Algorithm 1
     l. 27-28 would switch it off (B_bar_o not rising: the robot moving away) (D20); ``hold_margin``
     is then the sector's override only. Between the two the robot may turn back towards the path
     as soon as it is past the closest approach, while the field still comes back on the moment it
-    closes in again. None: hold_margin for both (D16-D19)."""
+    closes in again. 0.2 until D22. None: hold_margin for both (D16-D19)."""
+
+    cone_margin: Optional[float] = 0.3
+    """The collision cone (D22): the field term acts only while the robot's heading ray meets the
+    circle of radius r + r_o + cone_margin [m] round the obstacle (or the robot is inside it), on
+    top of the detection sector; within hold_margin it stays on. Once the robot heads past that
+    circle, actor-1 alone steers it back, so that it leaves the obstacle on a tangent instead of
+    parallel to the path. None: the sector alone (D16-D21)."""
 
     phase1_excite: Optional[float] = 1.5
     """Phase 1 (and CS-based RL) trains from the scene's e(0) with its lateral error e_y raised to
@@ -213,7 +222,7 @@ class Variant:
         for name in ("critic_margin", "actor_rate_scale", "eta_prior", "side_headon", "ubar_fade", "side_fade"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("cs_rate_scale", "cs_eta_prior", "cs_ubar_fade", "hold_margin", "gate_hold"):
+        for name in ("cs_rate_scale", "cs_eta_prior", "cs_ubar_fade", "hold_margin", "gate_hold", "cone_margin"):
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0 or None, got {getattr(self, name)!r}")
         if self.u_max is not None:
@@ -285,6 +294,6 @@ class Variant:
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
                    phase2_gain=1.0, phase2_decay=1.0,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
-                   hold_margin=None, gate_hold=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
+                   hold_margin=None, gate_hold=None, cone_margin=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
                    cs_features="error", cs_warm=False, cs_mu_ratio=False,
                    cs_rate_scale=None, cs_eta_prior=None, cs_ubar_fade=None)
