@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the paper's equations as printed (Variant.literal(); docs/algorithm.md) instead of the chosen reading")
     p.add_argument("--variant", default=None, metavar="MAPPING",
                    help="readings to change, as a JSON/YAML mapping of Variant fields, e.g. "
-                        "'{phase1_excite: null, critic_margin: 1.0}' (docs/algorithm.md D1-D21)")
+                        "'{phase1_excite: null, critic_margin: 1.0}' (docs/algorithm.md D1-D22)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 

@@ -1,7 +1,7 @@
 """Readings of the paper where it is ambiguous: one frozen dataclass, a docstring per field.
 
 ``Variant()`` is the chosen reading; ``Variant.literal()`` the closest transcription of the
-printed equations. docs/algorithm.md (D1-D21) and docs/learner-findings.md give the measured
+printed equations. docs/algorithm.md (D1-D22) and docs/learner-findings.md give the measured
 effect of each field. This module imports nothing but the standard library.
 """
 from __future__ import annotations
