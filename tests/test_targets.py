@@ -57,14 +57,14 @@ def test_pdhp_success_over_100_seeds(preset, v_r, need):
         low = min(m["min_clearance_m"] for m in ms)
         assert low >= 0.05, f"lowest clearance {low:.3f} m"
     if preset == "single-obstacle":
-        # the issue "Avoidance that wins", met since D16 (D21: 0.224 m / 0.263 m / 51.36 m measured):
+        # the issue "Avoidance that wins", met since D16 (D22: 0.159 m / 0.185 m / 51.25 m measured):
         # clearance 0.05-0.5 m (lowest >= 0.05, median <= 0.5) and a path of at most 51.4 m
         clear = [m["min_clearance_m"] for m in ms]
         assert min(clear) >= 0.05 and np.median(clear) <= 0.5, (min(clear), np.median(clear))
         path = float(np.median([m["path_length_m"] for m in ms]))
         assert path <= 51.4, f"path median {path:.3f} m"
-        # ... and J_e at most 1.2, met since D20 (D21: 1.197 on these seeds; 1.2005 on seeds
-        # 200-299, so this row holds the report's seeds, not a margin)
+        # ... and J_e at most 1.2, met since D20 (D22: 1.059 on these seeds, 1.056 on seeds 100-199;
+        # D21 had 1.197 here and 1.2005 on seeds 200-299)
         J_e = float(np.median([m["J_e"] for m in ms]))
         assert J_e <= 1.2, f"J_e median {J_e:.4f}"
         # "converged within 30": stopped by its tolerance before the cap of 30 passes
@@ -103,7 +103,7 @@ def test_converged_flags_say_which_seeds_the_eps_criterion_stopped(preset, v_r):
 @pytest.mark.slow
 def test_random_scenes_meet_the_issue_targets():
     """The 1 012 category scenes x 5 seeds (pdhp_lab.scenes, as `pdhp-lab reproduce` runs them):
-    with D12-D16, 5 060 successes of 5 060 and no collision were measured (docs/algorithm.md; also
+    with D12-D22, 5 060 successes of 5 060 and no collision were measured (docs/algorithm.md; also
     on scene seeds 7, 11 and 12). The issue's targets are held: >= 99 % success (5 010 runs) and
     no collision."""
     from pdhp_lab.scenes import category_scenes, run_scenes, summary
