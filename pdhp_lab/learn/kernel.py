@@ -593,6 +593,22 @@ def _feats_at(k, e, ce, se, lead, obs, c, out):
 
 
 @njit(**JIT)
+def _advance(k, e, ce, se, u0, u1, lead, obs, c, F1):
+    """e(k+1) from e(k) under u(k) by the error model (6), and the features at k + 1 into F1 (both
+    passes with obstacles): (finite, e(k+1), cos and sin of its e_theta, h(e(k+1)), the
+    state-dependent entries J01, J02, J12, J04, J14 of grad f). Not finite: the rest is not computed."""
+    n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e[0], e[1], e[2], e[3], e[4], ce, se, u0, u1,
+                                                             lead[k, L_V], lead[k, L_OM], lead[k, L_AV],
+                                                             lead[k, L_AW], c.dh, c.literal)
+    e1 = (n0, n1, n2, n3, n4)
+    if not _finite5(e1):
+        return False, e1, 1.0, 0.0, e1, J01, J02, J12, J04, J14
+    ce1, se1 = math.cos(n2), math.sin(n2)
+    _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
+    return True, e1, ce1, se1, h_of(e1, c), J01, J02, J12, J04, J14
+
+
+@njit(**JIT)
 def _nominal_step(k, eb, ceb, seb, W_a, lead, c):
     """e_bar(k+1) under the frozen phase-1 policy without obstacles (the nominal error of (20))."""
     u0, u1 = actor(k, h_of(eb, c), W_a, lead, c.ff)
@@ -669,7 +685,6 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
             for i in range(5):
                 lam[o, i] = st[s + P_LAM + i]
     for k in range(k0, k1):
-        ur0, ur1 = lead[k, L_AV], lead[k, L_AW]
         # policy (31), (35): u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o)
         v0, v1 = actor_near(k, h, W_a, lead, c, F, obs)
         du0, du1 = _field_input(eta, phi, du_o, v0, v1, c)
@@ -685,15 +700,10 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
         r += mu * bs
         _accumulate(st, r, gam)
         # the error model (6) and the state-dependent entries of grad f
-        n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e[0], e[1], e[2], e[3], e[4], ce, se, u0, u1,
-                                                                 lead[k, L_V], lead[k, L_OM], ur0, ur1, dh, c.literal)
-        e1 = (n0, n1, n2, n3, n4)
-        if not _finite5(e1):
+        ok, e1, ce1, se1, g, J01, J02, J12, J04, J14 = _advance(k, e, ce, se, u0, u1, lead, obs, c, F1)
+        if not ok:
             _stop_nonfinite(k, k1, K, st, q_out, m)
             return
-        ce1, se1 = math.cos(n2), math.sin(n2)
-        g = h_of(e1, c)
-        _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
         z = (c.q2[0] * (e[0] - eb[0]), c.q2[1] * (e[1] - eb[1]), c.q2[2] * (e[2] - eb[2]),
              c.q2[3] * (e[3] - eb[3]), c.q2[4] * (e[4] - eb[4]))
         b = _critic_base(g, W_c, c.mu_c)           # mu_c W_c^T h(e(k+1))
@@ -858,15 +868,10 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
         for o in range(n):
             r += mu * F[o, 5]
         _accumulate(st, r, gam)
-        n0, n1, n2, n3, n4, J01, J02, J12, J04, J14 = error_step(e[0], e[1], e[2], e[3], e[4], ce, se, u0, u1,
-                                                                 lead[k, L_V], lead[k, L_OM], ur0, ur1, dh, c.literal)
-        e1 = (n0, n1, n2, n3, n4)
-        if not _finite5(e1):
+        ok, e1, ce1, se1, g, J01, J02, J12, J04, J14 = _advance(k, e, ce, se, u0, u1, lead, obs, c, F1)
+        if not ok:
             _stop_nonfinite(k, k1, K, st, q_out, m)
             return
-        ce1, se1 = math.cos(n2), math.sin(n2)
-        g = h_of(e1, c)
-        _feats_at(k + 1, e1, ce1, se1, lead, obs, c, F1)
         for o in range(n):
             on, off[o] = gate(F1[o, 0], F[o, 0], off[o], c.gate, hold_level(obs, o, c))
             phi1[o, 0], phi1[o, 1] = (F1[o, 1], F1[o, 2]) if on else (0.0, 0.0)
