@@ -48,7 +48,7 @@ LATER_FIELDS = {"phase1_excite": None, "actor_rate_speed": False, "phase1_excite
                 "phase1_e_theta": None, "hold_margin": None, "gate_hold": None, "ubar_fade": 0.0,
                 "cs_eta_prior": None, "cs_ubar_fade": 0.0, "feature_scale": (1.0, 1.0, 1.0, 1.0, 1.0),
                 "phase2_gain": 1.0, "phase2_decay_from": 0, "phase2_decay": 1.0, "phase1_gamma": None,
-                "cone_margin": None}
+                "cone_margin": None, "hold_speed": False}
 
 
 class WeightsError(ValueError):

@@ -99,6 +99,8 @@ class Reference:
         r + r_o + gate_hold (hold_margin when None, D20), where it stays on whatever the switch-off
         rule says."""
         m = self.V.hold_margin
+        if m is not None and self.V.hold_speed and not gate:
+            m = m * max(1.0, float(self.sc.v_r))         # D22: the sector's hold grows with v_r
         if gate and self.V.gate_hold is not None:
             m = self.V.gate_hold
         if m is None:

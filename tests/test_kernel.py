@@ -140,7 +140,8 @@ REFERENCE_CASES = [     # (method, Variant fields, seed, Params): every case tra
     ("pdhp", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
     ("pdhp", dict(full_target=True, feature_scale=(2.0, 1.0, 1.5, 2.0, 1.25)), 4, {}),
     ("cs-rl", dict(feature_scale=(3.0, 1.0, 1.0, 3.0, 1.0)), 4, {}),
-    ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13)
+    ("pdhp", {}, 4, {"v_r": 1.6}),                       # the sub-actor rate per metre (D13), the hold per speed (D22)
+    ("pdhp", dict(hold_speed=False), 4, {"v_r": 1.6}),
     # phase 1 with its own discount (Variant.phase1_gamma); phase 2 keeps Params.gamma
     ("pdhp", dict(phase1_gamma=0.99), 4, {}),
     ("cs-rl", dict(phase1_gamma=0.9), 4, {}),
@@ -542,8 +543,14 @@ def test_the_gate_hold_reaches_the_kernel_and_is_checked():
     assert (c.hold, c.hold_g) == (0.8, 0.8)
     c = consts(sc, Variant(hold_margin=None), "pdhp")
     assert (c.hold, c.hold_g) == (-1.0, 0.15)
+    # D22: the sector's hold grows with the leader's speed above 1 m/s, the gate's does not
+    for v_r, want in ((0.5, 0.8), (1.0, 0.8), (1.6, 0.8 * 1.6), (2.0, 1.6)):
+        c = consts(replace(sc, v_r=v_r), Variant(), "pdhp")
+        assert (c.hold, c.hold_g) == (pytest.approx(want, rel=1e-12), 0.15)
+        assert consts(replace(sc, v_r=v_r), Variant(hold_speed=False), "pdhp").hold == 0.8
+    assert consts(replace(sc, v_r=2.0), Variant(gate_hold=None), "pdhp").hold_g == 0.8
     lit = Variant.literal()
-    assert (lit.hold_margin, lit.gate_hold) == (None, None)
+    assert (lit.hold_margin, lit.gate_hold, lit.hold_speed) == (None, None, False)
     c = consts(sc, lit, "pdhp")
     assert (c.hold, c.hold_g) == (-1.0, -1.0)
     with pytest.raises(ValueError, match="gate_hold"):

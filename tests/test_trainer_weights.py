@@ -291,7 +291,8 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     D12 and D13 (before D14) phase1_excite and actor_rate_speed but not the D14 fields; before D16
     neither phase1_e_theta nor hold_margin; before D17 no ubar_fade (actor-1 never gave way); before
     D19 no feature_scale (the plain tanh); before D20 no gate_hold (one hold for sector and gate);
-    before D21 no phase-2 schedule (constant rates); before D22 no cone_margin (no collision cone)."""
+    before D21 no phase-2 schedule (constant rates); before D22 no cone_margin (no collision cone)
+    and no hold_speed (one hold at every speed)."""
     from pdhp_lab.learn import Variant
 
     doc = json.loads(_good_weights_text())
@@ -299,11 +300,11 @@ def test_a_file_from_before_phase1_excite_loads_as_trained_from_the_scene_start(
     assert (today.phase1_excite, today.phase1_excite_x, today.phase1_e_v, today.actor_rate_speed) == (1.5, 1.0, -0.5,
                                                                                                     True)
     assert load_weights(json.dumps(doc), "today")["variant_obj"] == today
-    # before D22: no collision cone (the sector alone gated the field term)
-    assert today.cone_margin == 0.3
-    before_d22 = {k: v for k, v in doc["variant"].items() if k != "cone_margin"}
+    # before D22: no collision cone (the sector alone gated the field term), one hold at every speed
+    assert (today.cone_margin, today.hold_speed) == (0.3, True)
+    before_d22 = {k: v for k, v in doc["variant"].items() if k not in ("cone_margin", "hold_speed")}
     got = load_weights(json.dumps(dict(doc, variant=before_d22)), "d21")["variant_obj"]
-    assert got == Variant(cone_margin=None)
+    assert got == Variant(cone_margin=None, hold_speed=False)
     # before D21: constant phase-2 rates
     assert (today.phase2_gain, today.phase2_decay_from, today.phase2_decay) == (1.5, 18, 0.55)
     d20 = dict(phase2_gain=1.0, phase2_decay_from=0, phase2_decay=1.0)

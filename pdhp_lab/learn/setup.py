@@ -140,7 +140,7 @@ def consts(sc: Scenario, variant: Variant, method: str) -> K.Consts:
         gate={"step": 0, "latch": 1, "none": 2}[V.switch_off], tight_critic=V.critic_field == "tight",
         full_target=bool(V.full_target), r_d=float(P.r_d),
         cos_half=float(np.cos(np.deg2rad(P.detect_half_angle_deg))),
-        hold=-1.0 if V.hold_margin is None else float(V.hold_margin),
+        hold=-1.0 if V.hold_margin is None else V.hold_at(float(sc.v_r)),
         ubar_p=V.give_way(method), ubar_both=V.ubar_fade_inputs == "both", fade=float(V.side_fade),
         csf=method == "cs-rl" and V.cs_features == "field" and len(sc.obstacles) > 0,
         csf_a=float(P.alpha_a * cs_scale), csf_c=float(P.alpha_c),

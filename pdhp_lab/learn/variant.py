@@ -155,6 +155,11 @@ class Variant:
     as soon as it is past the closest approach, while the field still comes back on the moment it
     closes in again. 0.2 until D22. None: hold_margin for both (D16-D19)."""
 
+    hold_speed: bool = True
+    """D22: hold_margin grows with the leader's speed, hold_margin * max(1, v_r / (1 m/s)), so that a
+    fast robot is held off the obstacle over the distance it covers while it turns away; the gate's
+    hold (gate_hold) is kept. False: hold_margin at every speed (D16-D21)."""
+
     cone_margin: Optional[float] = 0.3
     """The collision cone (D22): the field term acts only while the robot's heading ray meets the
     circle of radius r + r_o + cone_margin [m] round the obstacle (or the robot is inside it), on
@@ -261,6 +266,10 @@ class Variant:
         n = int(self.phase2_decay_from)
         return float(self.phase2_gain) * (1.0 if i <= n else float(self.phase2_decay) ** (i - n))
 
+    def hold_at(self, v_r: float) -> float:
+        """The sector's hold [m] at the leader speed v_r [m/s] (D16, D22; hold_margin not None)."""
+        return float(self.hold_margin) * (max(1.0, float(v_r)) if self.hold_speed else 1.0)
+
     def prior(self, method: str) -> float:
         """The repulsive prior of ``method``'s field weights eta_o(0) (D4; CS-based RL's, D15)."""
         if method == "cs-rl" and self.cs_eta_prior is not None:
@@ -294,6 +303,6 @@ class Variant:
                    u_max=None, full_target=False, eta_prior=0.0, phase1_nlms=False, stop_patience=1,
                    phase2_gain=1.0, phase2_decay=1.0,
                    phase1_excite=None, phase1_excite_x=None, phase1_e_v=None, phase1_e_theta=None,
-                   hold_margin=None, gate_hold=None, cone_margin=None, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
+                   hold_margin=None, gate_hold=None, cone_margin=None, hold_speed=False, ubar_fade=0.0, feature_scale=(1.0, 1.0, 1.0, 1.0, 1.0), actor_rate_speed=False,
                    cs_features="error", cs_warm=False, cs_mu_ratio=False,
                    cs_rate_scale=None, cs_eta_prior=None, cs_ubar_fade=None)
