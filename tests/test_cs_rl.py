@@ -101,8 +101,8 @@ def test_cs_rl_table1_over_100_seeds(alpha_a):
 @pytest.mark.parametrize("v_r", (1.0, 1.3, 1.6))
 def test_cs_rl_is_safe_on_three_obstacles_and_pdhp_beats_it(v_r):
     """Table II for the baseline: 100/100, and P-DHP ahead on J_e and path at every speed (measured
-    with D22: J_e 1.603 / 1.720 / 1.818 against P-DHP's 1.266 / 1.327 / 1.400, path 76.64 / 76.51 /
-    76.35 m against 75.72 / 75.69 / 75.46 m; docs/algorithm.md D15, D18-D22)."""
+    with D22: J_e 1.603 / 1.754 / 1.937 against P-DHP's 1.266 / 1.352 / 1.423, path 76.64 / 76.86 /
+    76.78 m against 75.72 / 75.73 / 75.62 m; docs/algorithm.md D15, D18-D22)."""
     sc = replace(resolve_scenario("three-obstacles"), v_r=v_r)
     cs, _ = trained(sc, "cs-rl", range(100))
     pd, _ = trained(sc, "pdhp", range(100))
@@ -116,7 +116,7 @@ def test_cs_rl_is_safe_on_three_obstacles_and_pdhp_beats_it(v_r):
 @pytest.mark.parametrize("v_r", (1.0, 1.3, 1.6))
 def test_pdhp_paths_on_three_obstacles_are_shorter_than_both_mpcs(v_r):
     """Table II, the issue "Avoidance that wins": the median P-DHP path of 100 seeds is shorter than
-    the closed loops of MPC-lc and MPC-dc at every speed (measured with D22: 75.72 / 75.69 / 75.46 m
+    the closed loops of MPC-lc and MPC-dc at every speed (measured with D22: 75.72 / 75.73 / 75.62 m
     against MPC-lc's 76.47 / 76.22 / 75.96 m). Its J_e is not below MPC-lc's (docs/algorithm.md)."""
     from pdhp_lab.evaluate import rollout_metrics, simulate
     from pdhp_lab.mpc import MPCController
