@@ -250,7 +250,8 @@ def test_heading_meets_cases():
     assert fields.heading_meets(p, q_o, 2.0).tolist() == [True, False, True, False, True, True, False]
     # heading along +y: the lateral offset is now x
     p2 = np.array([0.0, 0.0, np.pi / 2, 1.0, 0.0])
-    assert fields.heading_meets(p2, np.array([[1.9, 5.0], [2.1, 5.0], [0.0, -5.0]]), 2.0).tolist() == [True, False, False]
+    q2 = np.array([[1.9, 5.0], [2.1, 5.0], [0.0, -5.0]])
+    assert fields.heading_meets(p2, q2, 2.0).tolist() == [True, False, False]
     # a radius per obstacle, and a batch of robots
     assert fields.heading_meets(p, q_o[:2], np.array([1.8, 2.2])).tolist() == [False, True]
     assert fields.heading_meets(np.stack([p, p2]), q_o, 2.0).shape == (2, 7)
@@ -266,7 +267,8 @@ def test_heading_meets_is_the_rays_distance_to_the_centre(q, qo, theta, radius):
     ray = q + t[:, None] * np.array([np.cos(theta), np.sin(theta)])
     closest = np.linalg.norm(ray - qo, axis=1).min()
     assume(abs(closest - radius) > 1e-3)
-    assert bool(fields.heading_meets(np.array([q[0], q[1], theta, 0.0, 0.0]), qo[None], radius)[0]) == (closest < radius)
+    p = np.array([q[0], q[1], theta, 0.0, 0.0])
+    assert bool(fields.heading_meets(p, qo[None], radius)[0]) == (closest < radius)
 
 
 # ---------------------------------------------------------------------------

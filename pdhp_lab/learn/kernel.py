@@ -88,7 +88,7 @@ class Consts(NamedTuple):
     csf_c: float              # its rho_o step: alpha_c (NLMS along phi_o)
     hs: tuple                 # (5,) feature scales s: h_i = s_i tanh(e_i / s_i)
     hold_g: float             # on despite Algorithm 1's switch-off within r + r_o + hold_g [m] (< 0: never, D20)
-    cone: float               # D22: phi_o on only while the heading ray meets the circle r + r_o + cone [m] (< 0: always)
+    cone: float               # D22: phi_o only while the heading meets the circle r + r_o + cone [m] (< 0: off)
 
 
 CONSTS_LEN = 66            # floats in the constants vector cv (setup.pack writes it, unpack reads it)

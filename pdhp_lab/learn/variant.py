@@ -144,9 +144,9 @@ class Variant:
     hold_margin: Optional[float] = 0.8
     """The field term stays on while the robot is within r + r_o + hold_margin [m] of the obstacle,
     whatever Algorithm 1 l. 27-28, the detection sector and the collision cone say (D16; 0.35 until
-    D22; above 1 m/s times v_r with hold_speed): an obstacle beside or just behind the robot is still known, so the narrow sector
-    (Params.detect_half_angle_deg, 75 deg) cannot let the robot turn back into it. None: the
-    paper's rule alone."""
+    D22; above 1 m/s times v_r with hold_speed): an obstacle beside or just behind the robot is
+    still known, so the narrow sector (Params.detect_half_angle_deg, 75 deg) cannot let the robot
+    turn back into it. None: the paper's rule alone."""
 
     gate_hold: Optional[float] = 0.15
     """Within r + r_o + gate_hold [m] of the obstacle the field term also stays on where Algorithm 1
