@@ -1,7 +1,7 @@
 """MPC-lc / MPC-dc: per-step Ipopt solve time and closed-loop metrics, as JSON.
 
 usage: python benchmarks/bench_mpc.py [--steps 200] [--presets] [--box-rule cover|paper]
-                                     [--discount G] [--only PRESET[@V],...]
+                                     [--discount G] [--only PRESET[@V],...] [--params JSON]
 
 Without --presets: median per-step solve time of both MPCs over the first
 STEPS closed-loop steps of the three-obstacles preset (``mpc.bench_mpc``),
@@ -13,6 +13,10 @@ Table II speeds v_r = 1.3 and 1.6 m/s: clearance, path length, J_e, success,
 solver failures and solve-time statistics, one JSON object per line.
 Runs one rollout at a time in this process (solve times are wall clock and
 depend on the machine's load).
+
+--params JSON overrides fields of every preset's Params before the MPCs are built, for instance
+'{"R1": [1, 1]}': the stage cost (9) then weighs the input as Q_2 : R_2 do (1 : 1) instead of
+Q_1 : R_1 (100 : 1); docs/baselines.md, "Which Q and R".
 """
 from __future__ import annotations
 
@@ -31,10 +35,13 @@ PRESETS = [("three-obstacles", None), ("three-obstacles", 1.3), ("three-obstacle
            ("single-obstacle", None), ("s-curve", None), ("circle", None)]
 
 
-def rollout_row(preset: str, v_r: float | None, kind: str, cfg: MPCConfig) -> dict:
+def rollout_row(preset: str, v_r: float | None, kind: str, cfg: MPCConfig,
+                params: dict | None = None) -> dict:
     sc = resolve_scenario(preset)
     if v_r is not None:
         sc = dataclasses.replace(sc, v_r=v_r)
+    if params:
+        sc = sc.with_params(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
     ctrl = MPCController(sc, kind, cfg)
     t0 = time.perf_counter()
     ro = simulate(sc, ctrl, 1)
@@ -51,6 +58,7 @@ def rollout_row(preset: str, v_r: float | None, kind: str, cfg: MPCConfig) -> di
         "solve_ms_median": float(np.median(st)), "solve_ms_mean": float(st.mean()),
         "solve_ms_p95": float(np.percentile(st, 95)), "solve_ms_max": float(st.max()),
         "max_abs_u": np.abs(ro.u).max(axis=(0, 1)).tolist(), "wall_s": wall,
+        "final_position_m": ro.q[-1, 0].tolist(), "params": params or {},
     }
 
 
@@ -62,8 +70,10 @@ def main() -> None:
     ap.add_argument("--discount", type=float, default=1.0,
                     help="gamma of the horizon's stage costs (default 1; 0.95 is the learner's, a diagnostic)")
     ap.add_argument("--only", default=None, help="with --presets: comma-separated preset[@v_r] rows only")
+    ap.add_argument("--params", default=None, help="with --presets: JSON of Params fields to override")
     args = ap.parse_args()
     cfg = MPCConfig(box_rule=args.box_rule, discount=args.discount)
+    params = json.loads(args.params) if args.params else None
     print(json.dumps(bench_mpc(args.steps, config=cfg)), flush=True)
     if args.presets:
         rows = PRESETS
@@ -72,7 +82,7 @@ def main() -> None:
                     for a in args.only.split(",")]
         for preset, v_r in rows:
             for kind in ("lc", "dc"):
-                print(json.dumps(rollout_row(preset, v_r, kind, cfg)), flush=True)
+                print(json.dumps(rollout_row(preset, v_r, kind, cfg, params)), flush=True)
 
 
 if __name__ == "__main__":

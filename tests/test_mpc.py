@@ -187,6 +187,22 @@ def test_follows_the_path_without_obstacles(kind):
     assert len(ctrl.solve_times_s) == sc.steps
 
 
+def test_the_stage_cost_takes_q1_and_r1_from_the_scenario():
+    """Stage cost (9) with the scenario's Q_1, R_1 (docs/baselines.md, "Which Q and R"): a heavier
+    input weight returns from 1 m beside the path more gently, with less steering and more error."""
+    runs = {}
+    for R in (0.01, 1.0):
+        sc = dataclasses.replace(_short(()), robot=dataclasses.replace(_short(()).robot, y=1.0)).with_params(
+            R1=(R, R))
+        ctrl = MPCController(sc, "lc")
+        assert np.allclose(np.diag(ctrl._R), R) and np.allclose(np.diag(ctrl._Q), 1.0)
+        ro = simulate(sc, ctrl, 1)
+        runs[R] = (np.abs(ro.u[:, 0, 1]).max(), np.abs(ro.e[:100, 0, 1]).sum())
+    (steer_light, err_light), (steer_heavy, err_heavy) = runs[0.01], runs[1.0]
+    assert steer_heavy < 0.8 * steer_light, runs
+    assert err_heavy > 1.1 * err_light, runs
+
+
 @pytest.mark.parametrize("kind", ["lc", "dc"])
 def test_avoids_an_obstacle_on_the_path(kind):
     sc = _short()
