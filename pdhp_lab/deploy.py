@@ -9,7 +9,10 @@ each obstacle needs an eta_o, chosen so:
 * any other obstacle (added, or a scene loaded later) uses the eta_o of the trained obstacle
   whose centre is nearest to it;
 * a policy trained without obstacles (phase 1 only) has no field term, so it drives straight
-  through them: the note says so.
+  through them: the note says so;
+* an obstacle resized (or a robot of another radius) keeps its eta_o, but its field phi_o
+  moves out by RESIZE_GAIN times the growth of the collision ring r + r_o, so that the detour
+  starts early enough for the bigger ring (and later for a smaller one); the note says so.
 
 Everything that depends on the geometry follows the edited scene: the passing side of phi_o
 (D1), the gate of Algorithm 1 l. 27-28, the detection sector, the leader of the (edited) path at
@@ -28,7 +31,7 @@ from .config import Scenario
 from .evaluate import Rollout, obstacle_arrays, rollout_metrics
 from .learn import PDHPPolicy, Variant, deployed, uses_field
 
-__all__ = ["Trained", "WhatIfRun", "map_obstacles", "deploy", "what_if"]
+__all__ = ["Trained", "WhatIfRun", "RESIZE_GAIN", "growths", "map_obstacles", "deploy", "what_if"]
 
 
 @dataclass(frozen=True)
@@ -101,23 +104,55 @@ def map_obstacles(trained: Scenario, sc: Scenario,
     return tuple(out), note
 
 
+RESIZE_GAIN = 2.0
+"""A resized obstacle's field moves out by this many times the growth of its collision ring
+r + r_o over the trained one's (docs/algorithm.md, "Deployed on an edited scene")."""
+
+
+def growths(trained: Scenario, sc: Scenario, mapping: Sequence[int]) -> np.ndarray:
+    """Per obstacle of ``sc``: its r + r_o minus that of the trained obstacle whose eta_o it uses
+    (``mapping``) [m]; a robot of another radius changes every obstacle's."""
+    _, r_t = obstacle_arrays(trained)
+    _, r_o = obstacle_arrays(sc)
+    if not len(r_o) or not len(r_t):
+        return np.zeros(len(r_o))
+    return (sc.robot.radius + r_o) - (trained.robot.radius + r_t[list(mapping)])
+
+
+def _resize_note(grow: np.ndarray, gain: float) -> str:
+    moved = [(i, g) for i, g in enumerate(grow) if abs(g) > 1e-9]
+    if not moved or gain == 0.0:
+        return ""
+    what = ", ".join(f"{i + 1} by {gain * g:+.2f} m" for i, g in moved)
+    return ("field of the resized obstacle " if len(moved) == 1 else "fields of the resized obstacles ") + \
+        f"moved out ({what}: {gain:g} × the growth of r + r_o)"
+
+
 def deploy(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] = None,
-           ) -> tuple[PDHPPolicy, Scenario, tuple, str]:
+           resize_gain: float = RESIZE_GAIN) -> tuple[PDHPPolicy, Scenario, tuple, str]:
     """(policy, scene, mapping, note): ``t``'s deployed policy on ``sc`` with the trained
-    parameters (module docstring)."""
+    parameters (module docstring). An obstacle whose collision ring r + r_o is g larger than the
+    trained one's whose eta_o it uses (a bigger obstacle, or a bigger robot) has its field phi_o
+    taken resize_gain * g closer to its centre (``PDHPPolicy``'s ``field_shift``): the trained
+    detour starts that much earlier; 0: the field of the centre distance, as trained."""
     run = replace(sc, params=t.scenario.params)
     mapping, note = map_obstacles(t.scenario, run, origin)
-    eta = None
+    eta = shift = None
     if uses_field(t.method, t.variant) and run.obstacles and len(t.eta):
         eta = np.asarray(t.eta)[list(mapping)].reshape(1, len(mapping), 2, 2)
-    pol = deployed(run, t.method, t.variant, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5), eta)
+        grow = growths(t.scenario, run, mapping)
+        shift = float(resize_gain) * grow
+        note = "; ".join(x for x in (note, _resize_note(grow, float(resize_gain))) if x)
+    pol = deployed(run, t.method, t.variant, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5), eta,
+                   field_shift=shift)
     return pol, run, mapping, note
 
 
-def what_if(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] = None) -> WhatIfRun:
+def what_if(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] = None,
+            resize_gain: float = RESIZE_GAIN) -> WhatIfRun:
     """Roll ``t``'s deployed policy out on ``sc`` (one robot from the scene's start pose)."""
     t0 = time.perf_counter()
-    pol, run, mapping, note = deploy(t, sc, origin)
+    pol, run, mapping, note = deploy(t, sc, origin, resize_gain)
     ro = pol.rollout(1)
     m = rollout_metrics(run, ro)[0]
     return WhatIfRun(run, ro, m, mapping, note, time.perf_counter() - t0, pol)

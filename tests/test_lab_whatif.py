@@ -91,6 +91,30 @@ def test_the_what_if_keeps_the_weights_and_follows_the_geometry(single):
     assert np.array_equal(np.asarray(pol.rollout(1).p), np.asarray(w.rollout.p))
 
 
+def test_a_resized_obstacle_moves_its_field_out_and_is_still_avoided(single):
+    """deploy.RESIZE_GAIN: an obstacle 1.6 times the trained radius on the path, which the field
+    of the centre distance (resize_gain 0, the trained field) runs into, is passed once its field
+    moves out by twice the growth of r + r_o (docs/algorithm.md, "Deployed on an edited scene":
+    20 of 20 seeds against 0 of 20 measured); the note names the shift."""
+    from pdhp_lab.deploy import RESIZE_GAIN, growths
+
+    sc, t, _ = single
+    o = sc.obstacles[0]
+    big = replace(sc, obstacles=(replace(o, radius=1.6 * o.radius),))
+    assert growths(sc, big, (0,)) == pytest.approx([0.6 * o.radius])
+    as_trained = what_if(t, big, (0,), resize_gain=0.0)
+    assert as_trained.metrics["collided"] and as_trained.note == ""
+    moved = what_if(t, big, (0,))
+    assert moved.metrics["success"] and moved.metrics["min_clearance_m"] >= 0.05, moved.metrics
+    assert RESIZE_GAIN == 2.0
+    assert moved.note == "field of the resized obstacle moved out (1 by +1.20 m: 2 × the growth of r + r_o)"
+    # a smaller robot beside a bigger obstacle, the same ring r + r_o: nothing moves, and the
+    # rollout is the trained one
+    same = replace(big, robot=replace(sc.robot, radius=sc.robot.radius - 0.6 * o.radius))
+    w, w0 = what_if(t, same, (0,)), what_if(t, sc, (0,))
+    assert w.note == "" and np.array_equal(np.asarray(w.rollout.p), np.asarray(w0.rollout.p))
+
+
 def test_obstacle_mapping_by_origin_then_nearest(single):
     sc, t, _ = single
     o = sc.obstacles[0]

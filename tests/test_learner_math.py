@@ -212,19 +212,22 @@ def test_phase2_updates_follow_the_gradients_of_E_co_and_E_ao(literal_steps):
 
 
 @pytest.mark.parametrize("N", [64, 1], ids=["batched", "one-robot-scalar-path"])
-@pytest.mark.parametrize("variant", [Variant(side="none", side_bias_deg=0.0, u_max=None), Variant(),
-                                     Variant(switch_off="none", u_max_mode="field"),
-                                     Variant(ubar_fade=0.7, ubar_fade_inputs="both"), Variant(ubar_fade=0.0),
-                                     Variant(gate_hold=None), Variant(hold_margin=1.0, gate_hold=0.6),
-                                     Variant(cone_margin=None), Variant(cone_margin=1.0, hold_margin=0.2, gate_hold=0.1)],
-                         ids=["unrotated-unbounded", "default", "never-off-field-bounds", "give-way-both",
-                              "no-give-way", "one-hold-D16", "wide-holds", "no-cone-D21", "wide-cone-narrow-holds"])
-def test_deployed_policy_35_matches_an_independent_computation(variant, N):
+@pytest.mark.parametrize("variant, shift", [
+    (Variant(side="none", side_bias_deg=0.0, u_max=None), None), (Variant(), None),
+    (Variant(switch_off="none", u_max_mode="field"), None),
+    (Variant(ubar_fade=0.7, ubar_fade_inputs="both"), None), (Variant(ubar_fade=0.0), None),
+    (Variant(gate_hold=None), None), (Variant(hold_margin=1.0, gate_hold=0.6), None),
+    (Variant(cone_margin=None), None), (Variant(cone_margin=1.0, hold_margin=0.2, gate_hold=0.1), None),
+    (Variant(), (1.2, -0.8, 2.0))],
+    ids=["unrotated-unbounded", "default", "never-off-field-bounds", "give-way-both", "no-give-way",
+         "one-hold-D16", "wide-holds", "no-cone-D21", "wide-cone-narrow-holds", "resized-field-shift"])
+def test_deployed_policy_35_matches_an_independent_computation(variant, shift, N):
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28) and while the heading meets the circle of D22's
     collision cone, for a batch of poses near three obstacles; W_a^T h(e) given way near the
-    obstacles (D17)."""
-    from pdhp_lab.fields import detected, expanded_field, heading_meets
+    obstacles (D17). With a field shift s_o (deploy.py, a resized obstacle): B_bar_o and its
+    gradient's magnitude at d_o - s_o, the holds and the cone at the obstacle's own ring."""
+    from pdhp_lab.fields import detected, heading_meets, radial_barrier
     from pdhp_lab.learn import PDHPPolicy
     from pdhp_lab.learn.setup import variant_sides
     from pdhp_lab.scenario_io import resolve_scenario
@@ -235,8 +238,9 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
     n = len(sc.obstacles)
     W_a = rng.normal(size=(5, 2))
     eta = rng.normal(size=(n, 2, 2))
-    pol = PDHPPolicy(sc, W_a, None, eta, "pdhp", variant)
+    pol = PDHPPolicy(sc, W_a, None, eta, "pdhp", variant, field_shift=shift)
     pol.reset(N)
+    s_o = np.zeros(n) if shift is None else np.asarray(shift)
     lead = leader_of(sc)
     q_o = np.array([[o.x, o.y] for o in sc.obstacles])
     sides = variant_sides(sc, q_o, variant)
@@ -254,13 +258,16 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, N):
             p[:, 2] = p_prev[:, 2]
         e = tracking_error(lead.p_r[k], p)
         u = pol(k, p, e)
-        Bb, gB = expanded_field(p[:, :2], q_o, P.r_d, P.kappa_bar_o, P.delta_bar_o)
+        diff = p[:, None, :2] - q_o[None]
+        dist = np.linalg.norm(diff, axis=-1)
+        Bb, dB, _ = radial_barrier(dist - s_o, P.kappa_bar_o, P.r_d, P.delta_bar_o)
+        gB = dB[..., None] * diff / dist[..., None]
         c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
         fx = c * gB[..., 0] + s * gB[..., 1]
         fy = -s * gB[..., 0] + c * gB[..., 1]
         cb, sb = np.cos(b), np.sin(b)
         phi = np.stack([cb * fx - sb * fy, sb * fx + cb * fy], -1)
-        seen = detected(p, q_o, P.r_d, np.deg2rad(P.detect_half_angle_deg))
+        seen = detected(p, q_o, P.r_d + s_o, np.deg2rad(P.detect_half_angle_deg))   # the support moves too
         d_o = np.linalg.norm(p[:, None, :2] - q_o[None], axis=-1)
         r_o = np.array([o.radius for o in sc.obstacles])
         g_m = variant.hold_margin if variant.gate_hold is None else variant.gate_hold

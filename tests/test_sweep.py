@@ -74,6 +74,9 @@ def comparable(rows):
     ({"deploy": True}, "spec.axes[0].name: 'mu': with deploy, the axes are scenario edits"),
     ({"deploy": True, "methods": ["mpc-lc"], "axes": [{"name": "v_r", "values": [1.0]}]},
      "spec.deploy: only a trained policy can be deployed (pdhp, cs-rl), not mpc-lc"),
+    ({"resize_gain": 1.0}, "spec.resize_gain: only with deploy: true"),
+    ({"deploy": True, "resize_gain": -1, "axes": [{"name": "v_r", "values": [1.0]}]},
+     "spec.resize_gain: must be within 0..10, got -1.0"),
 ])
 def test_a_bad_spec_is_refused_naming_the_field(base, edit, says):
     with pytest.raises(SpecError) as e:
@@ -350,6 +353,32 @@ def test_deploy_trains_once_on_the_base_and_rolls_out_on_each_cell(base):
         t = Trained.from_result("pdhp", sc, res.weights[j], res.variant)
         moved = cell_scenario(spec, spec.cells_list()[1].values)
         assert rows[(1, seed)]["min_clearance_m"] == what_if(t, moved, (0,)).metrics["min_clearance_m"]
+
+
+def test_deploy_resize_gain_reaches_the_deployed_policy(base):
+    """resize_gain: a grown obstacle's cells are deploy.what_if's with that gain (0: the trained
+    field of the centre distance), and the spec keeps it through YAML (--resume)."""
+    from pdhp_lab.deploy import Trained, what_if
+    from pdhp_lab.scenario_io import load_scenario
+
+    sc = load_scenario(base)
+    o = sc.obstacles[0]
+    axes = [{"name": "obstacles[0].radius", "values": [1.5 * o.radius]}]
+    spec = parse_spec(spec_of(base, deploy=True, seeds=1, resize_gain=0, axes=axes))
+    assert spec.resize_gain == 0.0 and parse_spec(yaml.safe_load(yaml.safe_dump(spec.to_dict()))) == spec
+    runs = {g: run_sweep(s, None, workers=1).rows[0]
+            for g, s in ((0.0, spec), (None, parse_spec(spec_of(base, deploy=True, seeds=1, axes=axes))))}
+    L = Learner(sc, "pdhp", seeds=[0])
+    for ph in L.phases():
+        for _ in L.iterate(ph):
+            pass
+    res = L.result()
+    t = Trained.from_result("pdhp", sc, res.weights[0], res.variant)
+    grown = cell_scenario(spec, spec.cells_list()[0].values)
+    assert runs[0.0]["min_clearance_m"] == what_if(t, grown, (0,), resize_gain=0.0).metrics["min_clearance_m"]
+    assert runs[None]["min_clearance_m"] == what_if(t, grown, (0,)).metrics["min_clearance_m"]
+    # the gain changes the run (which way depends on the scene: test_lab_whatif has the preset's)
+    assert runs[None]["min_clearance_m"] != runs[0.0]["min_clearance_m"]
 
 
 def test_an_inline_base_runs_like_its_file(base):

@@ -46,6 +46,7 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
     ctx, page = open_lab(browser, lab)
     try:
         o = lab.scenario.obstacles[0]
+        y_trained = o.y
         # --- typed: the selected obstacle's y in the Scenario tab
         page.get_by_role("tab", name="Scenario").click()
         choose(page, "Selected", "1")
@@ -90,6 +91,25 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
         assert len(lab.whatif_times) - n0 >= 3
         page.get_by_role("tab", name="Run").click()
         shot(page, "31-whatif-dragged", settle=1.2)
+        # --- resized in the r_o slider's number box: 1.6 times the trained radius back on the path;
+        # its field moves out by twice the growth (deploy.RESIZE_GAIN), and the panel says so
+        page.get_by_role("tab", name="Scenario").click()
+        yb.fill(str(y_trained))
+        yb.press("Enter")
+        wait_until(lambda: lab.scenario.obstacles[0].y == y_trained, what="obstacle back on the path")
+        rb = page.locator('xpath=//label[normalize-space()="r_o [m]"]'
+                          '/ancestor::div[contains(@class,"mantine-Flex-root")][1]//input[not(@type="hidden")]').first
+        rb.fill(str(1.6 * o.radius))
+        rb.press("Enter")
+        wait_until(lambda: abs(lab.scenario.obstacles[0].radius - 1.6 * o.radius) < 1e-9, what="obstacle resized")
+        wait_until(lambda: (lab.snapshot()["whatif"].committed
+                            and lab.snapshot()["whatif"].scenario == lab.scenario), what="what-if of the resize")
+        w = lab.snapshot()["whatif"]
+        assert w.metrics["success"], w.metrics
+        page.get_by_role("tab", name="Run").click()
+        wait_until(lambda: "field of the resized obstacle moved out (1 by +1.20 m" in page_text(page),
+                   what="the field shift named in the page")
+        shot(page, "31b-whatif-resized", settle=1.2)
     finally:
         ctx.close()
 

@@ -122,7 +122,9 @@ O_EXP = 5                  # expanded profile (37): 1/rho, kappa, d_min, delta, 
 O_TIGHT = 11               # tight profile (11) with support r + r_o + critic_margin (6 columns)
 O_CS = 17                  # CS-RL's shaping profile (6 columns)
 O_CS_CB, O_CS_SB = 23, 24  # rotation of CS-RL's grad B (identity unless cs_side)
-OBS_COLS = 25
+O_SHIFT = 25               # deployed on a resized obstacle: (r + r_o) - the trained r + r_o [m]; phi_o and
+#                            G are taken at d - shift, so that the field keeps its place to the ring (0 in training)
+OBS_COLS = 26
 
 # -- the per-seed state row st ---------------------------------------------------------
 S_E = 0                    # e(k) (5)
@@ -286,14 +288,16 @@ def policy_feature(fx, fy, d, obs, o, c):
     the robot frame, zero outside the detection sector (Assumption 1) (31), (37) and, with
     c.cone >= 0, while the heading clears the circle r + r_o + cone (D22), except within
     r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known).
-    With c.fade > 0 the rotation is b_o max(cos bearing, 0)^fade (Variant.side_fade)."""
-    G = c.r_d - d
+    With c.fade > 0 the rotation is b_o max(cos bearing, 0)^fade (Variant.side_fade). The field and
+    G are taken at d - obs[o, O_SHIFT] (the deployed law on a resized obstacle; 0 in training)."""
+    dd = d - obs[o, O_SHIFT]
+    G = c.r_d - dd
     if G < 0.0:
         G = 0.0
     px = py = 0.0
     seen = -fx >= c.cos_half * d and (c.cone < 0.0 or heading_meets(fx, fy, d, obs[o, O_RSUM] + c.cone))
     if seen or (c.hold >= 0.0 and d < obs[o, O_RSUM] + c.hold):
-        g = radial(d, obs[o, O_EXP:O_EXP + 6])[1] / (d if d > 1e-12 else 1e-12)
+        g = radial(dd, obs[o, O_EXP:O_EXP + 6])[1] / (d if d > 1e-12 else 1e-12)
         cb, sb = obs[o, O_CB], obs[o, O_SB]
         if c.fade > 0.0:
             # the rotation fades from b_o (obstacle dead ahead) to 0 (abeam): the push turns from
@@ -330,11 +334,11 @@ def gate(G1, G, off, mode, G_hold):
 
 @njit(**JIT)
 def hold_level(obs, o, c):
-    """G = max(r_d - d, 0) at d = r + r_o + hold_g: above it the field term is held on whatever
+    """G = max(r_d - (d - shift), 0) at d = r + r_o + hold_g: above it the field term is held on whatever
     Algorithm 1's switch-off says (inf: never; D20: a smaller margin than the sector's hold)."""
     if c.hold_g < 0.0:
         return np.inf
-    return c.r_d - (obs[o, O_RSUM] + c.hold_g)
+    return c.r_d - (obs[o, O_RSUM] + c.hold_g) + obs[o, O_SHIFT]
 
 
 @njit(**JIT)

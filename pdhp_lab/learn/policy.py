@@ -35,28 +35,37 @@ def uses_field(method: str, variant: Variant) -> bool:
 
 
 def deployed(sc: Scenario, method: str, variant: Variant, W_a, W_c, eta,
-             lead: Optional[Leader] = None) -> "PDHPPolicy":
+             lead: Optional[Leader] = None, field_shift=None) -> "PDHPPolicy":
     """The deployed policy of ``method`` from its weights: P-DHP and the obstacle-aware CS-based
     RL by (35) with eta and frozen weights; the paper's CS-based RL (features tanh(e) only) with
-    W_c, learning online as it drives."""
+    W_c, learning online as it drives. ``field_shift``: ``PDHPPolicy``'s."""
     field = uses_field(method, variant)
     online = method == "cs-rl" and not field
     return PDHPPolicy(sc, W_a, W_c if online else None, eta if field else None, method, variant,
-                      learn_online=online, lead=lead)
+                      learn_online=online, lead=lead, field_shift=field_shift)
 
 
 class PDHPPolicy:
     """The deployed policy (35) for one robot or a batch (weights (M, ...) with M = 1 or n)."""
 
     def __init__(self, sc: Scenario, W_a, W_c=None, eta=None, method: str = "pdhp",
-                 variant: Variant = Variant(), learn_online: bool = False, lead: Optional[Leader] = None):
-        """``lead``: the scenario's sampled leader, if the caller has it already (``leader_of(sc)``)."""
+                 variant: Variant = Variant(), learn_online: bool = False, lead: Optional[Leader] = None,
+                 field_shift=None):
+        """``lead``: the scenario's sampled leader, if the caller has it already (``leader_of(sc)``).
+        ``field_shift`` (n_obs,) [m]: per obstacle, how much larger its r + r_o is than that of the
+        obstacle whose eta_o it uses; phi_o is then taken that much closer to the centre
+        (``deploy``; None: 0, the field of the centre distance, as in training)."""
         self.sc = sc
         self.name = method
         self.variant = variant
         self.lead = leader_of(sc) if lead is None else lead
         self.n_obs = len(sc.obstacles)
         self.obs = obstacle_table(sc, variant)
+        if field_shift is not None:
+            shift = np.asarray(field_shift, dtype=float).reshape(-1)
+            if len(shift) != self.n_obs or not np.all(np.isfinite(shift)):
+                raise ValueError(f"field_shift needs {self.n_obs} finite values, got {shift.tolist()}")
+            self.obs[:, K.O_SHIFT] = shift
         self.cv = pack(consts(sc, variant, method))
         self.lead_k = leader_array(self.lead)
         self.W_a0 = np.array(W_a, dtype=float).reshape(-1, 5, 2)

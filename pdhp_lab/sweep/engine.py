@@ -65,6 +65,8 @@ def cell_docs(spec: SweepSpec, cells: list[Cell]) -> list[dict]:
         doc = {"cell": c.index, "method": c.method, "values": list(c.values), "seeds": spec.seed_list(c.method)}
         if spec.deploy:
             doc["deploy"] = trained[c.method]
+            if spec.resize_gain is not None:
+                doc["resize_gain"] = spec.resize_gain
         try:
             doc["scenario"] = scenario_to_dict(cell_scenario(spec, c.values, base, where=f"cell {c.index}"))
             doc["variant"] = asdict(cell_variant(spec, c.values))
@@ -93,7 +95,7 @@ def _train_base(spec: SweepSpec, base) -> dict:
 
 def _deploy_rows(doc: dict, sc) -> list[dict]:
     """deploy: each seed's policy, trained on the base, rolled out on the cell's scene."""
-    from ..deploy import Trained, what_if
+    from ..deploy import RESIZE_GAIN, Trained, what_if
     from ..learn import Variant
     from ..scenario_io import parse_scenario
 
@@ -105,7 +107,7 @@ def _deploy_rows(doc: dict, sc) -> list[dict]:
     out = []
     for seed, w, (it1, it2) in zip(doc["seeds"], d["weights"], d["iterations"]):
         t = Trained.from_result(doc["method"], trained_sc, w, Variant(**vd))
-        m = what_if(t, sc, origin).metrics
+        m = what_if(t, sc, origin, doc.get("resize_gain", RESIZE_GAIN)).metrics
         m.update(seed=seed, phase1_iterations=it1, phase2_iterations=it2)
         out.append(m)
     return out

@@ -89,6 +89,8 @@ class SweepSpec:
     axes: tuple[Axis, ...] = ()
     cells: Sampling = field(default_factory=Sampling)
     deploy: bool = False                     # train each seed once on the base, deploy it on every cell
+    resize_gain: Optional[float] = None      # deploy: how far a resized obstacle's field moves out
+    #                                          (deploy.RESIZE_GAIN if None; 0: the trained field)
 
     def base_scenario(self) -> Scenario:
         """The base scenario (a preset, a file, or inline)."""
@@ -148,6 +150,8 @@ class SweepSpec:
         d["cells"] = "grid" if self.cells.mode == "grid" else {"random": self.cells.n, "seed": self.cells.seed}
         if self.deploy:
             d["deploy"] = True
+        if self.resize_gain is not None:
+            d["resize_gain"] = self.resize_gain
         return d
 
 
@@ -222,7 +226,7 @@ def _axis(d, where: str, base: Scenario) -> Axis:
 def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
     """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field."""
     d = _keys(d, source, {"name", "description", "base", "methods", "seeds", "first_seed", "variant", "axes",
-                          "cells", "deploy"}, {"base", "axes"})
+                          "cells", "deploy", "resize_gain"}, {"base", "axes"})
     name = d.get("name", "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[\w.-]{1,80}", name):
         raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}")
@@ -293,10 +297,18 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
                 raise SpecError(f"{source}.axes[{i}].name: {a.name!r}: with deploy, the axes are scenario edits "
                                 f"(the policy is trained once, on the base): {', '.join(_SCENARIO_AXES[:1] + _SCENARIO_AXES[2:])}, "
                                 "obstacles[i].x|y|radius|offset")
+    gain = d.get("resize_gain")
+    if gain is not None:
+        if not deploy:
+            raise SpecError(f"{source}.resize_gain: only with deploy: true (it is how a deployed policy "
+                            "treats a resized obstacle)")
+        gain = _num(gain, f"{source}.resize_gain")
+        if not 0.0 <= gain <= 10.0:
+            raise SpecError(f"{source}.resize_gain: must be within 0..10, got {gain}")
     spec = SweepSpec(name=name, description=desc, base=base_value, methods=tuple(methods), seeds=seeds,
                      first_seed=first, variant=tuple(sorted((k, v) for k, v in asdict(variant).items()
                                                           if v != getattr(Variant(), k))),
-                     axes=axes, cells=sampling, deploy=deploy)
+                     axes=axes, cells=sampling, deploy=deploy, resize_gain=gain)
     n_cells = (int(np.prod([len(a.values) for a in axes])) if sampling.mode == "grid" else sampling.n) * len(methods)
     if n_cells > MAX_CELLS:
         raise SpecError(f"{source}: {n_cells} cells is too many (max {MAX_CELLS})")
