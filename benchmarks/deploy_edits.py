@@ -1,12 +1,14 @@
-"""How a trained policy deploys on resized obstacles: deploy.RESIZE_GAIN measured.
+"""How a trained policy deploys on edited scenes: resized obstacles (deploy.RESIZE_GAIN measured)
+and other speeds.
 
-usage: python benchmarks/deploy_resize.py PRESET[@v_r] [N_SEEDS] [GAINS]
+usage: python benchmarks/deploy_edits.py PRESET[@v_r] [N_SEEDS] [GAINS]
 
 Trains N seeds (default 20) on PRESET, then deploys each seed's policy (deploy.what_if, no
 retraining) on the preset with every obstacle's radius scaled by 0.6, 1.3, 1.6 and 2, and with
 the robot's radius changed by +0.5 and -0.3 m. For each resize_gain of GAINS (comma-separated,
 default 0,1,2: 0 is the trained field of the centre distance, 2 the default) it prints the
-successes, the lowest min clearance over the seeds [m] and the median J_e.
+successes, the lowest min clearance over the seeds [m] and the median J_e. Then the same for
+the preset at v_r = 0.5, 0.7, 1.3, 1.6 and 2.0 m/s (the leader's speed; nothing resized).
 """
 import dataclasses
 import sys
@@ -48,6 +50,12 @@ def main(argv: list[str]) -> None:
             cols.append(f"{g:g}: {sum(m['success'] for m in ms)}/{N}, {min(m['min_clearance_m'] for m in ms):.2f}, "
                         f"{np.median([m['J_e'] for m in ms]):.2f}")
         print(f"  {name:13s} " + " | ".join(cols), flush=True)
+    print("at other speeds: successes, lowest clearance [m], median J_e, median final error [m]")
+    for v_r in (0.5, 0.7, 1.3, 1.6, 2.0):
+        ms = [what_if(t, dataclasses.replace(sc, v_r=v_r), origin).metrics for t in trained]
+        print(f"  v_r {v_r:.1f} m/s   {sum(m['success'] for m in ms)}/{N}, {min(m['min_clearance_m'] for m in ms):.2f}, "
+              f"{np.median([m['J_e'] for m in ms]):.2f}, {np.median([m['final_tracking_error_m'] for m in ms]):.3f}",
+              flush=True)
 
 
 if __name__ == "__main__":
