@@ -6,7 +6,8 @@ usage: python benchmarks/deploy_edits.py PRESET[@v_r] [N_SEEDS] [GAINS]
 Trains N seeds (default 20) on PRESET, then deploys each seed's policy (deploy.what_if, no
 retraining) on the preset with every obstacle's radius scaled by 0.6, 1.3, 1.6 and 2, and with
 the robot's radius changed by +0.5 and -0.3 m. For each resize_gain of GAINS (comma-separated,
-default 0,1,2: 0 is the trained field of the centre distance, 2 the default) it prints the
+default 0,1,2,2.5: 0 is the trained field of the centre distance, 2.5 the default; a shrunk ring
+keeps the trained field whatever the gain) it prints the
 successes, the lowest min clearance over the seeds [m] and the median J_e. Then the same for
 the preset at v_r = 0.5, 0.7, 1.3, 1.6 and 2.0 m/s (the leader's speed; nothing resized).
 """
@@ -29,7 +30,7 @@ def main(argv: list[str]) -> None:
         return
     preset, _, v = argv[0].partition("@")
     N = int(argv[1]) if len(argv) > 1 else 20
-    gains = [float(g) for g in (argv[2] if len(argv) > 2 else "0,1,2").split(",")]
+    gains = [float(g) for g in (argv[2] if len(argv) > 2 else "0,1,2,2.5").split(",")]
     sc = resolve_scenario(preset)
     if v:
         sc = dataclasses.replace(sc, v_r=float(v))

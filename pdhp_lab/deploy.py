@@ -10,9 +10,9 @@ each obstacle needs an eta_o, chosen so:
   whose centre is nearest to it;
 * a policy trained without obstacles (phase 1 only) has no field term, so it drives straight
   through them: the note says so;
-* an obstacle resized (or a robot of another radius) keeps its eta_o, but its field phi_o
-  moves out by RESIZE_GAIN times the growth of the collision ring r + r_o, so that the detour
-  starts early enough for the bigger ring (and later for a smaller one); the note says so.
+* an obstacle grown (or a bigger robot) keeps its eta_o, but its field phi_o moves out by
+  RESIZE_GAIN times the growth of the collision ring r + r_o, so that the detour starts early
+  enough for the bigger ring; the note says so. A smaller ring keeps the trained field.
 
 Everything that depends on the geometry follows the edited scene: the passing side of phi_o
 (D1), the gate of Algorithm 1 l. 27-28, the detection sector, the leader of the (edited) path at
@@ -104,9 +104,10 @@ def map_obstacles(trained: Scenario, sc: Scenario,
     return tuple(out), note
 
 
-RESIZE_GAIN = 2.0
-"""A resized obstacle's field moves out by this many times the growth of its collision ring
-r + r_o over the trained one's (docs/algorithm.md, "Deployed on an edited scene")."""
+RESIZE_GAIN = 2.5
+"""A grown obstacle's field moves out by this many times the growth of its collision ring
+r + r_o over the trained one's; a shrunk one keeps the trained field (docs/algorithm.md,
+"Deployed on an edited scene")."""
 
 
 def growths(trained: Scenario, sc: Scenario, mapping: Sequence[int]) -> np.ndarray:
@@ -120,28 +121,29 @@ def growths(trained: Scenario, sc: Scenario, mapping: Sequence[int]) -> np.ndarr
 
 
 def _resize_note(grow: np.ndarray, gain: float) -> str:
-    moved = [(i, g) for i, g in enumerate(grow) if abs(g) > 1e-9]
+    moved = [(i, g) for i, g in enumerate(grow) if g > 1e-9]
     if not moved or gain == 0.0:
         return ""
-    what = ", ".join(f"{i + 1} by {gain * g:+.2f} m" for i, g in moved)
-    return ("field of the resized obstacle " if len(moved) == 1 else "fields of the resized obstacles ") + \
+    what = ", ".join(f"{i + 1} by {gain * g:.2f} m" for i, g in moved)
+    return ("field of the grown obstacle " if len(moved) == 1 else "fields of the grown obstacles ") + \
         f"moved out ({what}: {gain:g} × the growth of r + r_o)"
 
 
 def deploy(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] = None,
            resize_gain: float = RESIZE_GAIN) -> tuple[PDHPPolicy, Scenario, tuple, str]:
     """(policy, scene, mapping, note): ``t``'s deployed policy on ``sc`` with the trained
-    parameters (module docstring). An obstacle whose collision ring r + r_o is g larger than the
-    trained one's whose eta_o it uses (a bigger obstacle, or a bigger robot) has its field phi_o
-    taken resize_gain * g closer to its centre (``PDHPPolicy``'s ``field_shift``): the trained
-    detour starts that much earlier; 0: the field of the centre distance, as trained."""
+    parameters (module docstring). An obstacle whose collision ring r + r_o is g > 0 larger than
+    the trained one's whose eta_o it uses (a bigger obstacle, or a bigger robot) has its field
+    phi_o taken resize_gain * g closer to its centre (``PDHPPolicy``'s ``field_shift``): the
+    trained detour starts that much earlier. A smaller ring keeps the field of the centre
+    distance, as trained (and so more clearance); resize_gain 0: every obstacle as trained."""
     run = replace(sc, params=t.scenario.params)
     mapping, note = map_obstacles(t.scenario, run, origin)
     eta = shift = None
     if uses_field(t.method, t.variant) and run.obstacles and len(t.eta):
         eta = np.asarray(t.eta)[list(mapping)].reshape(1, len(mapping), 2, 2)
         grow = growths(t.scenario, run, mapping)
-        shift = float(resize_gain) * grow
+        shift = float(resize_gain) * np.maximum(grow, 0.0)
         note = "; ".join(x for x in (note, _resize_note(grow, float(resize_gain))) if x)
     pol = deployed(run, t.method, t.variant, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5), eta,
                    field_shift=shift)

@@ -91,11 +91,12 @@ def test_the_what_if_keeps_the_weights_and_follows_the_geometry(single):
     assert np.array_equal(np.asarray(pol.rollout(1).p), np.asarray(w.rollout.p))
 
 
-def test_a_resized_obstacle_moves_its_field_out_and_is_still_avoided(single):
+def test_a_grown_obstacle_moves_its_field_out_and_is_still_avoided(single):
     """deploy.RESIZE_GAIN: an obstacle 1.6 times the trained radius on the path, which the field
     of the centre distance (resize_gain 0, the trained field) runs into, is passed once its field
-    moves out by twice the growth of r + r_o (docs/algorithm.md, "Deployed on an edited scene":
-    20 of 20 seeds against 0 of 20 measured); the note names the shift."""
+    moves out by 2.5 times the growth of r + r_o (docs/algorithm.md, "Deployed on an edited scene":
+    20 of 20 seeds against 0 of 20 measured); the note names the shift. A shrunk one keeps the
+    trained field."""
     from pdhp_lab.deploy import RESIZE_GAIN, growths
 
     sc, t, _ = single
@@ -106,8 +107,12 @@ def test_a_resized_obstacle_moves_its_field_out_and_is_still_avoided(single):
     assert as_trained.metrics["collided"] and as_trained.note == ""
     moved = what_if(t, big, (0,))
     assert moved.metrics["success"] and moved.metrics["min_clearance_m"] >= 0.05, moved.metrics
-    assert RESIZE_GAIN == 2.0
-    assert moved.note == "field of the resized obstacle moved out (1 by +1.20 m: 2 × the growth of r + r_o)"
+    assert RESIZE_GAIN == 2.5
+    assert moved.note == "field of the grown obstacle moved out (1 by 1.50 m: 2.5 × the growth of r + r_o)"
+    # a smaller one keeps the trained field: its detour keeps its shape round the centre
+    small = replace(sc, obstacles=(replace(o, radius=0.5 * o.radius),))
+    w_small, w_small0 = what_if(t, small, (0,)), what_if(t, small, (0,), resize_gain=0.0)
+    assert w_small.note == "" and np.array_equal(np.asarray(w_small.rollout.p), np.asarray(w_small0.rollout.p))
     # a smaller robot beside a bigger obstacle, the same ring r + r_o: nothing moves, and the
     # rollout is the trained one
     same = replace(big, robot=replace(sc.robot, radius=sc.robot.radius - 0.6 * o.radius))

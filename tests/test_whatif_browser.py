@@ -92,7 +92,7 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
         page.get_by_role("tab", name="Run").click()
         shot(page, "31-whatif-dragged", settle=1.2)
         # --- resized in the r_o slider's number box: 1.6 times the trained radius back on the path;
-        # its field moves out by twice the growth (deploy.RESIZE_GAIN), and the panel says so
+        # its field moves out by 2.5 times the growth (deploy.RESIZE_GAIN), and the panel says so
         page.get_by_role("tab", name="Scenario").click()
         yb.fill(str(y_trained))
         yb.press("Enter")
@@ -107,7 +107,7 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
         w = lab.snapshot()["whatif"]
         assert w.metrics["success"], w.metrics
         page.get_by_role("tab", name="Run").click()
-        wait_until(lambda: "field of the resized obstacle moved out (1 by +1.20 m" in page_text(page),
+        wait_until(lambda: "field of the grown obstacle moved out (1 by 1.50 m" in page_text(page),
                    what="the field shift named in the page")
         shot(page, "31b-whatif-resized", settle=1.2)
     finally:

@@ -52,9 +52,9 @@ class PDHPPolicy:
                  variant: Variant = Variant(), learn_online: bool = False, lead: Optional[Leader] = None,
                  field_shift=None):
         """``lead``: the scenario's sampled leader, if the caller has it already (``leader_of(sc)``).
-        ``field_shift`` (n_obs,) [m]: per obstacle, how much larger its r + r_o is than that of the
-        obstacle whose eta_o it uses; phi_o is then taken that much closer to the centre
-        (``deploy``; None: 0, the field of the centre distance, as in training)."""
+        ``field_shift`` (n_obs,) [m]: per obstacle, how much closer to its centre phi_o and G are
+        taken (``deploy``: resize_gain times the growth of a grown obstacle's r + r_o; None: 0,
+        the field of the centre distance, as in training)."""
         self.sc = sc
         self.name = method
         self.variant = variant
