@@ -523,6 +523,16 @@ def _start(st, e0):
 
 
 @njit(**JIT)
+def _begin(k0, st, e_init):
+    """Start a seed's pass at k0 = 0 from e_init, or resume it from its state row: (live, e(k0),
+    cos e_theta, sin e_theta); live is False once the seed stopped on a non-finite state."""
+    if k0 == 0:
+        _start(st, e_init)
+    e = (st[0], st[1], st[2], st[3], st[4])
+    return st[S_BAD] < 2.0, e, math.cos(e[2]), math.sin(e[2])
+
+
+@njit(**JIT)
 def _stop_nonfinite(k, k1, K, st, q_out, m):
     """A non-finite state ends the seed's pass: J_r and the rest of its trajectory are nan."""
     st[S_BAD] = 2.0
@@ -542,12 +552,9 @@ def _stop_nonfinite(k, k1, K, st, q_out, m):
 def _pass1_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, learn, q_out, m):
     c = unpack(cv)
     K = lead.shape[0] - 1
-    if k0 == 0:
-        _start(st, e_init)
-    if st[S_BAD] >= 2.0:
+    live, e, ce, se = _begin(k0, st, e_init)
+    if not live:
         return
-    e = (st[0], st[1], st[2], st[3], st[4])
-    ce, se = math.cos(e[2]), math.sin(e[2])
     if k0 == 0:
         _record(k0, e, ce, se, lead, obs, st, q_out, m)
     h = h_of(e, c)
@@ -649,13 +656,10 @@ def _pass2_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_
     lam = np.empty((n, 5))                         # lam_o(k) (28)
     off = np.zeros(n, dtype=np.bool_)
     du_o = np.empty((n, 2))                        # eta_o phi_o
-    if k0 == 0:
-        _start(st, e_init)
-    if st[S_BAD] >= 2.0:
+    live, e, ce, se = _begin(k0, st, e_init)
+    if not live:
         return
-    e = (st[0], st[1], st[2], st[3], st[4])
     eb = (st[5], st[6], st[7], st[8], st[9])
-    ce, se = math.cos(e[2]), math.sin(e[2])
     ceb, seb = math.cos(eb[2]), math.sin(eb[2])
     h = h_of(e, c)
     if k0 == 0:
@@ -845,12 +849,9 @@ def _csf_seed(k0, k1, lead, cv, obs, e_init, st, W_a, W_c, eta, rho, learn, q_ou
     lam0 = np.empty(5)
     du_o = np.empty((n, 2))                        # eta_o phi_o
     off = np.zeros(n, dtype=np.bool_)
-    if k0 == 0:
-        _start(st, e_init)
-    if st[S_BAD] >= 2.0:
+    live, e, ce, se = _begin(k0, st, e_init)
+    if not live:
         return
-    e = (st[0], st[1], st[2], st[3], st[4])
-    ce, se = math.cos(e[2]), math.sin(e[2])
     h = h_of(e, c)
     _feats_at(k0, e, ce, se, lead, obs, c, F)
     if k0 == 0:
