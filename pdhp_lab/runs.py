@@ -160,7 +160,7 @@ def train_command(args) -> int:
 
 
 def eval_command(args) -> int:
-    from .weights import WeightsError, load_weights_file, policy_from_weights
+    from .weights import WeightsError, deploy_weights, load_weights_file
 
     sc = resolve_scenario(args.scenario)
     if bool(args.weights) == bool(args.method):
@@ -170,9 +170,13 @@ def eval_command(args) -> int:
     if args.weights:
         try:
             w = load_weights_file(args.weights)
-            ctrl = policy_from_weights(w, sc)
         except WeightsError as exc:
             raise CliError(str(exc)) from None
+        # the lab's what-if rules: the trained parameters, the obstacles mapped, a grown one's
+        # field moved out (docs/algorithm.md, "Deployed on an edited scene")
+        ctrl, sc, note = deploy_weights(w, sc)
+        if note:
+            print(f"{sc.name}: {note}")
         method, seed, train_m = w["method"], w["seed"], w.get("metrics") or {}
     else:
         from .mpc import MPCController

@@ -33,11 +33,12 @@ import numpy as np
 
 from . import __version__
 from .config import Scenario
-from .learn import PDHPPolicy, Variant, deployed
+from .deploy import Trained, deploy
+from .learn import PDHPPolicy, Variant
 from .scenario_io import ScenarioError, parse_scenario, read_bounded, scenario_to_dict
 
 __all__ = ["WeightsError", "FORMAT", "VERSION", "MAX_BYTES", "make_weights", "weights_to_json",
-           "save_weights", "load_weights", "load_weights_file", "policy_from_weights"]
+           "save_weights", "load_weights", "load_weights_file", "policy_from_weights", "deploy_weights"]
 
 FORMAT = "pdhp-lab-weights"
 VERSION = 1
@@ -194,12 +195,19 @@ def load_weights_file(path: str | os.PathLike) -> dict:
 
 
 def policy_from_weights(w: dict, sc: Scenario | None = None) -> PDHPPolicy:
-    """The deployed policy of a loaded weights file, on its own scenario or on
-    ``sc`` (which must have the same number of obstacles)."""
-    target = sc or w["scenario_obj"]
-    n_file = len(w["scenario_obj"].obstacles)
-    if len(target.obstacles) != n_file:
-        raise WeightsError(f"weights were trained for {n_file} obstacle(s); the scenario "
-                           f"'{target.name}' has {len(target.obstacles)}")
-    W = w["weights"]
-    return deployed(target, w["method"], w["variant_obj"], W["W_a"], W["W_c"], W["eta"])
+    """The deployed policy of a loaded weights file, on its own scenario or on ``sc``, by the
+    lab's rules (``deploy.deploy``): the trained parameters; the file's obstacles paired with the
+    scenario's in order when both have as many, else each scenario obstacle takes the eta_o of the
+    nearest trained one; a grown obstacle's field moved out (``deploy.RESIZE_GAIN``)."""
+    return deploy_weights(w, sc)[0]
+
+
+def deploy_weights(w: dict, sc: Scenario | None = None) -> tuple[PDHPPolicy, Scenario, str]:
+    """(policy, the scene it runs on, note) of ``policy_from_weights``; the scene has the trained
+    parameters, and the note says how the obstacles were mapped or shifted (empty if as trained)."""
+    t = Trained.from_weights(w)
+    target = sc or t.scenario
+    n = len(t.scenario.obstacles)
+    origin = tuple(range(n)) if len(target.obstacles) == n else None
+    policy, run, _, note = deploy(t, target, origin)
+    return policy, run, note

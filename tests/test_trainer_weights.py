@@ -193,13 +193,29 @@ def test_bad_weights_files_give_clear_errors(mutate, needle):
     assert "w.json" in str(ei.value) or "too large" in str(ei.value)
 
 
-def test_weights_on_a_scenario_with_another_obstacle_count():
+def test_weights_on_another_scenario_follow_the_labs_rules():
+    """policy_from_weights / deploy_weights (pdhp-lab eval) deploy as the lab's what-if does
+    (deploy.what_if): the trained parameters, the obstacles paired in order or mapped to the
+    nearest trained one, a grown obstacle's field moved out; the note says so."""
+    from pdhp_lab.deploy import Trained, what_if
+    from pdhp_lab.weights import deploy_weights
+
     w = load_weights(_good_weights_text(), "w.json")
-    with pytest.raises(WeightsError, match="1 obstacle"):
-        policy_from_weights(w, small(obstacle=False))
-    moved = replace(small(), obstacles=(Obstacle(x=7.0, y=0.3, radius=0.6),))
-    ro = simulate(moved, policy_from_weights(w, moved), n=1)
-    assert np.all(np.isfinite(ro.p))
+    t = Trained.from_weights(w)
+    o = w["scenario_obj"].obstacles[0]
+    other = small().with_params(r_d=5.0)                    # the scenario's own parameters are not the policy's
+    cases = [(small(obstacle=False), ""),                   # no obstacle: no field term to apply
+             (replace(other, obstacles=(replace(o, x=o.x + 1.0, y=o.y + 0.3),)), ""),
+             (replace(other, obstacles=(replace(o, radius=2.0 * o.radius),)),
+              f"field of the grown obstacle moved out (1 by {2.5 * o.radius:.2f} m: 2.5 × the growth of r + r_o)"),
+             (replace(other, obstacles=(o, replace(o, x=o.x + 4.0))), "obstacles 1 ← 1, 2 ← 1: η of the nearest trained obstacle")]
+    for sc, says in cases:
+        pol, run, note = deploy_weights(w, sc)
+        assert note == says and run.params == w["scenario_obj"].params
+        n = len(t.scenario.obstacles)
+        ref = what_if(t, sc, tuple(range(n)) if len(sc.obstacles) == n else None)
+        ro = simulate(run, policy_from_weights(w, sc), n=1)
+        assert np.array_equal(ro.p, ref.rollout.p) and np.all(np.isfinite(ro.p))
 
 
 def test_train_and_eval_cli_write_metrics(tmp_path, capsys):
@@ -220,6 +236,28 @@ def test_train_and_eval_cli_write_metrics(tmp_path, capsys):
     # as one batch, eval one robot: equal up to the summation order of the batched products)
     for k in ("path_length_m", "min_clearance_m", "final_tracking_error_m", "J_e"):
         assert doc2["seeds"][0][k] == pytest.approx(doc["seeds"][0][k], rel=1e-9, abs=1e-12)
+
+
+def test_eval_cli_on_a_grown_obstacle_deploys_as_the_lab_does(tmp_path, capsys):
+    """pdhp-lab eval --weights on a scenario whose obstacle grew: the what-if's metrics, and the
+    console names the field shift."""
+    from pdhp_lab.deploy import Trained, what_if
+
+    f = tmp_path / "small.yaml"
+    save_scenario(small(iters=2), f)
+    assert cli.main(["train", str(f), "--seeds", "1", "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    wfile = tmp_path / "t" / "weights" / "seed-0.json"
+    o = small().obstacles[0]
+    big = replace(small(iters=2), obstacles=(replace(o, radius=1.5 * o.radius),))
+    g = tmp_path / "big.yaml"
+    save_scenario(big, g)
+    capsys.readouterr()
+    assert cli.main(["eval", str(g), "--weights", str(wfile), "--out", str(tmp_path / "e")]) == 0
+    assert "field of the grown obstacle moved out" in capsys.readouterr().out
+    got = json.loads((tmp_path / "e" / "metrics.json").read_text())["seeds"][0]
+    ref = what_if(Trained.from_weights(load_weights(wfile.read_text(), "w")), big, (0,)).metrics
+    for k in ("success", "min_clearance_m", "path_length_m", "J_e"):
+        assert got[k] == ref[k], k
 
 
 @QUIET

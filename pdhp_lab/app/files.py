@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import Scenario
-from ..weights import WeightsError, load_weights, make_weights, policy_from_weights, weights_to_json
+from ..weights import WeightsError, load_weights, make_weights, weights_to_json
 
 __all__ = ["WeightsFileError", "weights_document", "weights_json", "parse_weights",
-           "controller_for", "sniff_upload", "display_name", "MAX_UPLOAD_BYTES"]
+           "sniff_upload", "display_name", "MAX_UPLOAD_BYTES"]
 
 MAX_UPLOAD_BYTES = 10_000_000
 WeightsFileError = WeightsError      # one error type for bad weights files
@@ -41,11 +41,6 @@ def exportable(loaded: dict) -> dict:
     out = {k: v for k, v in loaded.items() if not k.endswith("_obj")}
     out["weights"] = {k: np.asarray(v, dtype=float).tolist() for k, v in loaded["weights"].items()}
     return out
-
-
-def controller_for(loaded: dict, sc: Scenario):
-    """The deployed policy (35) of loaded weights on scenario ``sc``."""
-    return policy_from_weights(loaded, sc)
 
 
 def sniff_upload(name: str, content: bytes) -> str:
