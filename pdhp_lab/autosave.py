@@ -13,10 +13,10 @@ never raises: a damaged autosave is reported and ignored.
 from __future__ import annotations
 
 import os
-import threading
 from pathlib import Path
 from typing import Optional
 
+from .atomic import write_atomic
 from .config import Scenario
 from .scenario_io import ScenarioError, dumps_scenario, loads_scenario
 
@@ -37,14 +37,7 @@ def data_dir() -> Path:
 def _atomic_write(name: str, text: str) -> Path:
     d = data_dir()
     d.mkdir(parents=True, exist_ok=True)
-    path = d / name
-    tmp = d / f".{name}.{os.getpid()}.{threading.get_ident()}.tmp"   # unique per writer thread
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
+    return write_atomic(d / name, text)
 
 
 def save_scenario_autosave(sc: Scenario) -> Path:

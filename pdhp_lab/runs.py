@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic
 from .config import Scenario
 from .errors import UserError as CliError
 from .progress import Progress
@@ -49,9 +49,7 @@ def write_metrics(out: Path, sc: Scenario, method: str, seeds: list[dict], extra
     if extra:
         doc["summary"].update(extra)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(_clean(doc), indent=1, allow_nan=False), encoding="utf-8")
-    os.replace(tmp, out / "metrics.json")
+    write_atomic(out / "metrics.json", json.dumps(_clean(doc), indent=1, allow_nan=False))
     return doc
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .atomic import write_atomic
 from .config import Obstacle, Params, Robot, Scenario
 from .fields import DELTA_FRACTION, overlapping_pairs
 from .paths import PATH_TYPES
@@ -293,10 +294,7 @@ def dumps_scenario(sc: Scenario) -> str:
 
 def save_scenario(sc: Scenario, path: str | os.PathLike) -> None:
     """Write atomically (temporary file, then rename)."""
-    path = FsPath(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(dumps_scenario(sc), encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomic(path, dumps_scenario(sc))
 
 
 def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:

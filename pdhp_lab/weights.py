@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .atomic import write_atomic
 from .config import Scenario
 from .deploy import Trained, deploy
 from .learn import PDHPPolicy, Variant
@@ -94,10 +95,7 @@ def weights_to_json(w: dict) -> str:
 
 def save_weights(w: dict, path: str | os.PathLike) -> None:
     """Write atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(weights_to_json(w), encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomic(path, weights_to_json(w))
 
 
 def _array(v: Any, shape: tuple, where: str) -> np.ndarray:

@@ -105,3 +105,27 @@ def test_fifty_megabyte_weights_file_is_refused_quickly(tmp_path, capsys):
     assert cli.main(["eval", "single-obstacle", "--weights", str(big), "--out", str(tmp_path / "e")]) == 2
     assert time.perf_counter() - t0 < 5
     assert "too large" in capsys.readouterr().err
+
+
+def test_write_atomic_leaves_the_old_file_whole_when_the_rename_fails(tmp_path, monkeypatch):
+    """atomic.write_atomic (every file pdhp-lab writes): a failure before the rename leaves the old
+    content and no temporary file; a success replaces the content, text as UTF-8."""
+    import os
+
+    from pdhp_lab import atomic
+
+    f = tmp_path / "w.json"
+    atomic.write_atomic(f, "alt ✓")
+    assert f.read_bytes() == "alt ✓".encode("utf-8")
+
+    def broken(src, dst):
+        raise OSError("disk full")
+
+    real = os.replace
+    monkeypatch.setattr(atomic.os, "replace", broken)
+    with pytest.raises(OSError, match="disk full"):
+        atomic.write_atomic(f, b"new")
+    assert f.read_bytes() == "alt ✓".encode("utf-8")
+    assert [p.name for p in tmp_path.iterdir()] == ["w.json"]
+    monkeypatch.setattr(atomic.os, "replace", real)
+    assert atomic.write_atomic(f, b"new") == f and f.read_bytes() == b"new"

@@ -67,7 +67,7 @@ def test_preset_round_trip(name, tmp_path):
     f = tmp_path / f"{name}.yaml"
     save_scenario(sc, f)
     assert load_scenario(f) == sc
-    assert not (tmp_path / f"{name}.yaml.tmp").exists()
+    assert [p.name for p in tmp_path.iterdir()] == [f"{name}.yaml"]      # no temporary file left
     # saving is deterministic
     save_scenario(load_scenario(f), tmp_path / "again.yaml")
     assert (tmp_path / "again.yaml").read_text() == f.read_text()

@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+from ..atomic import write_atomic
 from .spec import Cell, SpecError, SweepSpec, cell_scenario, cell_variant
 
 __all__ = ["run_cell", "cell_docs", "run_sweep", "SweepRun", "result_columns", "read_results", "SweepError",
@@ -223,15 +224,6 @@ def _complete_cells(spec: SweepSpec, rows: list[dict]) -> dict[int, list[dict]]:
     return out
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 # -- the run ------------------------------------------------------------------------------------
 @dataclass
 class SweepRun:
@@ -270,12 +262,12 @@ def run_sweep(spec: SweepSpec, out: Optional[Path] = None, *, workers: Optional[
             _, rows = read_results(results_path)
             done = _complete_cells(spec, rows)
             kept = [r for i in sorted(done) for r in done[i]]
-            _atomic_write(results_path, _rows_csv(columns, kept, header=True))   # drop cells cut short
+            write_atomic(results_path, _rows_csv(columns, kept, header=True))   # drop cells cut short
             run.rows = kept
             run.resumed = run.cells_done = len(done)
             run.cells_failed = sum(1 for rs in done.values() if any(r.get("error") for r in rs))
         elif not results_path.exists():
-            _atomic_write(results_path, _rows_csv(columns, [], header=True))
+            write_atomic(results_path, _rows_csv(columns, [], header=True))
     todo = [c for c in cells if c.index not in done]
     lock = threading.Lock()
 
@@ -338,7 +330,7 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
             if old != spec.to_dict():
                 raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
                                  "only; choose another --out for a new one")
-    _atomic_write(spec_file, yaml.safe_dump(doc, sort_keys=False).encode("utf-8"))
+    write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode("utf-8"))
     return results
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_atomic
+
 __all__ = ["wilson", "summarise_cells", "write_summary_and_figures", "SUMMARY_METRICS", "FIGURE_METRICS"]
 
 SUMMARY_METRICS = ("min_clearance_m", "J_e", "path_length_m", "final_tracking_error_m", "phase1_iterations",
@@ -71,10 +73,8 @@ def _csv(rows: list[dict]) -> bytes:
 
 def write_summary_and_figures(out: Path, run, figures: bool = True) -> list[str]:
     """summary.csv and figures/*.png of the rows so far; returns the figures' names."""
-    from .engine import _atomic_write
-
     summary = summarise_cells(run.spec, run.rows)
-    _atomic_write(out / "summary.csv", _csv(summary))
+    write_atomic(out / "summary.csv", _csv(summary))
     if not figures or not summary:
         return []
     return draw_figures(out / "figures", run.spec, summary)
