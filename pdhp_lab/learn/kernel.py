@@ -122,8 +122,8 @@ O_EXP = 5                  # expanded profile (37): 1/rho, kappa, d_min, delta, 
 O_TIGHT = 11               # tight profile (11) with support r + r_o + critic_margin (6 columns)
 O_CS = 17                  # CS-RL's shaping profile (6 columns)
 O_CS_CB, O_CS_SB = 23, 24  # rotation of CS-RL's grad B (identity unless cs_side)
-O_SHIFT = 25               # deployed on a resized obstacle: (r + r_o) - the trained r + r_o [m]; phi_o and
-#                            G are taken at d - shift, so that the field keeps its place to the ring (0 in training)
+O_SHIFT = 25               # phi_o and G taken at d - shift [m]: deploy.py's RESIZE_GAIN x the growth of a grown
+#                            obstacle's r + r_o over the trained one's, so that the detour starts earlier (0 in training)
 OBS_COLS = 26
 
 # -- the per-seed state row st ---------------------------------------------------------
@@ -289,7 +289,7 @@ def policy_feature(fx, fy, d, obs, o, c):
     c.cone >= 0, while the heading clears the circle r + r_o + cone (D22), except within
     r + r_o + hold of the obstacle (an obstacle beside or just behind the robot is still known).
     With c.fade > 0 the rotation is b_o max(cos bearing, 0)^fade (Variant.side_fade). The field and
-    G are taken at d - obs[o, O_SHIFT] (the deployed law on a resized obstacle; 0 in training)."""
+    G are taken at d - obs[o, O_SHIFT] (the deployed law on a grown obstacle; 0 in training)."""
     dd = d - obs[o, O_SHIFT]
     G = c.r_d - dd
     if G < 0.0:
