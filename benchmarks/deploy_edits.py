@@ -9,7 +9,9 @@ the robot's radius changed by +0.5 and -0.3 m. For each resize_gain of GAINS (co
 default 0,1,2,2.5: 0 is the trained field of the centre distance, 2.5 the default; a shrunk ring
 keeps the trained field whatever the gain) it prints the
 successes, the lowest min clearance over the seeds [m] and the median J_e. Then the same for
-the preset at v_r = 0.5, 0.7, 1.3, 1.6 and 2.0 m/s (the leader's speed; nothing resized).
+the preset at v_r = 0.5, 0.7, 1.3, 1.6 and 2.0 m/s (the leader's speed; nothing resized), and,
+on a preset with one obstacle, with a second obstacle added beside it (deploy.map_obstacles:
+the added one takes the trained obstacle's eta_o, its field moved out when it is bigger).
 """
 import dataclasses
 import sys
@@ -57,6 +59,16 @@ def main(argv: list[str]) -> None:
         print(f"  v_r {v_r:.1f} m/s   {sum(m['success'] for m in ms)}/{N}, {min(m['min_clearance_m'] for m in ms):.2f}, "
               f"{np.median([m['J_e'] for m in ms]):.2f}, {np.median([m['final_tracking_error_m'] for m in ms]):.3f}",
               flush=True)
+    if len(sc.obstacles) != 1:
+        return
+    print("a second obstacle added (dx, dy from the first [m], r_o [m]): successes, lowest clearance, median J_e")
+    o = sc.obstacles[0]
+    for dx, dy, r_o in ((8, 0, 1.0), (10, 0, 1.0), (10, 1.0, 1.0), (10, -1.0, 1.0), (12, 0.5, 1.5), (15, 0, 0.7),
+                        (-10, 0, 1.0), (8, 1.5, 1.0)):
+        two = dataclasses.replace(sc, obstacles=(o, dataclasses.replace(o, x=o.x + dx, y=o.y + dy, radius=r_o)))
+        ms = [what_if(t, two, (0, None)).metrics for t in trained]
+        print(f"  {dx:+4.0f} {dy:+4.1f} {r_o:3.1f}   {sum(m['success'] for m in ms)}/{N}, "
+              f"{min(m['min_clearance_m'] for m in ms):.2f}, {np.median([m['J_e'] for m in ms]):.2f}", flush=True)
 
 
 if __name__ == "__main__":
