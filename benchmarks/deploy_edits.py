@@ -56,9 +56,9 @@ def main(argv: list[str]) -> None:
     print("at other speeds: successes, lowest clearance [m], median J_e, median final error [m]")
     for v_r in (0.5, 0.7, 1.3, 1.6, 2.0):
         ms = [what_if(t, dataclasses.replace(sc, v_r=v_r), origin).metrics for t in trained]
-        print(f"  v_r {v_r:.1f} m/s   {sum(m['success'] for m in ms)}/{N}, {min(m['min_clearance_m'] for m in ms):.2f}, "
-              f"{np.median([m['J_e'] for m in ms]):.2f}, {np.median([m['final_tracking_error_m'] for m in ms]):.3f}",
-              flush=True)
+        print(f"  v_r {v_r:.1f} m/s   {sum(m['success'] for m in ms)}/{N}, "
+              f"{min(m['min_clearance_m'] for m in ms):.2f}, {np.median([m['J_e'] for m in ms]):.2f}, "
+              f"{np.median([m['final_tracking_error_m'] for m in ms]):.3f}", flush=True)
     if len(sc.obstacles) != 1:
         return
     print("a second obstacle added (dx, dy from the first [m], r_o [m]): successes, lowest clearance, median J_e")

@@ -156,8 +156,8 @@ def test_console_script_installed():
 # ---------------------------------------------------------------------------
 # architecture: the numerical core imports neither viser nor yaml
 
-CORE = ["model", "paths", "fields", "config", "evaluate", "deploy", "atomic", "learn", "learn.variant", "learn.kernel",
-        "learn.setup", "learn.learner", "learn.policy", "learn.trainer"]
+CORE = ["model", "paths", "fields", "config", "evaluate", "deploy", "atomic", "learn", "learn.variant",
+        "learn.kernel", "learn.setup", "learn.learner", "learn.policy", "learn.trainer"]
 # what the core may import besides the standard library and itself (numba: the compiled learner)
 CORE_DEPENDENCIES = {"numpy", "numba"}
 

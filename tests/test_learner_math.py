@@ -225,7 +225,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, shift, N
     """u = sat(W_a^T h(e) + u_r + sum_o eta_o phi_o) with phi_o the (rotated) robot-frame grad B_bar_o,
     on while B_bar_o rises (Algorithm 1, l. 27-28) and while the heading meets the circle of D22's
     collision cone, for a batch of poses near three obstacles; W_a^T h(e) given way near the
-    obstacles (D17). With a field shift s_o (deploy.py, a resized obstacle): B_bar_o and its
+    obstacles (D17). With a field shift s_o (deploy.py, a grown obstacle): B_bar_o and its
     gradient's magnitude at d_o - s_o, the holds and the cone at the obstacle's own ring."""
     from pdhp_lab.fields import detected, heading_meets, radial_barrier
     from pdhp_lab.learn import PDHPPolicy

@@ -208,7 +208,8 @@ def test_weights_on_another_scenario_follow_the_labs_rules():
              (replace(other, obstacles=(replace(o, x=o.x + 1.0, y=o.y + 0.3),)), ""),
              (replace(other, obstacles=(replace(o, radius=2.0 * o.radius),)),
               f"field of the grown obstacle moved out (1 by {2.5 * o.radius:.2f} m: 2.5 × the growth of r + r_o)"),
-             (replace(other, obstacles=(o, replace(o, x=o.x + 4.0))), "obstacles 1 ← 1, 2 ← 1: η of the nearest trained obstacle")]
+             (replace(other, obstacles=(o, replace(o, x=o.x + 4.0))),
+              "obstacles 1 ← 1, 2 ← 1: η of the nearest trained obstacle")]
     for sc, says in cases:
         pol, run, note = deploy_weights(w, sc)
         assert note == says and run.params == w["scenario_obj"].params

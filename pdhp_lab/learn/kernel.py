@@ -122,8 +122,8 @@ O_EXP = 5                  # expanded profile (37): 1/rho, kappa, d_min, delta, 
 O_TIGHT = 11               # tight profile (11) with support r + r_o + critic_margin (6 columns)
 O_CS = 17                  # CS-RL's shaping profile (6 columns)
 O_CS_CB, O_CS_SB = 23, 24  # rotation of CS-RL's grad B (identity unless cs_side)
-O_SHIFT = 25               # phi_o and G taken at d - shift [m]: deploy.py's RESIZE_GAIN x the growth of a grown
-#                            obstacle's r + r_o over the trained one's, so that the detour starts earlier (0 in training)
+O_SHIFT = 25               # phi_o and G taken at d - shift [m]: deploy.RESIZE_GAIN x the growth of a
+#                            grown obstacle's r + r_o over the trained one's (0 in training)
 OBS_COLS = 26
 
 # -- the per-seed state row st ---------------------------------------------------------
