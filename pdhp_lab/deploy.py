@@ -31,7 +31,7 @@ from .config import Scenario
 from .evaluate import Rollout, obstacle_arrays, rollout_metrics
 from .learn import PDHPPolicy, Variant, deployed, uses_field
 
-__all__ = ["Trained", "WhatIfRun", "RESIZE_GAIN", "growths", "map_obstacles", "deploy", "what_if"]
+__all__ = ["Trained", "WhatIfRun", "RESIZE_GAIN", "growths", "paired", "map_obstacles", "deploy", "what_if"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,13 @@ class WhatIfRun:
     note: str               # one line on how the obstacles were mapped
     seconds: float          # compute time of the rollout [s]
     policy: PDHPPolicy
+
+
+def paired(trained: Scenario, sc: Scenario) -> Optional[tuple[int, ...]]:
+    """The ``origin`` of a scene loaded or swept against a trained one: with as many obstacles,
+    obstacle i is trained obstacle i (0, 1, ...); otherwise None (each takes the nearest)."""
+    n = len(trained.obstacles)
+    return tuple(range(n)) if len(sc.obstacles) == n else None
 
 
 def map_obstacles(trained: Scenario, sc: Scenario,

@@ -34,7 +34,7 @@ import numpy as np
 from . import __version__
 from .atomic import write_atomic
 from .config import Scenario
-from .deploy import Trained, deploy
+from .deploy import Trained, deploy, paired
 from .learn import PDHPPolicy, Variant
 from .scenario_io import ScenarioError, parse_scenario, read_bounded, scenario_to_dict
 
@@ -205,7 +205,5 @@ def deploy_weights(w: dict, sc: Scenario | None = None) -> tuple[PDHPPolicy, Sce
     parameters, and the note says how the obstacles were mapped or shifted (empty if as trained)."""
     t = Trained.from_weights(w)
     target = sc or t.scenario
-    n = len(t.scenario.obstacles)
-    origin = tuple(range(n)) if len(target.obstacles) == n else None
-    policy, run, _, note = deploy(t, target, origin)
+    policy, run, _, note = deploy(t, target, paired(t.scenario, target))
     return policy, run, note

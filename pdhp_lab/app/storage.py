@@ -12,7 +12,7 @@ import threading
 import time
 from typing import Optional
 
-from ..deploy import Trained, what_if
+from ..deploy import Trained, paired, what_if
 from ..errors import LabBusy
 from ..methods import METHOD_LABELS
 from ..scenario_io import dumps_scenario, loads_scenario
@@ -98,8 +98,7 @@ class StorageMixin:
         with self._lock:
             sc = self._scenario
         trained = Trained.from_weights(doc, name)
-        n = len(trained.scenario.obstacles)
-        origin = tuple(range(n)) if len(sc.obstacles) == n else None
+        origin = paired(trained.scenario, sc)
         run = what_if(trained, sc, origin)
         ms = [run.metrics]
         method = trained.method if trained.method in METHOD_LABELS else "pdhp"

@@ -96,15 +96,14 @@ def _train_base(spec: SweepSpec, base) -> dict:
 
 def _deploy_rows(doc: dict, sc) -> list[dict]:
     """deploy: each seed's policy, trained on the base, rolled out on the cell's scene."""
-    from ..deploy import RESIZE_GAIN, Trained, what_if
+    from ..deploy import RESIZE_GAIN, Trained, paired, what_if
     from ..learn import Variant
     from ..scenario_io import parse_scenario
 
     d = doc["deploy"]
     trained_sc = parse_scenario(d["scenario"], "base")
     vd = {k: tuple(v) if isinstance(v, list) else v for k, v in doc["variant"].items()}
-    n = len(trained_sc.obstacles)
-    origin = tuple(range(n)) if len(sc.obstacles) == n else None      # the sweep moves obstacles, keeps them
+    origin = paired(trained_sc, sc)      # the sweep moves obstacles, keeps them
     out = []
     for seed, w, (it1, it2) in zip(doc["seeds"], d["weights"], d["iterations"]):
         t = Trained.from_result(doc["method"], trained_sc, w, Variant(**vd))
