@@ -163,6 +163,8 @@ def _fill(cls, d: Any, where: str, extra: dict | None = None):
 def _path(d: Any, where: str):
     d = _mapping(d, where)
     t = d.get("type")
+    if "type" not in d:
+        raise ScenarioError(f"{where}.type: missing (one of {', '.join(PATH_TYPES)})")
     if not isinstance(t, str) or t not in PATH_TYPES:
         raise ScenarioError(f"{where}.type: must be one of {', '.join(PATH_TYPES)}, got {t!r}")
     rest = {k: v for k, v in d.items() if k != "type"}

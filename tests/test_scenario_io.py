@@ -185,7 +185,7 @@ BAD_DICTS = {
     "obstacle_not_mapping": (_with(obstacles=[[25, 0, 1]]), "obstacles[0]"),
     "path_text": (_with(path="line"), "path"),
     "path_type_unknown": (_with(**{"path.type": "zigzag"}), "path.type"),
-    "path_type_missing": ({**GOOD, "path": {"length_m": 50.0}}, "path.type"),
+    "path_type_missing": ({**GOOD, "path": {"length_m": 50.0}}, "path.type: missing"),
     "start_one_number": (_with(**{"path.start": [0.0]}), "path.start"),
     "Q1_text": (_with(**{"params.Q1": "abc"}), "params.Q1"),
     "Q1_short": (_with(**{"params.Q1": [1, 1, 1]}), "params.Q1"),
