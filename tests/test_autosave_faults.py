@@ -54,7 +54,7 @@ def test_damaged_autosave_is_reported_not_raised(data):
 def test_hundred_rapid_train_stop_cycles_leak_no_threads():
     before = threading.active_count()
     for i in range(100):
-        tr = Trainer(tiny(iters=1000))
+        tr = Trainer(tiny(iters=100000, length=20.0))    # ~200 000 passes: only Stop ends it
         th = threading.Thread(target=tr.run, daemon=True)
         th.start()
         if i % 3 == 0:
@@ -64,7 +64,7 @@ def test_hundred_rapid_train_stop_cycles_leak_no_threads():
         tr.stop()
         th.join(10.0)
         assert not th.is_alive(), f"cycle {i}: trainer thread did not stop"
-        assert tr.status in ("stopped", "done")
+        assert tr.status == "stopped", f"cycle {i}: {tr.status}"
     gc.collect()
     assert threading.active_count() <= before
 

@@ -159,14 +159,20 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
 
         # --- edits are refused while training, also typed into a slider's number box
         page.get_by_role("tab", name="Scenario").click()
-        box = page.locator('xpath=//label[normalize-space()="Radius r [m]"]'
-                           '/ancestor::div[contains(@class,"mantine-Flex-root")][1]//input[not(@type="hidden")]').first
+        row = page.locator('xpath=//label[normalize-space()="Radius r [m]"]'
+                           '/ancestor::div[contains(@class,"mantine-Flex-root")][1]')
+        box = row.locator('xpath=.//input[not(@type="hidden")]').first
         r0 = lab.scenario.robot.radius
-        if box.is_enabled():
-            box.fill("2.5")
-            box.press("Enter")
-            wait_until(lambda: "refused" in lab.message, timeout=10, what="refusal message")
-            wait_until(lambda: float(box.input_value() or "nan") == r0, timeout=10, what="number box put back")
+        # viser 1.1.1 locks a disabled slider's track but not its number box, so the box takes
+        # typing: the lab refuses the value and puts the box back
+        thumb = row.locator('[role="slider"]')
+        wait_until(lambda: thumb.count() == 1 and thumb.get_attribute("aria-disabled") == "true",
+                   timeout=10, what="the radius slider locked while training")
+        assert box.is_enabled()
+        box.fill("2.5")
+        box.press("Enter")
+        wait_until(lambda: "refused" in lab.message, timeout=10, what="refusal message")
+        wait_until(lambda: float(box.input_value() or "nan") == r0, timeout=10, what="number box put back")
         assert lab.scenario.robot.radius == r0
         page.get_by_role("tab", name="Run").click()
 

@@ -297,13 +297,12 @@ def test_divergence_is_flagged_per_seed_frozen_and_the_others_go_on():
 @pytest.mark.parametrize("phase", [1, 2])
 def test_an_infinite_state_ends_the_pass_as_divergence(phase):
     """e_theta(0) = inf: the seed's pass stops at once (its J is nan, the rest of its trajectory
-    nan, its clearance -inf), it is marked diverged, nothing raises, and the other seed is untouched."""
+    nan, its clearance -inf), it is marked diverged, its weights stay finite and nothing raises.
+    (e(0) is shared by the seeds; one seed diverging among healthy ones is the next test.)"""
     L = Learner(small(iters=2), seeds=[1, 2])
-    ref = Learner(small(iters=2), seeds=[2])
     if phase == 2:
-        for M in (L, ref):
-            for _ in M.iterate(1):
-                pass
+        for _ in L.iterate(1):
+            pass
         assert not L.diverged.any()
     L.e0 = L.e0.copy()                         # the start of phase 2 ...
     L.e0[2] = np.inf
@@ -314,6 +313,26 @@ def test_an_infinite_state_ends_the_pass_as_divergence(phase):
     for W in (L.W_a, L.W_c, L.eta, L.rho):
         assert np.all(np.isfinite(W))
     assert L.diverged_at == [(phase, 1), (phase, 1)]
+
+
+@QUIET
+def test_one_seed_diverging_leaves_the_others_bit_equal_to_training_alone():
+    """Seed 2's critic starts 10^4 times too large: it alone diverges in phase 1's first pass, is
+    frozen with finite weights, and seed 1 trains exactly as it does on its own."""
+    sc = small(iters=3)
+    L = Learner(sc, seeds=[1, 2])
+    w = L.weights(1)
+    L.set_weights(1, {"W_c": (np.asarray(w["W_c"]) * 1e4).tolist()})
+    passes = [(ph, it, pr) for ph in L.phases() for it, pr in L.iterate(ph)]
+    assert L.diverged.tolist() == [False, True] and L.diverged_at == [None, (1, 1)]
+    ref, _ = train(sc, seeds=[1])
+    for a, b in ((L.W_a, ref.W_a), (L.W_c, ref.W_c), (L.eta, ref.eta), (L.rho, ref.rho)):
+        assert np.array_equal(a[0], b[0])
+        assert np.all(np.isfinite(a[1]))
+    assert L.J_r1[0] == ref.J_r1[0] and L.J_r2[0] == ref.J_r2[0] and len(ref.J_r2[0]) > 0
+    assert L.J_r1[1] == [] and passes[0][2].diverged.tolist() == [False, True]
+    m = L.result().metrics
+    assert (m[0]["diverged"], m[1]["diverged"], m[1]["success"]) == (False, True, False)
 
 
 class _Stop(Exception):

@@ -111,9 +111,10 @@ def test_out_of_range_typed_into_a_number_box_is_refused(browser, mpc_lab):  # n
         box = page.get_by_label("κ_o (gain of B_o)", exact=True)
         box.fill("-5")
         box.press("Enter")
-        time.sleep(0.5)
-        # either the page clamps to the box's minimum or the lab refuses: never a bad value
-        assert lab.scenario.params.kappa_o > 0
+        # the box has no minimum of its own: the lab refuses the value and puts the box back
+        wait_until(lambda: "params.kappa_o: must be > 0, got -5" in lab.message, timeout=10, what="refusal")
+        wait_until(lambda: box.input_value() == f"{before.params.kappa_o:g}", timeout=10, what="box put back")
+        assert lab.scenario.params.kappa_o == before.params.kappa_o
         page.get_by_role("tab", name="Scenario").click()
         page.get_by_text("Robot", exact=True).first.scroll_into_view_if_needed()
         # an obstacle on the robot's start, typed into the selected obstacle's x, y

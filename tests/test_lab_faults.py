@@ -167,8 +167,7 @@ def test_out_of_range_values_typed_into_the_gui_are_refused(lab, client, trained
     h = lab.gui._param_widgets[field]
     shown = h.value
     client.set_value(h, value)
-    wait_until(lambda: "refused" in lab.message.lower() or lab.scenario != before or h.value != value,
-               what="a reaction to the typed value")
+    wait_until(lambda: f"params.{field}:" in lab.message, what=f"the refusal naming params.{field}")
     lab.flush()
     lab.flush()
     p = lab.scenario.params
@@ -260,17 +259,16 @@ def test_a_drawn_path_with_one_waypoint_or_zero_length_is_refused(lab, clicks):
     assert_alive(lab)
 
 
-def test_a_very_short_drawn_path_gets_a_clear_message(lab):
-    before = lab.scenario
+def test_a_very_short_drawn_path_is_a_valid_scenario(lab):
+    """Two waypoints 0.3 m apart (the 0.2 m spacing allows it) make a spline of 6 steps at
+    v_r = 1 m/s and Δh = 0.05 s, which the lab accepts and can train on."""
     lab.set_mode("Draw path")
     lab.draw_add(5.0, 5.0)
     lab.draw_add(5.3, 5.0)
     lab.gui._call(type("Ev", (), {"client": None})(), lab.draw_finish)
-    # either refused with a message, or accepted as a valid scenario: never a crash
-    if lab.scenario == before:
-        assert lab.message
-    else:
-        assert lab.scenario.path.type == "spline" and lab.scenario.steps >= 1
+    path = lab.scenario.path
+    assert path.type == "spline" and [tuple(w) for w in path.waypoints] == [(5.0, 5.0), (5.3, 5.0)]
+    assert lab.scenario.steps == 6, lab.message
     assert_alive(lab)
 
 

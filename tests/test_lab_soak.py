@@ -14,7 +14,9 @@ from pdhp_lab.app.lab import Lab
 
 
 def test_hundred_rapid_train_stop_reset_cycles():
-    lb = Lab(port=0, scenario=short_scenario(it1=200, it2=200), pace="as fast as possible")
+    # eps = 0 and 10^5 passes each: a run only ends by Stop
+    long_run = short_scenario(it1=100000, it2=100000).with_params(eps1=0.0, eps2=0.0)
+    lb = Lab(port=0, scenario=long_run, pace="as fast as possible")
     port = lb.port
     try:
         base = threading.active_count()
@@ -26,14 +28,14 @@ def test_hundred_rapid_train_stop_reset_cycles():
                 lb.pause()
                 lb.resume()
             st = lb.stop(timeout=10.0)
-            # "done": the tiny run may end before Stop reaches it; "stopped": Stop came first
-            assert st in ("stopped", "done"), f"cycle {i}: state {st} ({lb.message})"
+            assert st == "stopped", f"cycle {i}: state {st} ({lb.message})"
             lb.reset()
             assert lb.state == "idle", f"cycle {i}: state after Reset {lb.state}"
         lb.flush()
         gc.collect()
         time.sleep(0.3)
         assert threading.active_count() <= base + 1, "trainer threads leaked"
+        lb.set_params(max_iter_phase1=4, max_iter_phase2=4)
         lb.train()                                   # still usable afterwards
         assert lb.wait(timeout=120) == "done", f"the last run: {lb.state} ({lb.message})"
     finally:

@@ -219,11 +219,27 @@ def test_avoids_an_obstacle_on_the_path(kind):
 
 
 def test_two_robots_are_solved_independently():
+    """Two robots from different starts, one controller: each gets, step by step (warm starts
+    included), the inputs a controller of its own gives it."""
+    from pdhp_lab.evaluate import leader_of
+    from pdhp_lab.model import tracking_error
+
     sc = dataclasses.replace(_short(()), path=LinePath(length_m=3.0))
-    ctrl = MPCController(sc, "lc")
-    ro = simulate(sc, ctrl, 2)
-    assert ro.u[:, 0] == pytest.approx(ro.u[:, 1], abs=1e-9)
-    assert len(ctrl.solve_times_s) == 2 * sc.steps
+    lead = leader_of(sc)
+    both, alone = MPCController(sc, "lc"), [MPCController(sc, "lc") for _ in range(2)]
+    both.reset(2)
+    for c in alone:
+        c.reset(1)
+    p = np.array([sc.robot.p0, sc.robot.p0], dtype=float)
+    p[1, 1] += 0.6                                  # the second robot 0.6 m further left
+    for k in range(8):
+        e = tracking_error(lead.p_r[k], p)
+        u = np.asarray(both(k, p, e)).reshape(2, 2)
+        for j, c in enumerate(alone):
+            assert u[j] == pytest.approx(np.asarray(c(k, p[j:j + 1], e[j:j + 1])).reshape(2), abs=1e-9)
+        assert abs(u[0, 1] - u[1, 1]) > 1e-3, "different starts steer differently"
+        p = global_step(p, u, sc.dh)
+    assert len(both.solve_times_s) == 2 * 8
 
 
 def test_forced_solver_failure_is_counted_and_handled():

@@ -278,12 +278,24 @@ def test_mpc_cells_run_in_the_process_pool(base, tmp_path):
     assert len([r for r in run.rows if r["method"] == "pdhp"]) == 4
 
 
-def test_small_cells_run_in_worker_processes_and_equal_the_in_process_results(base, tmp_path):
+def test_small_cells_run_in_worker_processes_and_equal_the_in_process_results(base, tmp_path, monkeypatch):
     """One seed per cell: parallel across cells (worker processes, one kernel thread each); the
     rows are the same as run here."""
+    from pdhp_lab.sweep import engine
+
     s = parse_spec(spec_of(base, seeds=1))
     here = run_sweep(s, None, workers=1)
+    submitted, real_pool = [], engine._pool
+
+    def counting_pool(workers):
+        pool = real_pool(workers)
+        submit = pool.submit
+        pool.submit = lambda fn, doc: (submitted.append(doc["cell"]), submit(fn, doc))[1]
+        return pool
+
+    monkeypatch.setattr(engine, "_pool", counting_pool)
     pool = run_sweep(s, None, workers=2)
+    assert sorted(submitted) == sorted({r["cell"] for r in here.rows}) and len(submitted) == 4
     assert comparable(pool.rows) == comparable(here.rows)
 
 

@@ -121,16 +121,20 @@ def test_determinism_same_seed_same_weights():
 
 @QUIET
 def test_divergence_is_detected_per_seed_and_others_go_on():
-    sc = small(obstacle=False, iters=5).with_params(alpha_c=10.0, alpha_a=10.0, init_scale=5.0)
+    """At α_a = α_c = 1 some of six seeds blow up and some do not (seeds 2 and 5 on this machine);
+    the run ends "done", and every healthy seed's weights are those it gets trained alone."""
+    sc = small(obstacle=False, iters=5).with_params(alpha_c=1.0, alpha_a=1.0, init_scale=1.0)
     tr, res, events = run_collect(sc, n_seeds=6)
     assert tr.status == "done"
     div = [m["diverged"] for m in res.metrics]
-    assert any(div), "these learning rates must blow up at least one seed"
-    for m in res.metrics:
+    assert 0 < sum(div) < 6, div
+    for seed, m, w in zip(res.seeds, res.metrics, res.weights):
+        assert np.all(np.isfinite(np.asarray(w["W_a"])))
         if m["diverged"]:
             assert m["diverged_at"]["phase"] == 1 and m["success"] is False
-    for w in res.weights:
-        assert np.all(np.isfinite(np.asarray(w["W_a"])))
+        else:
+            _, alone, _ = run_collect(sc, seeds=[seed])
+            assert alone.weights[0] == w, f"seed {seed}"
 
 
 def test_weights_round_trip_reproduces_the_deployed_rollout():
@@ -180,8 +184,7 @@ def _good_weights_text():
     (lambda t: t.replace('"format": "pdhp-lab-weights"', '"format": "other"'), "not a pdhp-lab weights file"),
     (lambda t: json.dumps({**json.loads(t), "weights": {**json.loads(t)["weights"], "W_a": [[1, 2, 3]]}}), "weights.W_a: shape"),
     (lambda t: json.dumps({**json.loads(t), "weights": {**json.loads(t)["weights"], "W_c": "x"}}), "weights.W_c"),
-    (lambda t: t.replace(t[t.index('"W_a"') + 10: t.index('"W_a"') + 11], "NaN", 1) if False else
-     json.dumps(json.loads(t)).replace("[[", "[[NaN, ", 1), "non-finite"),
+    (lambda t: json.dumps(json.loads(t)).replace("[[", "[[NaN, ", 1), "non-finite"),
     (lambda t: " " * 10_000_001, "too large"),
     (lambda t: json.dumps({**json.loads(t), "method": "magic"}), "method"),
     (lambda t: json.dumps({**json.loads(t), "scenario": {"robot": {"radius": -1}}}), "robot.radius"),
@@ -190,7 +193,7 @@ def test_bad_weights_files_give_clear_errors(mutate, needle):
     with pytest.raises(WeightsError) as ei:
         load_weights(mutate(_good_weights_text()), "w.json")
     assert needle in str(ei.value)
-    assert "w.json" in str(ei.value) or "too large" in str(ei.value)
+    assert str(ei.value).startswith("w.json: "), str(ei.value)
 
 
 def test_weights_on_another_scenario_follow_the_labs_rules():
