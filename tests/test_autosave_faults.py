@@ -13,7 +13,7 @@ from pdhp_lab.config import Obstacle, Robot, Scenario
 from pdhp_lab.learn import DoneEvent, Learner, Trainer
 from pdhp_lab.paths import LinePath
 from pdhp_lab.scenario_io import resolve_scenario
-from pdhp_lab.weights import load_weights, make_weights, weights_to_json
+from pdhp_lab.weights import make_weights
 
 
 @pytest.fixture

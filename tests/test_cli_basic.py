@@ -3,8 +3,6 @@ that the numerical core imports neither the UI (viser) nor YAML."""
 from __future__ import annotations
 
 import ast
-import importlib.util
-import json
 import shutil
 import subprocess
 import sys

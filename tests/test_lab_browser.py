@@ -5,12 +5,11 @@ into the page. Screenshots go to test-artifacts/ (look at them).
 from __future__ import annotations
 
 import re
-import time
 
 import pytest
 
 from test_app import short_scenario
-from test_browser import browser, dismiss_notifications, open_lab, scene_names, shot, wait_until  # noqa: F401
+from test_browser import browser, open_lab, scene_names, shot, wait_until  # noqa: F401
 
 from pdhp_lab import autosave
 from pdhp_lab.app.lab import Lab

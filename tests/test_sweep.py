@@ -3,7 +3,6 @@ engines, results.csv written as cells finish, resume after a stop or Ctrl-C, sum
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 
 from pdhp_lab import cli
-from pdhp_lab.config import Obstacle, Robot, Scenario
 from pdhp_lab.evaluate import simulate
 from pdhp_lab.learn import DoneEvent, ErrorEvent, IterationEvent, Learner, Trainer
-from pdhp_lab.paths import LinePath
 from pdhp_lab.scenario_io import save_scenario
 from scenarios import small
 from pdhp_lab.weights import (WeightsError, load_weights, make_weights, policy_from_weights,
