@@ -10,10 +10,13 @@ docs/learner-findings.md quotes its output.
 import itertools
 import sys
 
+from _args import check
 from phase2_sweep import run
 
 
 def main() -> int:
+    if (rc := check(sys.argv[1:], __doc__)) is not None:
+        return rc
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 20
     preset = sys.argv[2] if len(sys.argv) > 2 else "single-obstacle"
     for prior, scale, mu, aa in itertools.product((0.0, 8.0), (0.0025, 0.02, 0.1), (1.0, 2.0),

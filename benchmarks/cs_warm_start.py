@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from _args import check
 from phase2_sweep import scenario_at
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.learn.setup import pack
@@ -42,6 +43,8 @@ def run(preset: str, n: int, mode: str, mu: float, scale: float) -> dict:
 
 
 def main() -> int:
+    if (rc := check(sys.argv[1:], __doc__)) is not None:
+        return rc
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 20
     preset = sys.argv[2] if len(sys.argv) > 2 else "single-obstacle"
     for mode, mu, scale in itertools.product(("cold", "joint", "warm"), (1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0),

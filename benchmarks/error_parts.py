@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _args import check  # noqa: E402
 from phase2_sweep import scenario_at  # noqa: E402
 
 from pdhp_lab.evaluate import obstacle_arrays, simulate  # noqa: E402
@@ -61,6 +62,8 @@ def show(label, sc, ro, j):
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 1)) is not None:
+        return rc
     g = [float(a.split("=", 1)[1]) for a in argv if a.startswith("--discount=")]
     g1 = [float(a.split("=", 1)[1]) for a in argv if a.startswith("--gamma1=")]
     argv = [a for a in argv if not a.startswith("--")]

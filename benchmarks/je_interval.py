@@ -22,6 +22,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _args import check  # noqa: E402
 from phase2_sweep import scenario_at  # noqa: E402
 
 from pdhp_lab.evaluate import J_E_READINGS, j_e_by_reading, simulate  # noqa: E402
@@ -30,6 +31,8 @@ from pdhp_lab.mpc import MPCController  # noqa: E402
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 0)) is not None:
+        return rc
     n = int(argv[0]) if argv else 100
     presets = argv[1:] or ["three-obstacles", "three-obstacles@1.3", "three-obstacles@1.6", "single-obstacle"]
     for pre in presets:

@@ -12,12 +12,15 @@ import sys
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _args import check  # noqa: E402
 import phase2_sweep  # noqa: E402
 
 import pdhp_lab.learn.setup as setup  # noqa: E402
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 2)) is not None:
+        return rc
     preset, n = argv[0], int(argv[1])
     sc = phase2_sweep.scenario_at(preset)
     n_obs = len(sc.obstacles)

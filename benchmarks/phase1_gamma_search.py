@@ -16,6 +16,7 @@ import random
 import sys
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _args import check  # noqa: E402
 from phase2_sweep import run  # noqa: E402
 
 PRESETS = ["single-obstacle", "three-obstacles", "three-obstacles@1.3", "three-obstacles@1.6"]
@@ -38,6 +39,8 @@ def cell(rng: random.Random) -> dict:
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 2)) is not None:
+        return rc
     rng = random.Random(int(argv[0]))
     n_cells = int(argv[1])
     N = int(argv[2]) if len(argv) > 2 else 20

@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from _args import check
 from pdhp_lab.evaluate import simulate
 from pdhp_lab.learn import Learner, PDHPPolicy, Variant
 from pdhp_lab.model import jac_f, jac_g
@@ -60,6 +61,8 @@ def _return(label, e):
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 0)) is not None:
+        return rc
     n = int(argv[0]) if argv else 3
     offset = float(argv[1]) if len(argv) > 1 else 2.3
     gamma1 = float(argv[2]) if len(argv) > 2 else None

@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _args import check  # noqa: E402
 from phase2_sweep import scenario_at  # noqa: E402
 
 from pdhp_lab.learn import Learner  # noqa: E402
@@ -59,6 +60,8 @@ def run(sc, n, rates):
 
 
 def main(argv) -> int:
+    if (rc := check(argv, __doc__, 1)) is not None:
+        return rc
     sc = scenario_at(argv[0])
     n = int(argv[1]) if len(argv) > 1 else 10
     print(f"eps_2 = {sc.params.eps2:g}; relative changes of J_r2 at the last five passes, median over {n} seeds")

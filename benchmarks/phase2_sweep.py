@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from _args import check
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.scenario_io import resolve_scenario
 
@@ -61,6 +62,8 @@ def run(preset, N, var, params=None, method="pdhp", literal=False, seed0=0, gamm
 
 
 if __name__ == "__main__":
+    if (rc := check(sys.argv[1:], __doc__, 2)) is not None:
+        sys.exit(rc)
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     method = "cs-rl" if "--cs" in sys.argv else "pdhp"
     var = json.loads(args[2]) if len(args) > 2 else {}

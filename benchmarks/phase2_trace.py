@@ -7,9 +7,12 @@ from dataclasses import replace
 
 import numpy as np
 
+from _args import check
 from pdhp_lab.learn import Learner
 from pdhp_lab.scenario_io import resolve_scenario
 
+if (rc := check(sys.argv[1:], __doc__, 1)) is not None:
+    sys.exit(rc)
 name, _, vr = sys.argv[1].partition("@")
 sc = resolve_scenario(name)
 if vr:
