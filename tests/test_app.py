@@ -330,6 +330,15 @@ def test_weights_export_import_round_trip(lab):
     assert ev.metrics[0]["min_clearance_m"] == pytest.approx(trained["min_clearance_m"], rel=1e-9)
     assert ev.metrics[0]["path_length_m"] == pytest.approx(trained["path_length_m"], rel=1e-9)
     assert ev.metrics[0]["success"] == trained["success"]
+    # the charts show the training the file records (Fig. 4, 6), and the status line says so
+    h = lab.snapshot()["history"]
+    assert h.J1 == trained["J_r1"] and h.J2 == trained["J_r2"] and len(h.J2) > 0
+    assert [list(e) for e in h.eta] == [np.ravel(e[0]).tolist() for e in trained["eta_per_iteration"]]
+    lab.flush()
+    J2_chart = lab.gui.plots._J2.data
+    assert np.asarray(J2_chart[1]).tolist() == trained["J_r2"]
+    assert lab.status_text().startswith(
+        f"Uploaded policy evaluated · trained in {len(h.J1)} + {len(h.J2)} passes (phase 1 + 2) · success ")
     # and it can be exported again
     assert json.loads(lab.export_weights()[1])["weights"] == doc["weights"]
 

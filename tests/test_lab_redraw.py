@@ -88,3 +88,25 @@ def test_a_parameter_change_does_not_redraw_the_ground_path_and_robot(counted):
     lab.set_robot(theta=0.2)                   # only the robot's drawing changes
     lab.flush()
     assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 3, 2)
+
+
+def test_the_charts_follow_a_new_run_whose_history_has_the_same_version():
+    """A short run may finish between two frames of the view, so its history can reach the
+    version the charts last showed of the previous run: the new data must still be drawn."""
+    from types import SimpleNamespace
+
+    from pdhp_lab.app.plots import Plots, RunHistory
+
+    class FakeGui:
+        def add_uplot(self, data, series, **kw):
+            return SimpleNamespace(data=data)
+
+    plots = Plots(FakeGui())
+    a, b = RunHistory(it1=[1, 2], J1=[5.0, 4.0], version=2), RunHistory(it1=[1, 2], J1=[9.0, 7.0], version=2)
+    plots.update(a)
+    assert plots._J1.data[1].tolist() == [5.0, 4.0]
+    plots.update(b)
+    assert plots._J1.data[1].tolist() == [9.0, 7.0]
+    plots._J1.data = None
+    plots.update(b)                      # unchanged: nothing re-sent
+    assert plots._J1.data is None

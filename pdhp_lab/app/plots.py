@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["RunHistory", "Plots"]
+__all__ = ["RunHistory", "Plots", "history_from_metrics"]
 
 _SCALES = {"x": {"time": False}}
 _E0 = np.zeros(1)   # one placeholder point: a chart created empty never draws later data
@@ -51,6 +51,37 @@ class RunHistory:
         # (no obstacles: inf, nothing to plot)
         self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) else math.nan)
         self.version += 1
+
+
+def history_from_metrics(m: dict) -> RunHistory:
+    """The curves of the training recorded in a weights file's ``metrics`` (``J_r1``, ``J_r2``,
+    ``eta_per_iteration``, ``clearance_per_iteration``: one seed, as the learner wrote them);
+    an empty history when the file holds none. Malformed entries are skipped, never raised."""
+    h = RunHistory()
+
+    def floats(key):
+        v = m.get(key) if isinstance(m, dict) else None
+        try:
+            a = np.asarray(v if isinstance(v, list) else [], dtype=float)
+        except (TypeError, ValueError):
+            return np.zeros(0)
+        return a if a.ndim >= 1 else np.zeros(0)
+
+    J1, J2, C = floats("J_r1"), floats("J_r2"), floats("clearance_per_iteration")
+    E = floats("eta_per_iteration")
+    if J1.ndim != 1 or J2.ndim != 1:
+        return h
+    h.it1 = list(range(1, len(J1) + 1))
+    h.J1 = J1.tolist()
+    h.it2 = list(range(1, len(J2) + 1))
+    h.J2 = J2.tolist()
+    if E.ndim == 4 and E.shape[0] == len(J2) and E.shape[2:] == (2, 2):
+        h.eta = [row for row in E[:, 0].reshape(len(E), 4)]          # obstacle 1
+    h.it_all = list(range(1, len(J1) + len(J2) + 1))
+    h.clearance = [math.nan] * len(J1) + (C.tolist() if C.ndim == 1 and len(C) == len(J2)
+                                          else [math.nan] * len(J2))
+    h.version = 1
+    return h
 
 
 def _clean(y):
@@ -93,13 +124,14 @@ class Plots:
             ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
              {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
             title="min clearance ||q - q_o|| - r - r_o per pass", scales=_SCALES, axes=axes, height=150)
-        self._shown = -1
+        self._shown = (None, -1)
 
     def update(self, h: RunHistory) -> None:
-        """Re-send the series that changed (empty history: empty charts)."""
-        if h.version == self._shown:
+        """Re-send the series that changed (empty history: empty charts). A new run's history is
+        a new object whose version may equal the last one shown: both are compared."""
+        if self._shown[0] is h and self._shown[1] == h.version:
             return
-        self._shown = h.version
+        self._shown = (h, h.version)
         e = _E0
         self._J1.data = (np.asarray(h.it1, float), _clean(h.J1)) if h.it1 else (e, e)
         self._J2.data = (np.asarray(h.it2, float), _clean(h.J2)) if h.it2 else (e, e)

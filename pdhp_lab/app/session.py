@@ -212,7 +212,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         return self._run_method in MPCS and (self._result is None or self._result.kind == "mpc")
 
     def status_text(self) -> str:
-        """One line that always names the phase and the iteration (for an MPC: the step)."""
+        """One line that names the phase and the iteration (for an MPC: the step; for uploaded
+        weights: the passes the file records)."""
         with self._lock:
             ph, it, mx, el = self._progress
             st = self._state
@@ -231,6 +232,10 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 s = f"{head} · {METHOD_LABELS[m]} · step {k}/{K}"
             elif st == "training" and it == 0 and self._run_method not in MPCS and learn.warming():
                 s = f"{head} · compiling the learner (first start only)…"
+            elif head == "Uploaded policy evaluated":       # no run here: what the file recorded
+                h = self._hist
+                s = (f"{head} · trained in {len(h.it1)} + {len(h.it2)} passes (phase 1 + 2)" if h.it1 else
+                     f"{head} · no training record in the file")
             else:
                 s = f"{head} · Phase {ph} · iteration {it}/{mx}"
             if st != "idle" and el:

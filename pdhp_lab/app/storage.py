@@ -17,6 +17,7 @@ from ..errors import LabBusy
 from ..methods import METHOD_LABELS
 from ..scenario_io import dumps_scenario, loads_scenario
 from . import files
+from .plots import history_from_metrics
 from .state import AUTOSAVE_DEBOUNCE_S, BUSY, Evaluation, Part, RestoreOffer
 
 __all__ = ["StorageMixin"]
@@ -110,6 +111,7 @@ class StorageMixin:
             self._clear_run()
             self._result = Evaluation("upload", "evaluated", method, (seed,), ms, [files.exportable(doc)],
                                       run.rollout, source=name, scenario=trained.scenario, run=self._run_id)
+            self._hist = history_from_metrics(doc.get("metrics") if isinstance(doc, dict) else None)
             self._trained = trained
             self._origin = tuple(range(len(sc.obstacles))) if origin is not None else (None,) * len(sc.obstacles)
             self._set_replay(run.rollout, run.scenario, policy=run.policy)
