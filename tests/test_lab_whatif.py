@@ -416,7 +416,7 @@ def test_the_panel_shows_the_what_if_and_the_costs(lab):
     lab.flush()
     g = lab.gui
     assert g.gui_whatif.visible and "trained on **short**, deployed on the edited scene" in g.gui_whatif.content
-    assert ("✅ **success**" in g.gui_whatif.content) == bool(lab.snapshot()["whatif"].metrics["success"])
+    assert ("✓ **success**" in g.gui_whatif.content) == bool(lab.snapshot()["whatif"].metrics["success"])
     assert g.gui_costs.visible and "| tracking | input | barrier | total |" in g.gui_costs.content
     names = set(scene_nodes(lab))
     assert {"/whatif/trajectory", "/whatif/end"} <= names

@@ -124,7 +124,7 @@ class RunPanel:
         res = snap["result"]
         self._set(self.gui_export, "disabled", res is None or not res.weights)
         msg = " ".join(m for m in (snap["diverged"], snap["message"]) if m)
-        icon = {"error": "❌ ", "warning": "⚠️ "}.get(snap["message_level"], "")
+        icon = {"error": "✗ ", "warning": "⚠️ "}.get(snap["message_level"], "")
         self._set(self.gui_message, "content", icon + msg if msg else "")
         self._set(self.gui_message, "visible", bool(msg))
         self._set(self.gui_pace, "value", snap["pace"])
@@ -232,7 +232,7 @@ class RunPanel:
     @staticmethod
     def _whatif_md(w, sc) -> str:
         m = w.metrics
-        badge = "✅ **success**" if m.get("success") else ("❌ **collision**" if m.get("collided") else "⚠️ **no success**")
+        badge = "✓ **success**" if m.get("success") else ("✗ **collision**" if m.get("collided") else "⚠️ **no success**")
         head = (f"**What-if** · trained on **{w.trained_on}**, deployed on the edited scene: {badge} · "
                 f"clearance {fmt(m.get('min_clearance_m'), ' m')} · path {fmt(m.get('path_length_m'), ' m', 4)} · "
                 f"J_e {fmt(m.get('J_e'))} · final error {fmt(m.get('final_tracking_error_m'), ' m')} · "

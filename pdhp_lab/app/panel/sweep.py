@@ -215,7 +215,7 @@ class SweepPanel:
         rate = f" · {view.elapsed_s / done:.2f} s per cell" if done else ""
         status = f"**Sweep {state}** · {done}/{total} cells · {view.elapsed_s:.1f} s{rate}"
         if view.error:
-            status += f"  \n❌ {view.error}"
+            status += f"  \n✗ {view.error}"
         self._set(self.gui_sw_status, "content", status)
         self._set(self.gui_sw_csv, "disabled", done == 0)
         self._set(self.gui_sw_yaml, "disabled", False)
