@@ -14,7 +14,7 @@ for people writing YAML). This module imports numpy only.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import ClassVar, Union
 
 import numpy as np
@@ -304,7 +304,14 @@ class Leader:
 
 
 def leader(path: Path, v_r: float, dh: float) -> Leader:
-    """Sample ``path`` every ``dh`` seconds at constant speed ``v_r`` [m/s]."""
+    """Sample ``path`` every ``dh`` seconds at constant speed ``v_r`` [m/s]. The last few leaders
+    are kept (paths are frozen and the arrays read-only): the lab's what-if asks for the same
+    one after every obstacle edit."""
+    return _leader(path, float(v_r), float(dh))
+
+
+@lru_cache(maxsize=16)
+def _leader(path: Path, v_r: float, dh: float) -> Leader:
     K = int(np.floor(path.length / (v_r * dh) + 1e-9))
     if K < 1:
         raise ValueError(
