@@ -131,6 +131,9 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
     ctx, page = open_lab(browser, lab, accept_downloads=True)
     try:
         assert status(page).startswith("Ready · Phase 1 · iteration 0/")
+        # no run yet: no empty charts, a line says when they come
+        assert page.locator(".u-title").count() == 0
+        assert page.get_by_text("appear with the first run").is_visible()
         # --- choose a preset
         page.get_by_role("tab", name="Scenario").click()
         choose(page, "Preset", "single-obstacle")
@@ -154,6 +157,10 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         wait_until(lambda: iteration_of(status(page)) >= 3 and status(page).startswith("Training"),
                    timeout=60, what="3 iterations in the browser")
         wait_until(lambda: "/train/trajectories" in scene_names(page), timeout=10, what="trajectories drawn")
+        titles = page.locator(".u-title")
+        wait_until(lambda: titles.count() == 4, timeout=10, what="the four charts made")
+        assert titles.first.inner_text() == "J_r1 per iteration (phase 1, Fig. 4)"
+        assert not page.get_by_text("appear with the first run").is_visible()
         assert page.get_by_role("button", name="Train").is_disabled()
         shot(page, "02-training")
 

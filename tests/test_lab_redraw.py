@@ -90,23 +90,35 @@ def test_a_parameter_change_does_not_redraw_the_ground_path_and_robot(counted):
     assert (calls["static"], calls["path"], calls["robot"], calls["obstacles"]) == (1, 1, 3, 2)
 
 
-def test_the_charts_follow_a_new_run_whose_history_has_the_same_version():
+def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_version():
     """A short run may finish between two frames of the view, so its history can reach the
     version the charts last showed of the previous run: the new data must still be drawn."""
+    from contextlib import nullcontext
     from types import SimpleNamespace
 
     from pdhp_lab.app.plots import Plots, RunHistory
 
+    made = []
+
     class FakeGui:
         def add_uplot(self, data, series, **kw):
+            made.append(kw["title"])
             return SimpleNamespace(data=data)
 
-    plots = Plots(FakeGui())
+        def add_markdown(self, content, **kw):
+            return SimpleNamespace(content=content, visible=True)
+
+    plots = Plots(FakeGui(), nullcontext())
+    plots.update(RunHistory())              # no run yet: no charts, the note says they come
+    assert made == [] and plots._note.visible
     a, b = RunHistory(it1=[1, 2], J1=[5.0, 4.0], version=2), RunHistory(it1=[1, 2], J1=[9.0, 7.0], version=2)
     plots.update(a)
+    assert len(made) == 4 and not plots._note.visible
     assert plots._J1.data[1].tolist() == [5.0, 4.0]
     plots.update(b)
     assert plots._J1.data[1].tolist() == [9.0, 7.0]
     plots._J1.data = None
     plots.update(b)                      # unchanged: nothing re-sent
     assert plots._J1.data is None
+    plots.update(RunHistory())           # a Reset: the charts stay, emptied
+    assert len(made) == 4 and plots._J1.data[1].tolist() == [0.0]

@@ -2,8 +2,8 @@
 entries (Fig. 6) and the clearance per iteration.
 
 ``RunHistory`` is plain data (filled from the trainer's events, read by the
-view thread); ``Plots`` owns the GUI handles and re-sends a series only when
-it changed. With several seeds the curves are the mean over the seeds that
+view thread); ``Plots`` owns the GUI handles, makes the charts with the first
+run and re-sends a series only when it changed. With several seeds the curves are the mean over the seeds that
 have not diverged (the clearance curve is their minimum).
 """
 from __future__ import annotations
@@ -101,36 +101,51 @@ def _clean(y):
 
 
 class Plots:
-    """The four charts in a GUI container (call inside a folder/tab context)."""
+    """The four charts in a GUI folder. They are made with the first run that has something to
+    show (each uPlot chart costs the page a canvas at load); until then a line says so."""
 
-    def __init__(self, gui):
-        axes = ({"label": "iteration"}, {"label": ""})
-        self._J1 = gui.add_uplot(
-            (_E0, _E0), ({"label": "iteration"}, {"label": "J_r1", "stroke": "#1f77b4", "width": 2}),
-            title="J_r1 per iteration (phase 1, Fig. 4)", scales=_SCALES, axes=axes,
-            height=150)
-        self._J2 = gui.add_uplot(
-            (_E0, _E0), ({"label": "iteration"}, {"label": "J_r2", "stroke": "#d62728", "width": 2}),
-            title="J_r2 per iteration (phase 2, Fig. 4)", scales=_SCALES, axes=axes,
-            height=150)
-        eta_series = ({"label": "iteration"},) + tuple(
-            {"label": f"eta({i},{j})", "stroke": c, "width": 2}
-            for (i, j), c in zip(((1, 1), (1, 2), (2, 1), (2, 2)), _ETA_COLORS))
-        self._eta = gui.add_uplot(
-            tuple(_E0 for _ in range(5)), eta_series,
-            title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170)
-        self._clr = gui.add_uplot(
-            (_E0, _E0, _E0),
-            ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
-             {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
-            title="min clearance ||q - q_o|| - r - r_o per pass", scales=_SCALES, axes=axes, height=150)
+    def __init__(self, gui, folder):
+        self._gui, self._folder = gui, folder
+        with folder:
+            self._note = gui.add_markdown("The charts (J_r1 and J_r2 of Fig. 4, η of Fig. 6, the "
+                                          "clearance) appear with the first run.")
+        self._J1 = self._J2 = self._eta = self._clr = None
         self._shown = (None, -1)
+
+    def _make(self) -> None:
+        gui = self._gui
+        axes = ({"label": "iteration"}, {"label": ""})
+        with self._folder:
+            self._J1 = gui.add_uplot(
+                (_E0, _E0), ({"label": "iteration"}, {"label": "J_r1", "stroke": "#1f77b4", "width": 2}),
+                title="J_r1 per iteration (phase 1, Fig. 4)", scales=_SCALES, axes=axes,
+                height=150)
+            self._J2 = gui.add_uplot(
+                (_E0, _E0), ({"label": "iteration"}, {"label": "J_r2", "stroke": "#d62728", "width": 2}),
+                title="J_r2 per iteration (phase 2, Fig. 4)", scales=_SCALES, axes=axes,
+                height=150)
+            eta_series = ({"label": "iteration"},) + tuple(
+                {"label": f"eta({i},{j})", "stroke": c, "width": 2}
+                for (i, j), c in zip(((1, 1), (1, 2), (2, 1), (2, 2)), _ETA_COLORS))
+            self._eta = gui.add_uplot(
+                tuple(_E0 for _ in range(5)), eta_series,
+                title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170)
+            self._clr = gui.add_uplot(
+                (_E0, _E0, _E0),
+                ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
+                 {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
+                title="min clearance ||q - q_o|| - r - r_o per pass", scales=_SCALES, axes=axes, height=150)
+        self._note.visible = False
 
     def update(self, h: RunHistory) -> None:
         """Re-send the series that changed (empty history: empty charts). A new run's history is
         a new object whose version may equal the last one shown: both are compared."""
         if self._shown[0] is h and self._shown[1] == h.version:
             return
+        if self._J1 is None:
+            if not (h.it1 or h.it2):
+                return                       # nothing to show yet: no charts
+            self._make()
         self._shown = (h, h.version)
         e = _E0
         self._J1.data = (np.asarray(h.it1, float), _clean(h.J1)) if h.it1 else (e, e)

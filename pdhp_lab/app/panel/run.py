@@ -69,8 +69,7 @@ class RunPanel:
                                        hint="How many of the latest trajectories stay drawn")
         self.gui_keep.on_update(lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
         self.gui_seeds_note = gui.add_markdown("", visible=False)
-        with gui.add_folder("Plots"):
-            self.plots = Plots(gui)
+        self.plots = Plots(gui, gui.add_folder("Plots"))
         self._replay_folder = gui.add_folder("Replay of the deployed policy")
         with self._replay_folder:
             self.gui_play = gui.add_button("Play replay", disabled=True,
