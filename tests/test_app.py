@@ -341,6 +341,9 @@ def test_weights_export_import_round_trip(lab):
         f"Uploaded policy evaluated · trained in {len(h.J1)} + {len(h.J2)} passes (phase 1 + 2) · success ")
     # and it can be exported again
     assert json.loads(lab.export_weights()[1])["weights"] == doc["weights"]
+    # a file without the record: said so, no charts
+    lab.load_file("bare.json", json.dumps({**doc, "metrics": {}}).encode())
+    assert "no training record in the file" in lab.status_text() and lab.snapshot()["history"].J1 == []
 
 
 def test_export_before_training_is_refused(lab):

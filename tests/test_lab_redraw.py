@@ -122,3 +122,19 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     assert plots._J1.data is None
     plots.update(RunHistory())           # a Reset: the charts stay, emptied
     assert len(made) == 4 and plots._J1.data[1].tolist() == [0.0]
+
+
+@pytest.mark.parametrize("metrics, n1, n2", [
+    (None, 0, 0), ({}, 0, 0), ({"J_r1": "x"}, 0, 0), ({"J_r1": [[1, 2], [3]]}, 0, 0),
+    ({"J_r1": [3.0, 2.0], "J_r2": [5.0], "eta_per_iteration": [[[1, 2]]]}, 2, 1),   # eta malformed
+    ({"J_r1": [3.0, 2.0], "J_r2": [5.0], "clearance_per_iteration": [0.1, 0.2]}, 2, 1),
+])
+def test_a_weights_files_training_record_is_read_without_raising(metrics, n1, n2):
+    """history_from_metrics takes what a file records and skips what it cannot read."""
+    import math
+
+    from pdhp_lab.app.plots import history_from_metrics
+
+    h = history_from_metrics(metrics)
+    assert (len(h.J1), len(h.J2), len(h.it_all)) == (n1, n2, n1 + n2)
+    assert h.eta == [] and all(math.isnan(c) for c in h.clearance)

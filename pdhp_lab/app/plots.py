@@ -1,9 +1,10 @@
 """Live uPlot charts of the learning run: J_r1 / J_r2 (Fig. 4), the eta_o
 entries (Fig. 6) and the clearance per iteration.
 
-``RunHistory`` is plain data (filled from the trainer's events, read by the
-view thread); ``Plots`` owns the GUI handles, makes the charts with the first
-run and re-sends a series only when it changed. With several seeds the curves are the mean over the seeds that
+``RunHistory`` is plain data (filled from the trainer's events, or from a weights
+file's record: ``history_from_metrics``; read by the view thread); ``Plots`` owns
+the GUI handles, makes the charts with the first run and re-sends a series only
+when it changed. With several seeds the curves are the mean over the seeds that
 have not diverged (the clearance curve is their minimum).
 """
 from __future__ import annotations

@@ -220,7 +220,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
             mpc = self._shows_mpc()
             head = {"idle": "Ready", "training": "Running" if mpc else "Training", "paused": "Paused",
                     "done": "Done", "stopped": "Stopped", "error": "Error"}[st]
-            if self._result is not None and self._result.kind == "upload" and st not in BUSY:
+            upload = self._result is not None and self._result.kind == "upload" and st not in BUSY
+            if upload:
                 head = "Uploaded policy evaluated"
             elif self._result is not None and self._result.live and st == "done":
                 head = "Retrained"
@@ -232,10 +233,10 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 s = f"{head} · {METHOD_LABELS[m]} · step {k}/{K}"
             elif st == "training" and it == 0 and self._run_method not in MPCS and learn.warming():
                 s = f"{head} · compiling the learner (first start only)…"
-            elif head == "Uploaded policy evaluated":       # no run here: what the file recorded
+            elif upload:                                    # no run here: what the file recorded
                 h = self._hist
-                s = (f"{head} · trained in {len(h.it1)} + {len(h.it2)} passes (phase 1 + 2)" if h.it1 else
-                     f"{head} · no training record in the file")
+                s = (f"{head} · trained in {len(h.it1)} + {len(h.it2)} passes (phase 1 + 2)"
+                     if h.it1 or h.it2 else f"{head} · no training record in the file")
             else:
                 s = f"{head} · Phase {ph} · iteration {it}/{mx}"
             if st != "idle" and el:
