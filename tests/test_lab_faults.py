@@ -466,3 +466,23 @@ def test_serve_stops_cleanly_on_sigint_and_frees_the_port(tmp_path, sig):
             proc.kill()
             proc.wait()
     assert port_free(port)
+
+
+@pytest.mark.parametrize("widget, value, read", [
+    ("gui_or", 0.1, lambda lab: lab.scenario.obstacles[0].radius),          # below the slider's 0.3
+    ("gui_rradius", 4.0, lambda lab: lab.scenario.robot.radius),             # above its 3
+    ("gui_new_radius", 9.0, lambda lab: lab.new_radius),
+])
+def test_a_radius_typed_outside_its_slider_is_refused_and_the_box_put_back(lab, client, widget, value, read):
+    """A slider's box takes any number, but the slider can only show its range: a value the box
+    and the scene would disagree on is refused with the range, and the box shows the real one."""
+    lab.select_obstacle(0)
+    lab.flush()
+    h = getattr(lab.gui, widget)
+    before = read(lab)
+    client.set_value(h, value)
+    wait_until(lambda: "outside this slider's range" in lab.message, what="the refusal")
+    lab.flush()
+    assert read(lab) == before and h.value == before
+    assert f"{value:g} is outside this slider's range {h.min:g}–{h.max:g}" in lab.message
+    assert_alive(lab)

@@ -152,6 +152,11 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         return self._pace
 
     @property
+    def new_radius(self) -> float:
+        """r_o [m] of the next obstacle added with a click."""
+        return self._new_radius
+
+    @property
     def preset(self) -> str:
         return self._preset
 

@@ -106,6 +106,16 @@ class PanelBase:
             if revert:
                 self.lab.mark("sync")
 
+    @staticmethod
+    def _in_range(h, what: str) -> float:
+        """A slider's value, refused when typed into its box outside the slider's range: the
+        slider could only show it clamped, and the box would then disagree with the scene."""
+        v, lo, hi = float(h.value), float(h.min), float(h.max)
+        if not lo <= v <= hi:
+            raise ValueError(f"{what}: {v:g} is outside this slider's range {lo:g}–{hi:g} "
+                             "(a scenario file may set any value > 0)")
+        return v
+
     def _set(self, h, attr: str, value) -> None:
         """Set a widget property only if it differs from the widget's current one
         (which follows the browser), so unchanged values cost no traffic. Numbers

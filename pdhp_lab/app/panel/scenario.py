@@ -32,8 +32,7 @@ class ScenarioPanel:
         self.gui_hint = gui.add_markdown(MODE_HINTS[Mode(lab.mode)])
         with gui.add_folder("Obstacles"):
             self.gui_new_radius = gui.add_slider("New obstacle r_o [m]", 0.3, 5.0, 0.1, 1.0)
-            self.gui_new_radius.on_update(
-                lambda ev: lab.set_new_obstacle_radius(self.gui_new_radius.value))
+            self.gui_new_radius.on_update(self._on_new_radius)
             self.gui_sel = gui.add_dropdown("Selected", ("none",), initial_value="none")
             self.gui_sel.on_update(self._on_select)
             self.gui_ox = gui.add_number("x [m]", 0.0, step=0.1, disabled=True)
@@ -87,7 +86,7 @@ class ScenarioPanel:
             self.gui_rheading.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_robot(theta=math.radians(self.gui_rheading.value)), revert=True))
             self.gui_rradius.on_update(lambda ev: self._input(
-                ev, lambda: lab.set_robot(radius=self.gui_rradius.value), revert=True))
+                ev, lambda: lab.set_robot(radius=self._in_range(self.gui_rradius, "robot radius r")), revert=True))
             self.gui_vr.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_v_r(self.gui_vr.value), revert=True))
             self.gui_rstart.on_click(lambda ev: self._call(ev, lab.robot_to_path_start))
@@ -106,6 +105,15 @@ class ScenarioPanel:
         v = self.gui_sel.value
         self.lab.select_obstacle(None if v == "none" else int(v) - 1)
 
+    def _on_new_radius(self, ev) -> None:
+        if self._syncing:
+            return
+        try:
+            self.lab.set_new_obstacle_radius(self._in_range(self.gui_new_radius, "new obstacle r_o"))
+        except ValueError as exc:
+            self.refuse(getattr(ev, "client", None), str(exc))
+            self._set(self.gui_new_radius, "value", float(self.lab.new_radius))
+
     def _on_obstacle_field(self, ev, key: str) -> None:
         if self._syncing:
             return
@@ -113,7 +121,7 @@ class ScenarioPanel:
         if i is None:
             return
         if key == "r":
-            fn = lambda: self.lab.set_obstacle_radius(i, self.gui_or.value)  # noqa: E731
+            fn = lambda: self.lab.set_obstacle_radius(i, self._in_range(self.gui_or, "r_o"))  # noqa: E731
         else:
             o = self.lab.scenario.obstacles[i]
             x = self.gui_ox.value if key == "x" else o.x
