@@ -34,7 +34,7 @@ from .paths import Leader, leader
 
 __all__ = ["Controller", "Rollout", "simulate", "rollout_metrics", "leader_of",
            "obstacle_arrays", "cost_breakdown", "passing_sides", "j_e_by_reading", "J_E_READINGS",
-           "SUCCESS_TOL_M", "DIVERGED_STATE"]
+           "SUCCESS_TOL_M", "DIVERGED_STATE", "failure_reasons"]
 
 SUCCESS_TOL_M = 0.1      # back on the path: final position error below this [m]
 DIVERGED_STATE = 1e3     # an |e| component beyond this means the rollout diverged
@@ -179,6 +179,24 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
             "step_time_us_median": step_us,
             "success": bool((not div) and (not collided) and passed[j] and final_err[j] < SUCCESS_TOL_M),
         })
+    return out
+
+
+def failure_reasons(m: dict) -> list[str]:
+    """Why a rollout's metrics (``rollout_metrics``) are not a success, in words; [] for a
+    success. The order is that of the test in ``rollout_metrics``."""
+    if m.get("success"):
+        return []
+    out = []
+    if m.get("diverged"):
+        out.append("diverged")
+    if m.get("collided"):
+        out.append("collided")
+    if not m.get("passed_all_obstacles", True):
+        out.append("did not pass every obstacle")
+    err = m.get("final_tracking_error_m")
+    if err is not None and not err < SUCCESS_TOL_M:
+        out.append(f"final position error {err:.3g} m (success needs < {SUCCESS_TOL_M:g} m)")
     return out
 
 

@@ -49,3 +49,29 @@ def test_an_empty_interval_is_nan():
     # an obstacle beyond r_d of the whole run: every interval empty
     sc, ro, _ = _straight_pass((Obstacle(10.0, 9.0, 0.5),))
     assert all(np.isnan(v[0]) for v in j_e_by_reading(sc, ro).values())
+
+
+def test_failure_reasons_name_what_the_success_test_found():
+    """A robot that never moves (a zero input) on a scene with an obstacle: it neither passes the
+    obstacle nor ends near the leader, and the reasons say both; a success has none."""
+    import numpy as np
+
+    from pdhp_lab.evaluate import failure_reasons, rollout_metrics, simulate
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    class Still:
+        def reset(self, n):
+            pass
+
+        def __call__(self, k, p, e):
+            return np.zeros((len(p), 2))
+
+    sc = resolve_scenario("single-obstacle")
+    m = rollout_metrics(sc, simulate(sc, Still(), 1))[0]
+    assert m["success"] is False and m["collided"] is False
+    why = failure_reasons(m)
+    assert why[0] == "did not pass every obstacle"
+    assert why[1].startswith(f"final position error {m['final_tracking_error_m']:.3g} m (success needs < 0.1 m)")
+    assert len(why) == 2
+    assert failure_reasons({**m, "success": True}) == []
+    assert failure_reasons({**m, "collided": True, "diverged": True})[:2] == ["diverged", "collided"]

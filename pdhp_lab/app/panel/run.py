@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...evaluate import failure_reasons
 from ...methods import METHOD_LABELS
 from .. import scene as draw
 from ..plots import Plots
@@ -231,7 +232,8 @@ class RunPanel:
     @staticmethod
     def _whatif_md(w, sc) -> str:
         m = w.metrics
-        badge = "✓ **success**" if m.get("success") else ("✗ **collision**" if m.get("collided") else "⚠️ **no success**")
+        badge = "✓ **success**" if m.get("success") else ("✗ **collision**" if m.get("collided") else
+                                                          "⚠️ **no success** (" + "; ".join(failure_reasons(m)) + ")")
         head = (f"**What-if** · trained on **{w.trained_on}**, deployed on the edited scene: {badge} · "
                 f"clearance {fmt(m.get('min_clearance_m'), ' m')} · path {fmt(m.get('path_length_m'), ' m', 4)} · "
                 f"J_e {fmt(m.get('J_e'))} · final error {fmt(m.get('final_tracking_error_m'), ' m')} · "
@@ -314,7 +316,8 @@ class RunPanel:
                                              for j in range(len(cols))) + " |"
         sep = "|---|" + "---|" * len(cols)
         rows = [
-            ("success", lambda m: fmt(m.get("success"))),
+            ("success", lambda m: fmt(m.get("success")) if m.get("success") else
+             "no: " + "; ".join(failure_reasons(m) or ["–"])),
             ("collided", lambda m: fmt(m.get("collided"))),
             ("min clearance", lambda m: fmt(m.get("min_clearance_m"), " m")),
             ("path length", lambda m: fmt(m.get("path_length_m"), " m", 4)),
