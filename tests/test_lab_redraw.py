@@ -138,3 +138,30 @@ def test_a_weights_files_training_record_is_read_without_raising(metrics, n1, n2
     h = history_from_metrics(metrics)
     assert (len(h.J1), len(h.J2), len(h.it_all)) == (n1, n2, n1 + n2)
     assert h.eta == [] and all(math.isnan(c) for c in h.clearance)
+
+
+@pytest.mark.parametrize("preset", ["circle", "single-obstacle", "three-obstacles", "s-curve", "no-obstacle"])
+@pytest.mark.parametrize("aspect", [1.0, 16 / 9, 2.6])
+def test_the_camera_frames_the_whole_scene_with_its_robot(preset, aspect):
+    """Every corner of the scene's bounds, 3 m out (the robot's disc at its start included), lies
+    inside the view: the near edge is closer to the camera, so it is the one that limits."""
+    import math
+
+    import numpy as np
+
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario(preset)
+    pos, look = draw.camera_pose(sc, aspect=aspect, fov_deg=draw.CAMERA_FOV_DEG)
+    f = (look - pos) / np.linalg.norm(look - pos)
+    right = np.cross(f, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    t = math.tan(math.radians(draw.CAMERA_FOV_DEG) / 2)
+    lo, hi = draw.scenario_bounds(sc)
+    lo, hi = lo - 3.0, hi + 3.0
+    for x in (lo[0], hi[0]):
+        for y in (lo[1], hi[1]):
+            v = np.array([x, y, 0.0]) - pos
+            z = v @ f
+            assert z > 0 and abs(v @ right) / (z * t * aspect) <= 1.0 and abs(v @ up) / (z * t) <= 1.0, (x, y)

@@ -409,8 +409,11 @@ def camera_pose(sc: Scenario, aspect: float = 16 / 9, fov_deg: float = 50.0):
     wx, wy = hi - lo
     t = math.tan(math.radians(fov_deg) / 2)
     tilt = math.radians(62.0)        # elevation of the view direction
-    # distance so that the width fits horizontally and the (foreshortened) depth vertically
-    d = max(wx / 2 / (t * aspect), (wy * math.sin(tilt) / 2 + 1.0) / t, 8.0) * 1.05
+    # distance d to the centre so that the near edge, wy/2 closer to the camera (depth
+    # d - wy/2 cos(tilt)), fits: its height wy/2 sin(tilt) within the vertical field of view,
+    # and its width wx within the horizontal one
+    near = wy / 2 * math.cos(tilt)
+    d = max(wx / 2 / (t * aspect) + near, wy / 2 * math.sin(tilt) / t + near, 8.0) * 1.05
     look = np.array([c[0], c[1], 0.0])
     pos = look + d * np.array([0.0, -math.cos(tilt), math.sin(tilt)])
     return pos, look

@@ -25,7 +25,7 @@ from ..methods import METHOD_LABELS
 from ..scenario_io import scenario_to_dict
 from .state import BUSY, Part
 
-__all__ = ["SweepMixin", "SweepView", "SWEEP_AXES", "LAB_MAX_SEEDS"]
+__all__ = ["SweepMixin", "SweepView", "SWEEP_AXES", "LAB_MAX_SEEDS", "axis_symbol"]
 
 LAB_MAX_SEEDS = 100          # seeds per cell a sweep of the lab may use (the lab trains up to 100)
 # the axes the lab offers (label -> spec axis name); every axis of docs/sweeps.md works in a spec file
@@ -37,6 +37,16 @@ SWEEP_AXES = {
     "obstacle 1 offset [m]": "obstacles[0].offset", "obstacle 1 radius [m]": "obstacles[0].radius",
     "obstacle 1 x [m]": "obstacles[0].x", "obstacle 1 y [m]": "obstacles[0].y",
 }
+
+
+
+def axis_symbol(name: str) -> str:
+    """How the panel writes a spec axis: the paper's symbol of the lab's label ("beta_a" -> "β_a",
+    "Q2" -> "Q₂"); an axis the lab does not offer keeps its spec name."""
+    for label, key in SWEEP_AXES.items():
+        if key == name:
+            return label.split(" (")[0]
+    return name
 
 
 @dataclass

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from ...methods import METHOD_LABELS
-from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES
+from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES, axis_symbol
 from .base import REFUSALS, fmt
 
 __all__ = ["SweepPanel", "heatmap_html", "SWEEP_METRICS", "cell_labels"]
@@ -74,7 +74,7 @@ def heatmap_html(spec, summary: list, metric: str) -> str:
             tds.append(f'<td style="background:rgb{c};color:{ink};text-align:center;padding:2px 1px">{text}</td>')
         label = f"{v2:.3g}" if a2 else ""
         rows.append(f'<tr><th style="padding:1px 4px;font-weight:500;text-align:right">{label}</th>{"".join(tds)}</tr>')
-    corner = f"{a2.name} ↓ · {a1.name} →" if a2 else f"{a1.name} →"
+    corner = f"{axis_symbol(a2.name)} ↓ · {axis_symbol(a1.name)} →" if a2 else f"{axis_symbol(a1.name)} →"
     return ('<table style="font-size:0.72em;border-collapse:collapse;width:100%;table-layout:fixed">'
             f'<tr><th style="padding:1px 4px;font-weight:600;text-align:right">{corner}</th>{head}</tr>'
             f'{"".join(rows)}</table>'
@@ -275,7 +275,7 @@ class SweepPanel:
         if view.kind == "table1":
             for part, spec in enumerate(view.specs):
                 cells = spec.cells_list()
-                rows.append((part, f"{METHOD_LABELS[spec.methods[0]]}, {spec.axes[0].name}",
+                rows.append((part, f"{METHOD_LABELS[spec.methods[0]]}, {axis_symbol(spec.axes[0].name)}",
                              [c.index for c in cells], cell_labels(spec.axes[0].values)))
         else:
             spec = view.specs[0]
@@ -286,7 +286,7 @@ class SweepPanel:
             idx = {tuple(v for _, v in c.values): c.index for c in cells}
             for v2 in (a2.values if a2 else (None,)):
                 row = [idx[(v1, v2) if a2 else (v1,)] for v1 in a1.values]
-                rows.append((0, f"{a2.name} = {v2:.3g}" if a2 else a1.name, row, labels))
+                rows.append((0, f"{axis_symbol(a2.name)} = {v2:.3g}" if a2 else axis_symbol(a1.name), row, labels))
         self._cell_rows = [(p, r, lab) for p, _, r, lab in rows[:MAX_ROWS]]
         while len(self.gui_sw_cells) < min(len(rows), MAX_ROWS):
             self._cell_row()
@@ -298,7 +298,8 @@ class SweepPanel:
                 self._set(h, "visible", True)
             else:
                 self._set(h, "visible", False)
-        note = "**Load a cell** (its scenario, method and seeds; its runs are trained at once):"
+        note = ("**Load a cell** (its scenario, method and seeds; its runs are trained at once). A row is "
+                "the value on its left; a button's label is the column's value:")
         if len(rows) > MAX_ROWS:
             note += f" the first {MAX_ROWS} rows have buttons."
         self._set(self.gui_sw_cells_md, "content", note)
