@@ -257,12 +257,14 @@ def test_retrain_on_change_coalesces_and_cancels(session):
     wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
     assert session.state == "done" and session.result.kind == "training"
     runs = session.retrain_runs
+    session.show_message("MPC-dc evaluation stopped at step 500/1413: no result.")   # of an earlier run
     # a burst of edits 20 ms apart (a slider being dragged): one training, of the last value
     for mu in (0.2, 0.3, 0.4, 0.5, 0.6):
         session.set_params(mu=mu)
         time.sleep(0.02)
     wait_for(lambda: not session.snapshot()["live"]["running"], what="retrain after the burst")
     assert session.retrain_runs == runs + 1
+    assert session.message == "", "a new result replaces what was said about the one before"
     assert session.result.scenario.params.mu == 0.6 and not session.stale
     assert session.history.it_all, "the curves of the retrained run are shown"
     # a newer edit cancels a running training: make trainings long enough to be caught running
@@ -322,6 +324,10 @@ def test_a_sweep_of_the_edited_scene_fills_in_and_exports(session):
     wait_for(lambda: session.result is not None and len(session.result.metrics) == 3 and
              not session.snapshot()["live"]["running"], what="the cell's runs")
     assert session.scenario.params.mu == 1.0 and session.scenario.params.beta_a == 0.4 and session.n_seeds == 3
+    # the result and the message name the cell (not "Retrained"), and no message of before stays
+    label = "sweep cell 4 (P-DHP, μ = 1, β_a = 0.4)"
+    assert session.result.source == label and session.status_text().startswith(f"Trained {label} · Phase 2")
+    assert session.message == f"Sweep cell 4 (P-DHP, μ = 1, β_a = 0.4): its 3 seeds trained."
 
 
 def test_stopping_a_sweep_keeps_the_finished_cells(session):
@@ -470,7 +476,7 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
             assert s.wait(timeout=60) == "done"
             off = max(abs(y), 1.5)
             assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader and {off:.2f} m off the path, "
-                                  f"parallel to the path, at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f})"), msg
+                                  f"parallel to the path, at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f} m/s)"), msg
             assert msg.endswith(f"the robot: {abs(y):.2f} m off the path, parallel to the path, at 0.00 m/s."), msg
         finally:
             s.close_session()

@@ -185,7 +185,7 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
         shot(page, "33-sweep-done", settle=0.8)
         # click the last cell of the second row: β_a = 0.1, μ = 100
         spec = lab.sweep.specs[0]
-        row = page.get_by_text(re.compile(r"^beta_a = 0\.1$")).first
+        row = page.get_by_text(re.compile(r"^β_a = 0\.1$")).first
         assert row.count() == 1
         group = page.locator("div", has=row).filter(has=page.get_by_role("button", name="100", exact=True)).last
         group.get_by_role("button", name="100", exact=True).click()
@@ -195,6 +195,9 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
                    not lab.snapshot()["live"]["running"], timeout=60, what="the cell's seeds trained")
         assert lab.n_seeds == 4 and spec.seeds == 4
         wait_until(lambda: "/train/bundle" in scene_names(page), what="the cell's bundle drawn")
+        # the result says which cell it is, not "Retrained"
+        wait_until(lambda: re.search(r"Trained sweep cell \d+ \(P-DHP, μ = 100, β_a = 0\.1\) · Phase 2",
+                                     page_text(page)), what="the cell named in the status line")
         page.get_by_role("tab", name="Run").click()
         shot(page, "34-sweep-cell-loaded", settle=1.0)
     finally:

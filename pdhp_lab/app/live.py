@@ -54,6 +54,7 @@ class LiveMixin:
         self._retrain_seq = 0                         # bumped by every edit (a newer edit cancels)
         self._retraining = False
         self._retrain_forced = False
+        self._retrain_source = ""
         self._live_trainer: Optional[Trainer] = None
         self._live_last: dict = {}                    # what the last retrain did (panel, tests)
         self._live_thread: Optional[threading.Thread] = None
@@ -109,13 +110,15 @@ class LiveMixin:
                 self._whatif_req = None             # (a drag's preview still queued is older)
             self._run_whatif(*job)
 
-    def _schedule_retrain(self, force: bool = False) -> None:
+    def _schedule_retrain(self, force: bool = False, source: str = "") -> None:
         """A fresh unpaced training of the current scene after ``RETRAIN_DEBOUNCE_S``; a newer
-        request cancels the running one. ``force``: even with retrain on change off (a sweep cell)."""
+        request cancels the running one. ``force``: even with retrain on change off (a sweep cell);
+        ``source`` names what asked for it in the result ("sweep cell 3 (…)"; "": an edit)."""
         with self._live_cv:
             self._retrain_seq += 1
             self._retrain_due = time.perf_counter() + RETRAIN_DEBOUNCE_S
             self._retrain_forced = force
+            self._retrain_source = source
             if self._live_trainer is not None:
                 self._live_trainer.stop()      # a newer edit cancels the running training
             self._live_cv.notify_all()
@@ -273,7 +276,7 @@ class LiveMixin:
             if isinstance(ev, ErrorEvent):
                 self._message, self._message_level = ev.message, "error"
             elif isinstance(ev, DoneEvent) and not superseded and ev.result.status == "done":
-                self._install_live(ev.result, sc, passes, hist, seconds)
+                self._install_live(ev.result, sc, passes, hist, seconds, self._retrain_source)
             self._live_last = {"seconds": seconds, "scenario": sc,
                                "status": "superseded" if superseded else getattr(getattr(ev, "result", None),
                                                                                  "status", "error")}
@@ -284,8 +287,10 @@ class LiveMixin:
                 self._message_level = "warning"
         self.mark(Part.GUI, Part.SYNC)
 
-    def _install_live(self, r, sc: Scenario, passes: list, hist: RunHistory, seconds: float) -> None:
-        """(under _lock) A finished retrain becomes the shown run, as a paced Train would leave it."""
+    def _install_live(self, r, sc: Scenario, passes: list, hist: RunHistory, seconds: float,
+                      source: str = "") -> None:
+        """(under _lock) A finished retrain becomes the shown run, as a paced Train would leave it;
+        what was said about the run before it goes (a sweep cell's run says which cell it was)."""
         self._run_id += 1
         self._clear_run()
         self._run_method = r.method
@@ -295,7 +300,11 @@ class LiveMixin:
             self._add_pass(ev)
         self._hist = hist                 # every pass's curves
         self._run_seeds = tuple(r.seeds)
-        self._install_training(r, sc, live=True)
+        self._install_training(r, sc, live=True, source=source)
+        n = len(r.seeds)
+        self._message = (f"{source[:1].upper()}{source[1:]}: " + (f"its {n} seeds" if n != 1 else "its seed")
+                         + " trained.") if source else ""
+        self._message_level = "info"
         if passes:
             ph, it, mx, _ = self._progress
             self._progress = (ph, it, mx, seconds)

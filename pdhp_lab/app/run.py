@@ -145,7 +145,7 @@ class RunMixin:
                 self._diverged_note = (f"Diverged: seed {', '.join(bad)} (phase {ev.phase}, "
                                        f"iteration {ev.iteration}); the others continue.")
 
-    def _install_training(self, r, sc: Scenario, live: bool = False) -> list:
+    def _install_training(self, r, sc: Scenario, live: bool = False, source: str = "") -> list:
         """(under _lock) A finished training (``TrainResult`` on ``sc``) becomes the shown result:
         its weights documents, replay, kept result and deployed policy. Returns the documents."""
         from . import files
@@ -154,7 +154,8 @@ class RunMixin:
         docs = [files.weights_document(sc, r.method, s, w, m, variant)
                 for s, w, m in zip(r.seeds, r.weights, r.metrics or [{}] * len(r.seeds))]
         self._result = Evaluation("training", r.status, r.method, tuple(r.seeds),
-                                  list(r.metrics), docs, r.rollout, scenario=sc, run=self._run_id, live=live)
+                                  list(r.metrics), docs, r.rollout, source=source, scenario=sc, run=self._run_id,
+                                  live=live)
         ok = [j for j, m in enumerate(r.metrics) if m.get("success")]
         j = ok[0] if ok else 0
         self._trained = (Trained.from_result(r.method, sc, r.weights[j], variant, self._preset or sc.name)

@@ -229,7 +229,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
             if upload:
                 head = "Uploaded policy evaluated"
             elif self._result is not None and self._result.live and st == "done":
-                head = "Retrained"
+                head = f"Trained {self._result.source}" if self._result.source else "Retrained"
             if mpc:
                 k, K, el = self._mpc_steps
                 if st == "idle":

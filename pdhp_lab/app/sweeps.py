@@ -198,13 +198,14 @@ class SweepMixin:
         sc = cell_scenario(spec, cell.values, where=f"cell {index}")
         self.load_scenario(sc, frame=False)
         self.set_run_options(method=cell.method, n_seeds=min(spec.seeds, LAB_MAX_SEEDS))
-        vals = ", ".join(f"{k} = {v:.4g}" for k, v in cell.values)
+        vals = ", ".join(f"{axis_symbol(k)} = {v:.4g}" for k, v in cell.values)
+        label = f"sweep cell {index + 1} ({METHOD_LABELS.get(cell.method, cell.method)}, {vals})"
         if cell.method in METHOD_LABELS and not cell.method.startswith("mpc"):
-            self._schedule_retrain(force=True)
+            self._schedule_retrain(force=True, source=label)
             what = f"training its {min(spec.seeds, LAB_MAX_SEEDS)} seeds"
         else:
             what = "press Train to run it"
-        msg = f"Loaded sweep cell {index + 1} ({METHOD_LABELS.get(cell.method, cell.method)}, {vals}): {what}."
+        msg = f"Loaded {label}: {what}."
         self.show_message(msg)
         return msg
 

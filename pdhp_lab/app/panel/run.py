@@ -302,7 +302,7 @@ class RunPanel:
         label = METHOD_LABELS.get(res.method, res.method)
         what = {"upload": f"Uploaded {res.source}", "mpc": "Closed-loop run"}.get(res.kind, "Run")
         if res.live:
-            what = "Retrained on change"
+            what = f"Trained {res.source}" if res.source else "Retrained on change"
         if res.kind == "training":
             what += f" {res.run}"            # (numbered: a new result is told apart from the last)
         head = f"**{what}** · {label} · success **{ok}/{len(ms)}**"
