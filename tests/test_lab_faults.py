@@ -486,3 +486,24 @@ def test_a_radius_typed_outside_its_slider_is_refused_and_the_box_put_back(lab, 
     assert read(lab) == before and h.value == before
     assert f"{value:g} is outside this slider's range {h.min:g}–{h.max:g}" in lab.message
     assert_alive(lab)
+
+
+def test_choosing_the_preset_again_after_an_edit_reloads_it(lab, client):
+    """An edited preset shows as "(custom)" in the Preset box, so that picking the preset again
+    is a change the page sends, and it reloads the preset as its file defines it."""
+    lab.load_preset("circle")
+    lab.flush()
+    h = lab.gui.gui_preset
+    assert h.value == "circle"
+    o = lab.scenario.obstacles[0]
+    lab.move_obstacle(0, o.x + 1.0, o.y)
+    lab.flush()
+    assert h.value == "(custom)" and lab.snapshot()["preset_unedited"] == ""
+    client.set_value(h, "circle")
+    wait_until(lambda: lab.scenario.obstacles[0].x == o.x, what="the preset reloaded")
+    lab.flush()
+    assert h.value == "circle"
+    lab.set_params(mu=2.0)                    # a parameter is an edit of the preset too
+    lab.flush()
+    assert h.value == "(custom)"
+    assert_alive(lab)

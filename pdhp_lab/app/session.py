@@ -55,6 +55,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         self._lock = threading.RLock()
         self._scenario: Scenario = scenario if scenario is not None else resolve_scenario(preset)
         self._preset = preset if scenario is None else ""
+        self._preset_cache: tuple = (None, None)      # (name, its Scenario) for _preset_scenario
         self._state: State = "idle"
         self._stale = False
         self._message = ""
@@ -150,6 +151,16 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
     @property
     def pace(self) -> str:
         return self._pace
+
+    def _preset_scenario(self):
+        """(under _lock) The preset ``_preset`` as its file defines it (cached), or None."""
+        name = self._preset
+        if self._preset_cache[0] != name:
+            try:
+                self._preset_cache = (name, resolve_scenario(name))
+            except Exception:
+                self._preset_cache = (name, None)
+        return self._preset_cache[1]
 
     @property
     def new_radius(self) -> float:
@@ -287,6 +298,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 "pct": self._progress_pct(), "kept": dict(self._kept), "overlay": set(self._overlay),
                 "restore": self._restore, "method": self.method, "run_method": self._run_method,
                 "run_seeds": self._run_seeds, "preset": self._preset, "pace": self._pace,
+                # the preset as loaded, or "" once the scene or a parameter was edited
+                "preset_unedited": self._preset if self._preset and self._scenario == self._preset_scenario() else "",
                 "n_seeds": self.n_seeds, "whatif": self._whatif, "live": self._live_snapshot(),
                 "trained": self._trained, "replay_costs": self._replay_costs, "replay_U": self._replay_U,
                 "replay_bounds": self._input_bounds(), "sweep": self._sweep_copy(),

@@ -134,7 +134,9 @@ class ScenarioPanel:
         sc = snap["scenario"]
         busy = snap["busy"]
         names = self._preset_names
-        self._set(self.gui_preset, "value", snap["preset"] if snap["preset"] in names else "(custom)")
+        # an edited preset shows as "(custom)", so that choosing the preset again reloads it
+        shown = snap["preset_unedited"]
+        self._set(self.gui_preset, "value", shown if shown in names else "(custom)")
         mode = Mode(snap["mode"])
         self._set(self.gui_mode, "value", str(mode))
         self._set(self.gui_hint, "content", MODE_HINTS[mode])
