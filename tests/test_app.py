@@ -311,6 +311,12 @@ def test_several_seeds_bundle_and_success_count(lab):
     assert f"success {ok}/3" in lab.status_text()
     assert "/train/bundle" in scene_nodes(lab)
     assert f"success **{ok}/3**" in lab.gui.gui_metrics.content
+    # the bundle colours each seed by success: the run's own kept line is not drawn over it ...
+    assert "pdhp" in lab.overlay and "/compare/pdhp" not in scene_nodes(lab)
+    # ... until an edit makes it a result of another scene, drawn stale for comparison
+    o = lab.scenario.obstacles[0]
+    lab.move_obstacle(0, o.x, o.y + 0.5)
+    assert "/compare/pdhp" in scene_nodes(lab)
 
 
 # ----------------------------------------------------------------- files

@@ -233,7 +233,7 @@ class RunMixin:
         ok = [j for j, m in enumerate(metrics) if m.get("success")]
         j = ok[0] if ok else 0
         q = draw.downsample(np.asarray(rollout.p)[:, j, :2], 400)
-        self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source)
+        self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source, self._run_id)
 
     def set_overlay(self, method: str, shown: bool) -> None:
         """Overlay (or hide) the kept result of ``method`` in the scene."""

@@ -96,6 +96,7 @@ class Kept:
     metrics: dict          # its evaluate.rollout_metrics (+ solver statistics for an MPC)
     scenario: Scenario     # what it ran on: stale once the lab's scenario differs
     source: str            # "run" or the uploaded file's name
+    run: int = 0           # the lab's run number of the result it was kept from
 
 
 @dataclass(frozen=True)
