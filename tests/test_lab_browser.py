@@ -51,12 +51,16 @@ def test_mpc_in_the_method_selector_and_overlay(browser, mpc_lab):  # noqa: F811
         names = scene_names(page)
         assert "/train/mpc" in names and "/compare/mpc-lc" in names
         assert page.get_by_role("button", name="Play replay").is_enabled()
+        # an MPC learns nothing: no learning curves (the replay's a_v, a_ω charts are there)
+        assert page.locator(".u-title", has_text="J_r1 per iteration").count() == 0
 
         choose_method(page, "P-DHP")
         wait_until(lambda: lab.method == "pdhp", what="P-DHP chosen")
         page.get_by_role("button", name="Train").click()
         wait_until(lambda: lab.state == "training" or lab.state == "done", timeout=10, what="training")
         wait_until(lambda: lab.state == "done", timeout=60, what="P-DHP run done")
+        wait_until(lambda: page.locator(".u-title", has_text="J_r1 per iteration").is_visible(), timeout=10,
+                   what="the learning curves of the P-DHP run")
         wait_until(lambda: {"/compare/pdhp", "/compare/mpc-lc"} <= set(scene_names(page)), timeout=10,
                    what="both results overlaid")
         shot(page, "20-method-selector-top", settle=1.5)

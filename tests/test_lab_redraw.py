@@ -103,7 +103,7 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     class FakeGui:
         def add_uplot(self, data, series, **kw):
             made.append(kw["title"])
-            return SimpleNamespace(data=data)
+            return SimpleNamespace(data=data, visible=True)
 
         def add_markdown(self, content, **kw):
             return SimpleNamespace(content=content, visible=True)
@@ -120,8 +120,11 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     plots._J1.data = None
     plots.update(b)                      # unchanged: nothing re-sent
     assert plots._J1.data is None
-    plots.update(RunHistory())           # a Reset: the charts stay, emptied
+    plots.update(RunHistory())           # a Reset, an MPC's run: the charts hide, the line says why
     assert len(made) == 4 and plots._J1.data[1].tolist() == [0.0]
+    assert not plots._J1.visible and plots._note.visible and "No learning curves" in plots._note.content
+    plots.update(a)                      # a run again: shown again
+    assert plots._J1.visible and not plots._note.visible and plots._J1.data[1].tolist() == [5.0, 4.0]
 
 
 @pytest.mark.parametrize("metrics, n1, n2", [

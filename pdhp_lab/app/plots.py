@@ -111,6 +111,7 @@ class Plots:
             self._note = gui.add_markdown("The charts (J_r1 and J_r2 of Fig. 4, η of Fig. 6, the "
                                           "clearance) appear with the first run.")
         self._J1 = self._J2 = self._eta = self._clr = None
+        self._hidden = False                 # the charts are made visible
         self._shown = (None, -1)
 
     def _make(self) -> None:
@@ -162,3 +163,11 @@ class Plots:
             self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)
+        # a run without learning curves (an MPC's, a Reset): the charts go, the line says why
+        empty = not (h.it1 or h.it2)
+        if empty != self._hidden:
+            self._hidden = empty
+            for c in (self._J1, self._J2, self._eta, self._clr):
+                c.visible = not empty
+            self._note.content = "No learning curves to show (a run of an MPC has none)."
+            self._note.visible = empty
