@@ -102,12 +102,12 @@ def map_obstacles(trained: Scenario, sc: Scenario,
         o = origin[i] if i < len(origin) else None
         if o is None or not 0 <= o < n_t:
             o = int(np.argmin(np.linalg.norm(q_t - q[i], axis=1)))
-            borrowed.append(f"{i + 1} ← {o + 1}")
+            borrowed.append((i + 1, o + 1))
         out.append(int(o))
     note = ""
     if borrowed:
-        note = ("obstacle " if len(borrowed) == 1 else "obstacles ") + ", ".join(borrowed) + \
-            ": η of the nearest trained obstacle"
+        note = "; ".join(f"obstacle {i} uses the η of trained obstacle {o}" for i, o in borrowed) + \
+            (" (the nearest)" if len(borrowed) == 1 else " (each the nearest)")
     return tuple(out), note
 
 
@@ -131,9 +131,9 @@ def _resize_note(grow: np.ndarray, gain: float) -> str:
     moved = [(i, g) for i, g in enumerate(grow) if g > 1e-9]
     if not moved or gain == 0.0:
         return ""
-    what = ", ".join(f"{i + 1} by {gain * g:.2f} m" for i, g in moved)
+    what = "; ".join(f"obstacle {i + 1}'s by {gain * g:.2f} m" for i, g in moved)
     return ("field of the grown obstacle " if len(moved) == 1 else "fields of the grown obstacles ") + \
-        f"moved out ({what}: {gain:g} × the growth of r + r_o)"
+        f"moved out ({what}: {gain:g} × how much its r + r_o grew)"
 
 
 def deploy(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] = None,

@@ -232,8 +232,9 @@ def _check_semantics(sc: Scenario, source: str | None) -> None:
                 f"(centre distance {d:.3g} m <= r + r_o = {r + o.radius:.3g} m)")
         if sc.params.r_d <= r + o.radius:
             raise ScenarioError(
-                f"{_where(source, 'params.r_d')}: must exceed r + r_o = {r + o.radius:.3g} m "
-                f"of obstacles[{i}], got {sc.params.r_d:g}")
+                f"{_where(source, 'params.r_d')}: the influence radius must exceed r + r_o = "
+                f"{r + o.radius:.3g} m of obstacles[{i}], got {sc.params.r_d:g} (raise r_d, or make the "
+                "obstacle or the robot smaller)")
     if sc.params.delta_bar_o >= sc.params.r_d:
         raise ScenarioError(f"{_where(source, 'params.delta_bar_o')}: must be below r_d = {sc.params.r_d:g}")
 

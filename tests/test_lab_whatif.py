@@ -108,7 +108,7 @@ def test_a_grown_obstacle_moves_its_field_out_and_is_still_avoided(single):
     moved = what_if(t, big, (0,))
     assert moved.metrics["success"] and moved.metrics["min_clearance_m"] >= 0.05, moved.metrics
     assert RESIZE_GAIN == 2.5
-    assert moved.note == "field of the grown obstacle moved out (1 by 1.50 m: 2.5 × the growth of r + r_o)"
+    assert moved.note == "field of the grown obstacle moved out (obstacle 1's by 1.50 m: 2.5 × how much its r + r_o grew)"
     # a smaller one keeps the trained field: its detour keeps its shape round the centre
     small = replace(sc, obstacles=(replace(o, radius=0.5 * o.radius),))
     w_small, w_small0 = what_if(t, small, (0,)), what_if(t, small, (0,), resize_gain=0.0)
@@ -124,7 +124,7 @@ def test_obstacle_mapping_by_origin_then_nearest(single):
     sc, t, _ = single
     o = sc.obstacles[0]
     two = replace(sc, obstacles=(o, replace(o, x=o.x + 12.0)))
-    assert map_obstacles(sc, two, (0, None)) == ((0, 0), "obstacle 2 ← 1: η of the nearest trained obstacle")
+    assert map_obstacles(sc, two, (0, None)) == ((0, 0), "obstacle 2 uses the η of trained obstacle 1 (the nearest)")
     three = resolve_scenario("three-obstacles")
     # origins kept through a deletion: the second and third keep their own eta
     mapping, note = map_obstacles(three, replace(three, obstacles=three.obstacles[1:]), (1, 2))
@@ -230,7 +230,7 @@ def test_edits_after_a_run_show_the_deployed_policy_on_the_edited_scene(session)
     n = session.whatif_times and len(session.whatif_times)
     session.add_obstacle(13.0, -0.5, 0.6)
     w2 = wait_for(lambda: session.snapshot()["whatif"] if len(session.whatif_times) > n else None, what="what-if 2")
-    assert w2.mapping == (0, 0) and "obstacle 2 ← 1" in w2.note and w2.number == w.number + 1
+    assert w2.mapping == (0, 0) and "obstacle 2 uses the η of trained obstacle 1" in w2.note and w2.number == w.number + 1
     # dragging: a preview, the scenario unchanged
     before = session.scenario
     session.preview_obstacle(1, 13.0, 0.8)

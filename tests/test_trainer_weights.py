@@ -208,9 +208,9 @@ def test_weights_on_another_scenario_follow_the_labs_rules():
     cases = [(small(obstacle=False), ""),                   # no obstacle: no field term to apply
              (replace(other, obstacles=(replace(o, x=o.x + 1.0, y=o.y + 0.3),)), ""),
              (replace(other, obstacles=(replace(o, radius=2.0 * o.radius),)),
-              f"field of the grown obstacle moved out (1 by {2.5 * o.radius:.2f} m: 2.5 × the growth of r + r_o)"),
+              f"field of the grown obstacle moved out (obstacle 1's by {2.5 * o.radius:.2f} m: 2.5 × how much its r + r_o grew)"),
              (replace(other, obstacles=(o, replace(o, x=o.x + 4.0))),
-              "obstacles 1 ← 1, 2 ← 1: η of the nearest trained obstacle")]
+              "obstacle 1 uses the η of trained obstacle 1; obstacle 2 uses the η of trained obstacle 1 (each the nearest)")]
     for sc, says in cases:
         pol, run, note = deploy_weights(w, sc)
         assert note == says and run.params == w["scenario_obj"].params

@@ -107,7 +107,7 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
         w = lab.snapshot()["whatif"]
         assert w.metrics["success"], w.metrics
         page.get_by_role("tab", name="Run").click()
-        wait_until(lambda: "field of the grown obstacle moved out (1 by 1.50 m" in page_text(page),
+        wait_until(lambda: "field of the grown obstacle moved out (obstacle 1's by 1.50 m" in page_text(page),
                    what="the field shift named in the page")
         shot(page, "31b-whatif-resized", settle=1.2)
     finally:
