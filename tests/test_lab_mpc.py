@@ -90,6 +90,8 @@ def test_stop_aborts_an_mpc_run_promptly(lab):
     assert lab.stop() == "stopped"
     assert time.perf_counter() - t0 < 1.0, "Stop must act before the next 50-step block"
     assert lab.result is None and "stopped at step" in lab.message
+    lab.flush()
+    assert lab.gui.gui_metrics.content.startswith("The last run was stopped before it had a result")
     assert lab.status_text().startswith("Stopped · MPC-lc · step")
     assert not [t for t in threading.enumerate() if t.name.startswith("pdhp-lab-trainer") and t.is_alive()]
     assert "mpc-lc" not in lab.kept

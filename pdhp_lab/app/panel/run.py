@@ -156,7 +156,7 @@ class RunPanel:
         if dirty & {"replay", "whatif", "metrics", "plots"}:
             self._update_inputs(snap)
         if dirty & {"metrics", "scenario", "whatif"}:
-            self._set(self.gui_metrics, "content", self._metrics_md(res, snap["stale"]))
+            self._set(self.gui_metrics, "content", self._metrics_md(res, snap["stale"], snap["state"]))
             w = None if snap["busy"] else snap["whatif"]
             self._set(self.gui_whatif, "visible", w is not None)
             if w is not None:
@@ -294,8 +294,11 @@ class RunPanel:
                 "is the minimum). When training ends, the final runs of all seeds appear as a bundle.*")
 
     @staticmethod
-    def _metrics_md(res, stale: bool) -> str:
+    def _metrics_md(res, stale: bool, state: str = "idle") -> str:
         if res is None:
+            if state == "stopped":
+                return ("The last run was stopped before it had a result: press **Train** again "
+                        "(*Compare methods* keeps the results of earlier runs).")
             return "No results yet: press **Train**."
         ms = res.metrics
         ok = sum(bool(m.get("success")) for m in ms)
