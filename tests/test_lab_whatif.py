@@ -222,7 +222,9 @@ def test_edits_after_a_run_show_the_deployed_policy_on_the_edited_scene(session)
     w = wait_for(lambda: session.snapshot()["whatif"], what="what-if")
     assert w.committed and w.scenario == session.scenario and w.mapping == (0,)
     assert session.result is res and session.stale           # the run itself is kept, stale
-    assert "deployed on the edited scene" in session.status_text()
+    # (this tiny run's policy misses the path's end on the moved scene, without a collision)
+    assert (w.metrics["success"], w.metrics["collided"]) == (False, False)
+    assert session.status_text().endswith(" · stale · what-if: no success")
     # the replay is the what-if run, with its arrows and costs
     snap = session.snapshot()
     assert np.array_equal(session._replay_p, w.p) and snap["replay_costs"]["total"] > 0

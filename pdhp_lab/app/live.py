@@ -176,7 +176,7 @@ class LiveMixin:
         if w is not None and self._state not in BUSY:
             verdict = "success" if w.metrics.get("success") else (
                 "collision" if w.metrics.get("collided") else "no success")
-            return f"deployed on the edited scene: {verdict}"
+            return f"what-if: {verdict}"
         return ""
 
     def _live_snapshot(self) -> dict:

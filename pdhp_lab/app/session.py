@@ -263,7 +263,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 s += f" · success {ok}/{len(ms)}"
             live = self._live_status()
             if self._stale and not live.startswith("retraining"):
-                s += " · stale (scenario changed)"
+                s += " · stale"
             if live:
                 s += f" · {live}"
             return s
