@@ -166,11 +166,7 @@ class RendererMixin:
             draft = list(self._draft)
             mode = self._mode
             mpc_q, run_method = self._mpc_q, self._run_method
-            # the shown run's own kept line is not drawn over its bundle: the bundle colours every
-            # seed by success, and one line in the method's colour on top hid the failures
-            bundled = self._result is not None and len(self._result.metrics) > 1
-            compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay
-                       and not (bundled and k.run == self._result.run and k.scenario == sc)]
+            compare = self._compare_list(sc)
             whatif = self._whatif
         # every edit marks the scenario dirty; a parameter change leaves these drawings as they are
         if Part.SCENARIO in dirty:
@@ -279,6 +275,15 @@ class RendererMixin:
         else:
             scene.remove_by_name("/replay/trace")
 
+    def _compare_list(self, sc: Scenario) -> list:
+        """(under _lock) The kept results to overlay, each with its stale flag. The shown run's
+        own kept line is not drawn over its bundle: the bundle colours every seed by success,
+        and one line in the method's colour on top hid the failures."""
+        res = self._result
+        bundled = res is not None and len(res.metrics) > 1
+        return [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay
+                and not (bundled and k.run == res.run and k.scenario == sc)]
+
     def _already_drawn(self, part: str, key: tuple) -> bool:
         """(view thread) True if ``part`` already shows ``key``; else remember ``key`` as drawn.
 
@@ -380,11 +385,7 @@ class RendererMixin:
             replay_p, dt = self._replay_p, self._replay_dt
             stale = self._stale
             mpc_q, run_method = self._mpc_q, self._run_method
-            # the shown run's own kept line is not drawn over its bundle: the bundle colours every
-            # seed by success, and one line in the method's colour on top hid the failures
-            bundled = self._result is not None and len(self._result.metrics) > 1
-            compare = [(k, k.scenario != sc) for m, k in self._kept.items() if m in self._overlay
-                       and not (bundled and k.run == self._result.run and k.scenario == sc)]
+            compare = self._compare_list(sc)
             whatif = self._whatif
         with contextlib.redirect_stdout(io.StringIO()):   # no banner for the throw-away server
             srv = viser.ViserServer(host="127.0.0.1", port=0, label="pdhp-lab snapshot", verbose=False)
