@@ -102,6 +102,13 @@ def choose(page, label: str, option: str) -> None:
     page.get_by_role("option", name=option, exact=True).click()
 
 
+def text_box(page, label: str):
+    """The input of viser's text box labelled ``label`` (its label has no ``for`` that
+    points at the input, unlike a number box's, so ``get_by_label`` does not find it)."""
+    el = page.locator("label", has_text=re.compile("^" + re.escape(label) + "$")).first
+    return el.locator("xpath=ancestor::div[.//input][1]").locator("input").first
+
+
 def client_of(lab: Lab):
     clients = list(lab.server.get_clients().values())
     assert clients, "no client connected"
@@ -145,7 +152,7 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         page.get_by_role("tab", name="Parameters").click()
         page.get_by_text("Iterations", exact=True).click()      # open the folder
         for label in ("tolerance ε_1", "tolerance ε_2"):
-            box = page.get_by_label(label, exact=True)
+            box = text_box(page, label)
             box.fill("0")
             box.press("Enter")
         wait_until(lambda: lab.scenario.params.eps1 == 0 and lab.scenario.params.eps2 == 0,

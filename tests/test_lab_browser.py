@@ -9,7 +9,7 @@ import re
 import pytest
 
 from test_app import short_scenario
-from test_browser import browser, open_lab, scene_names, shot, wait_until  # noqa: F401
+from test_browser import browser, open_lab, scene_names, shot, text_box, wait_until  # noqa: F401
 
 from pdhp_lab import autosave
 from pdhp_lab.app.lab import Lab
@@ -111,7 +111,7 @@ def test_out_of_range_typed_into_a_number_box_is_refused(browser, mpc_lab):  # n
         before = lab.scenario
         page.get_by_role("tab", name="Parameters").click()
         page.get_by_text("Potential fields", exact=True).click()      # open the folder
-        box = page.get_by_label("κ_o (gain of B_o)", exact=True)
+        box = text_box(page, "κ_o (gain of B_o)")
         box.fill("-5")
         box.press("Enter")
         # the box has no minimum of its own: the lab refuses the value and puts the box back
@@ -131,6 +131,39 @@ def test_out_of_range_typed_into_a_number_box_is_refused(browser, mpc_lab):  # n
         assert lab.scenario.obstacles == before.obstacles
         wait_until(lambda: float(xb.input_value()) == before.obstacles[0].x, timeout=10, what="x put back")
         shot(page, "23-obstacle-on-start-refused", settle=0.5)
+    finally:
+        ctx.close()
+
+
+def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noqa: F811
+    """The log-scale fields' boxes take what a researcher types: viser's number box turned
+    1e4 into 14 and 0.000001 into 0 (it drops the e and the digits past its step)."""
+    lab = mpc_lab
+    ctx, page = open_lab(browser, lab)
+    try:
+        page.get_by_role("tab", name="Parameters").click()
+        page.get_by_text("Iterations", exact=True).click()         # open the folder
+        page.get_by_text("Q₂ diagonal", exact=True).click()
+        p = lab.scenario.params
+        for label, text, now in (("μ (weight of B_o)", "1e4", lambda p: p.mu == 1e4),
+                                 ("tolerance ε_1", "0.000001", lambda p: p.eps1 == 1e-6),
+                                 ("μ_c (sub-critic W_c)", "2.5E-5", lambda p: p.mu_c == 2.5e-5),
+                                 ("Q₂[e_y]", "0.00003", lambda p: p.Q2 == (p.Q2[0], 3e-5) + p.Q2[2:])):
+            box = text_box(page, label)
+            box.scroll_into_view_if_needed()
+            box.fill("")
+            box.type(text, delay=40)                # key by key: '1', '1e', '1e4'
+            wait_until(lambda: now(lab.scenario.params), timeout=10, what=f"{label} = {text} in the lab")
+            assert box.input_value() == text        # the box keeps what was typed
+        assert lab.message == ""                    # no half-typed text was refused
+        assert lab.scenario.params.Q2[0] == p.Q2[0]
+        shot(page, "24-typed-exactly", settle=0.5)
+        # a text that is no number: refused once the typing pauses, and the box put back
+        box = text_box(page, "μ (weight of B_o)")
+        box.fill("ten")
+        wait_until(lambda: "params.mu: 'ten' is not a number" in lab.message, timeout=10, what="refusal")
+        wait_until(lambda: box.input_value() == "10000", timeout=10, what="the box put back")
+        assert lab.scenario.params.mu == 1e4
     finally:
         ctx.close()
 

@@ -28,6 +28,7 @@ from test_app import _free_port, port_free, short_scenario, start_serve
 
 from pdhp_lab.app import files
 from pdhp_lab.app.lab import Lab
+from pdhp_lab.app.panel.base import NumberBox, exact_text
 
 
 # ----------------------------------------------------------------- a raw client
@@ -165,6 +166,8 @@ def assert_alive(lab: Lab) -> None:
 def test_out_of_range_values_typed_into_the_gui_are_refused(lab, client, trained, field, value):
     before = lab.scenario
     h = lab.gui._param_widgets[field]
+    if isinstance(h, NumberBox):          # a log-scale field's text box: the page sends the text
+        h, value = h.h, repr(value)
     shown = h.value
     client.set_value(h, value)
     wait_until(lambda: f"params.{field}:" in lab.message, what=f"the refusal naming params.{field}")
@@ -179,10 +182,33 @@ def test_out_of_range_values_typed_into_the_gui_are_refused(lab, client, trained
     assert_alive(lab)
 
 
+@pytest.mark.parametrize("text,says", [
+    ("1e", "params.mu: '1e' is not a number (type e.g. 0.001 or 1e-3)"),
+    ("", "params.mu: '' is not a number"),
+    ("1,5", "params.mu: '1,5' is not a number"),
+    ("1_000", "params.mu: '1_000' is not a number"),
+    ("nan", "params.mu: must be finite, got nan"),
+    ("-1e-3", "params.mu: must be >= 0, got -0.001"),
+    ("1e400", "params.mu: must be finite, got inf"),
+])
+def test_a_text_that_is_no_number_is_refused_and_the_box_put_back(lab, client, text, says):
+    """The log-scale fields' text boxes (NumberBox): a text that is not a number, or one the
+    parameter does not allow, is refused once the typing pauses, and the box shows the lab's
+    value again."""
+    before = lab.scenario
+    box = lab.gui._param_widgets["mu"]
+    client.set_value(box.h, text)
+    wait_until(lambda: says in lab.message, what=f"the refusal {says!r} (got {lab.message!r})")
+    lab.flush()
+    wait_until(lambda: box.h.value == exact_text(before.params.mu), what="the box put back")
+    assert lab.scenario == before
+    assert_alive(lab)
+
+
 def test_diagonal_and_vector_inputs_refuse_bad_values(lab, client):
     before = lab.scenario
     scal, entries = lab.gui._diag_widgets["Q1"]
-    client.set_value(entries[0], -1.0)
+    client.set_value(entries[0].h, "-1")
     client.set_value(lab.gui.gui_rpos, (math.nan, 0.0))
     client.set_value(lab.gui.gui_nseeds, 0)
     wait_until(lambda: lab.message != "", what="refusal")

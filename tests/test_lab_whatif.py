@@ -24,6 +24,7 @@ from pdhp_lab.scenario_io import resolve_scenario
 from reference import features
 
 from test_app import scene_nodes, short_scenario
+from test_lab_faults import wait_until
 
 
 def wait_for(cond, timeout=30.0, what="condition"):
@@ -329,7 +330,7 @@ def test_a_sweep_of_the_edited_scene_fills_in_and_exports(session):
     # the result and the message name the cell (not "Retrained"), and no message of before stays
     label = "sweep cell 4 (P-DHP, μ = 1, β_a = 0.4)"
     assert session.result.source == label and session.status_text().startswith(f"Trained {label} · Phase 2")
-    assert session.message == f"Sweep cell 4 (P-DHP, μ = 1, β_a = 0.4): its 3 seeds trained."
+    assert session.message == "Sweep cell 4 (P-DHP, μ = 1, β_a = 0.4): its 3 seeds trained."
 
 
 def test_stopping_a_sweep_keeps_the_finished_cells(session):
@@ -404,16 +405,33 @@ def lab():
 
 def test_a_typed_value_is_kept_exactly_and_the_slider_follows(lab):
     g = lab.gui
-    g._param_widgets["mu"].value = 0.0037            # typed into the number box
+    box = g._param_widgets["mu"]
+    for text in ("3", "3.", "3.7", "3.7e", "3.7e-", "3.7e-3"):    # typed key by key
+        box.h.value = text
+    wait_until(lambda: lab.scenario.params.mu == 0.0037, what="the typed value applied")
     lab.flush()
-    assert lab.scenario.params.mu == 0.0037
+    assert lab.message == ""                         # the half-typed '3.7e' was never refused
+    assert box.h.value == "3.7e-3"                   # the user's spelling stays in the box
     assert g._log_sliders["mu"][0].value == round(math.log10(0.0037), 2)
     g._log_sliders["mu"][0].value = 1.5              # the log slider: 10^1.5, three digits
     lab.flush()
-    assert lab.scenario.params.mu == 31.6 and g._param_widgets["mu"].value == 31.6
+    assert lab.scenario.params.mu == 31.6 and box.h.value == "31.6"
     g._log_sliders["Q2"][0].value = -2.0
     lab.flush()
-    assert lab.scenario.params.Q2 == (0.01,) * 5 and g._diag_widgets["Q2"][0].value == 0.01
+    assert lab.scenario.params.Q2 == (0.01,) * 5 and g._diag_widgets["Q2"][0].h.value == "0.01"
+    # values viser's number box could not take: below its step's decimals, and over 7 digits
+    eps_box, (q_s, q_entries) = g._param_widgets["eps1"], g._diag_widgets["Q2"]
+    eps_box.h.value = "1e-6"
+    q_entries[1].h.value = "2.5E-5"
+    wait_until(lambda: lab.scenario.params.eps1 == 1e-6 and lab.scenario.params.Q2[1] == 2.5e-5,
+               what="ε₁ and Q₂[e_y] applied")
+    lab.flush()
+    assert lab.scenario.params.Q2 == (0.01, 2.5e-5, 0.01, 0.01, 0.01)
+    assert q_s.h.value == ""                         # no s with Q₂ = s·I now: the box is empty
+    q_s.h.value = "0.000123456789"
+    wait_until(lambda: lab.scenario.params.Q2 == (0.000123456789,) * 5, what="s·I applied")
+    lab.flush()
+    assert [e.h.value for e in q_entries] == ["0.000123456789"] * 5
 
 
 def test_the_panel_shows_the_what_if_and_the_costs(lab):
@@ -432,6 +450,21 @@ def test_the_panel_shows_the_what_if_and_the_costs(lab):
     # the input chart holds the what-if run's a_v, with the bounds of D7
     t, a_v, hi, lo = g.gui_av.data
     assert len(t) > 100 and np.all(hi == 4.0) and np.all(lo == -4.0) and np.all(np.abs(a_v) <= 4.0 + 1e-9)
+
+
+def test_the_sweep_ranges_are_read_as_typed(lab):
+    """The Sweep tab's ranges are text boxes read as numbers: 1e-5 is 1e-5 (viser's number box,
+    with its step 0.01, could not hold it), and a text that is no number is refused by name."""
+    g = lab.gui
+    q, lo, hi, n, log = g._axis_widgets[0]
+    q.value, lo.value, hi.value, n.value = "μ_c (sub-critic W_c)", "1e-5", " 2.5E-3 ", 3
+    g._axis_widgets[1][0].value = "(none)"
+    assert g._axis_spec(0) == {"name": "mu_c", "logspace": {"start": 1e-5, "stop": 2.5e-3, "num": 3}}
+    n.value = 1
+    assert g._axis_spec(0) == {"name": "mu_c", "values": [1e-5]}
+    n.value, hi.value = 3, "1e-3x"
+    with pytest.raises(ValueError, match=r"^Axis 1 to: '1e-3x' is not a number"):
+        g._axis_spec(0)
 
 
 def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(lab):

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from test_browser import (browser, choose, open_lab, project,  # noqa: F401
-                          scene_names, shot, wait_until)
+                          scene_names, shot, text_box, wait_until)
 
 from pdhp_lab.app.lab import Lab
 from pdhp_lab.app.scene import gizmo_scale
@@ -143,7 +143,7 @@ def test_a_slider_retrains_live(browser, lab):  # noqa: F811
         took = time.perf_counter() - t_release
         # the number box shows the value, to three digits (what the log slider sets)
         page.get_by_role("tab", name="Parameters").click()
-        assert float(page.get_by_label("μ (weight of B_o)", exact=True).input_value()) == mu
+        assert float(text_box(page, "μ (weight of B_o)").input_value()) == mu
         assert lab.retrain_runs >= 2
         shot(page, "32-slider-retrained", settle=0.8)
         print(f"slider released -> retrained result in the page: {took:.2f} s")

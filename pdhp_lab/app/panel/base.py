@@ -13,7 +13,8 @@ from ...scenario_io import ScenarioError, data_dir
 from ...sweep.spec import SpecError
 from ..files import WeightsFileError
 
-__all__ = ["PanelBase", "fmt", "fmt_us", "could_not_load", "logo_data_uri", "help_text", "REFUSALS"]
+__all__ = ["PanelBase", "NumberBox", "parse_number", "read_number", "exact_text", "fmt", "fmt_us", "could_not_load",
+           "logo_data_uri", "help_text", "REFUSALS"]
 
 # what a command may raise for the user to read (anything else is a bug and is printed)
 REFUSALS = (LabBusy, ScenarioError, WeightsFileError, SpecError, ValueError)
@@ -64,6 +65,94 @@ def could_not_load(name: str, text: str) -> str:
     if text.startswith(name + ": "):
         text = text[len(name) + 2:]
     return f"**Could not load `{name}`:** {text}"
+
+
+def parse_number(text) -> float | None:
+    """The number a box's text reads as (``1e-4``, ``2.5E3``, ``−3``, `` 0.25 ``), or None when
+    the text is not one (yet: ``1e``, ``-``, empty). Non-finite values (``inf``, ``nan``) are
+    returned, for the lab's checks to refuse with the field's name."""
+    t = str(text).strip().replace("\u2212", "-")
+    if not t or "_" in t:
+        return None
+    try:
+        return float(t)
+    except ValueError:
+        return None
+
+
+def read_number(text, what: str) -> float:
+    """``parse_number``, refused with a message that names the box ``what`` when the text is no number."""
+    v = parse_number(text)
+    if v is None:
+        raise ValueError(f"{what}: {str(text).strip()!r} is not a number (type e.g. 0.001 or 1e-3)")
+    return v
+
+
+def exact_text(v: float) -> str:
+    """The shortest text that reads back as exactly ``v`` (``100``, ``0.0037``, ``1e-06``)."""
+    t = repr(float(v))
+    return t[:-2] if t.endswith(".0") else t
+
+
+class NumberBox:
+    """A text box for a number typed exactly as it is meant.
+
+    viser's number box is Mantine's NumberInput: it drops the ``e`` of ``1e4`` (the lab got
+    14) and every digit past its step's decimals (``0.000001`` became 0). This box keeps the
+    text and reads it in Python (``parse_number``). The value is applied ``pause`` seconds
+    after the last keystroke, so a half-typed ``1e`` or ``0.`` is neither applied nor refused;
+    a text that is not a number then is refused, and the box put back, like any refusal.
+    While the user types, the lab's refresh leaves the box alone (``show``)."""
+
+    pause = 0.5        # s after the last keystroke
+
+    def __init__(self, panel: "PanelBase", handle, apply: Callable[[float], Any], what: str):
+        self.panel, self.h, self.apply, self.what = panel, handle, apply, what
+        self._lock = threading.Lock()
+        self._timer: threading.Timer | None = None
+        self.typing = False
+        handle.on_update(self._typed)
+
+    def _typed(self, ev) -> None:
+        if self.panel._syncing:
+            return
+        text = self.h.value
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+            self.typing = True
+            self._timer = threading.Timer(self.pause, self._commit, (ev, text))
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _commit(self, ev, text: str) -> None:
+        with self._lock:
+            if self.h.value != text:          # typed on since: that keystroke's timer commits
+                return
+            self.typing = False
+            self._timer = None
+        try:
+            v = read_number(text, self.what)
+        except ValueError as exc:
+            self.panel.refuse(getattr(ev, "client", None), str(exc))
+            self.panel.lab.mark("sync")
+            return
+        self.panel._input(ev, lambda: self.apply(v), revert=True)
+
+    def show(self, v: float) -> None:
+        """Show the lab's value ``v`` (view thread), unless the box already reads as it (the
+        user's own spelling is kept: ``1e4`` stays) or the user is still typing."""
+        if self.typing:
+            return
+        cur = parse_number(self.h.value)
+        if cur is not None and (cur == v or (math.isnan(cur) and math.isnan(v))):
+            return
+        self.panel._set(self.h, "value", exact_text(v))
+
+    def blank(self) -> None:
+        """Show no value (s of s·I when the diagonal's entries differ), unless the user types."""
+        if not self.typing:
+            self.panel._set(self.h, "value", "")
 
 
 class PanelBase:

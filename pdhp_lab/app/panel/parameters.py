@@ -2,18 +2,23 @@
 
 Positive scale parameters (μ, μ_c, κ_o, κ̄_o, the tolerances, the initial-weight scale and the
 diagonal weights Q₁, R₁, Q₂, R₂ as s·I) get a slider on a log scale (its position is log₁₀ of
-the value, marked at the powers of ten) with the number box under it: the slider sets the
-value rounded to three significant digits, a typed value is kept exactly. Rates and distances
-keep linear sliders; iteration counts are integer boxes.
+the value, marked at the powers of ten) with a text box under it (``NumberBox``): the slider
+sets the value rounded to three significant digits, a typed value (``0.00025``, ``1e-6``) is
+kept exactly. viser's own number box would not do that: it drops the ``e`` of ``1e4`` and the
+digits past its step. Rates and distances keep linear sliders; iteration counts are integer
+boxes.
 """
 from __future__ import annotations
 
 import math
 from typing import Any
 
+from .base import NumberBox, exact_text
+
 __all__ = ["ParametersPanel", "PARAM_SPECS", "DIAG_SPECS", "PARAM_NOTE", "log_position", "log_value"]
 
-# (field, label, widget, min, max, step, hint); widget "log": min/max are the slider's value range
+# (field, label, widget, min, max, step, hint); widget "log": min/max are the slider's value range,
+# its text box takes any value the parameter allows (step unused)
 PARAM_SPECS = {
     "Phase 1 · path following": [
         ("gamma", "γ (discount)", "slider", 0.5, 0.999, 0.001, "discount factor γ"),
@@ -43,10 +48,7 @@ PARAM_SPECS = {
         ("init_scale", "initial weights ±", "log", 1e-3, 10.0, 0.01, "weights ~ U(−s, s)"),
     ],
 }
-# number boxes accept more than the slider shows: (min, max) of the value typed
-_NUMBER_RANGE = {"mu": (0.0, 1e6), "mu_c": (0.0, 1.0), "kappa_o": (0.01, 1e6), "kappa_bar_o": (0.1, 1e7),
-                 "eps1": (0.0, 1.0), "eps2": (0.0, 1.0), "init_scale": (0.0, 10.0)}
-# diagonal matrices: (field, label, n, step, group, slider range of s)
+# diagonal matrices: (field, label, n, step (unused: text boxes), group, slider range of s)
 DIAG_SPECS = [
     ("Q1", "Q₁", 5, 0.01, "Phase 1 · path following", (1e-4, 1e2)),
     ("R1", "R₁", 2, 0.001, "Phase 1 · path following", (1e-5, 1e1)),
@@ -59,7 +61,8 @@ _U = ("a_v", "a_ω")
 PARAM_NOTE = ("Changes apply to the **next run**: a running training keeps the values it "
               "started with (press Stop, then Train). With **Retrain on change** ticked, every change "
               "trains afresh at once. Scenario edits (path, obstacles, robot, v_r) are locked while "
-              "Train runs. A *log₁₀* slider moves its value by factors of ten (the marks are the values); the box under it takes any value exactly.")
+              "Train runs. A *log₁₀* slider moves its value by factors of ten (the marks are the values); the box under it "
+              "takes any value exactly as typed (0.00025, 1e-6), applied half a second after the last keystroke.")
 
 
 def log_position(v: float, lo: float, hi: float) -> float:
@@ -118,11 +121,14 @@ class ParametersPanel:
         elif kind == "log":
             s = gui.add_slider(f"log₁₀ {label.split(' (')[0]}", math.log10(lo), math.log10(hi), 0.01,
                                log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
-            nlo, nhi = _NUMBER_RANGE.get(name, (0.0, hi))
-            h = gui.add_number(label, float(min(max(v, nlo), nhi)), min=nlo, max=nhi, step=step, hint=hint)
+            h = gui.add_text(label, exact_text(v), hint=f"{hint}; typed exactly (e.g. 0.001 or 1e-3), "
+                             "applied when you stop typing")
             s.on_update(lambda ev, name=name, s=s: self._input(
                 ev, lambda: lab.set_params(**{name: log_value(s.value)}), revert=True))
             self._log_sliders[name] = (s, lo, hi)
+            self._param_widgets[name] = NumberBox(self, h, lambda x, name=name: lab.set_params(
+                **{name: x}), f"params.{name}")
+            return
         else:
             v = min(max(v, lo), hi)      # a YAML file may hold any value (shown clamped)
             h = gui.add_number(label, int(v) if kind == "int" else float(v), min=lo, max=hi, step=step, hint=hint)
@@ -137,19 +143,20 @@ class ParametersPanel:
         lo, hi = rng
         s = gui.add_slider(f"log₁₀ s of {label}", math.log10(lo), math.log10(hi), 0.01, log_position(vals[0], lo, hi),
                            marks=_marks(lo, hi), hint=f"{label} = s·I: s on a log scale")
-        scal = gui.add_number(f"{label} = s·I, s", float(vals[0]), min=0.0, step=step,
-                              hint=f"set every diagonal entry of {label}")
+        scal = gui.add_text(f"{label} = s·I, s", exact_text(vals[0]),
+                            hint=f"set every diagonal entry of {label} (typed exactly, e.g. 1e-3)")
         with gui.add_folder(f"{label} diagonal", expand_by_default=False):
-            entries = tuple(gui.add_number(f"{label}[{names[k]}]", float(vals[k]), min=0.0, step=step)
+            entries = tuple(gui.add_text(f"{label}[{names[k]}]", exact_text(vals[k]),
+                                         hint="typed exactly (e.g. 0.001 or 1e-3)")
                             for k in range(n))
         s.on_update(lambda ev: self._input(
             ev, lambda: lab.set_params(**{name: (log_value(s.value),) * n}), revert=True))
-        scal.on_update(lambda ev: self._input(
-            ev, lambda: lab.set_params(**{name: (float(scal.value),) * n}), revert=True))
-        for k, eh in enumerate(entries):
-            eh.on_update(lambda ev, k=k, eh=eh: self._input(
-                ev, lambda: lab.set_params(**{name: self._diag_with(name, k, eh.value)}), revert=True))
-        self._diag_widgets[name] = (scal, entries)
+        scal_box = NumberBox(self, scal, lambda x: lab.set_params(**{name: (x,) * n}), f"params.{name}")
+        entry_boxes = tuple(
+            NumberBox(self, eh, lambda x, k=k: lab.set_params(**{name: self._diag_with(name, k, x)}),
+                      f"params.{name}[{k}]")
+            for k, eh in enumerate(entries))
+        self._diag_widgets[name] = (scal_box, entry_boxes)
         self._log_sliders[name] = (s, lo, hi)
 
     def _diag_with(self, name: str, k: int, v: float) -> tuple:
@@ -162,12 +169,18 @@ class ParametersPanel:
         p = snap["scenario"].params
         for name, h in self._param_widgets.items():
             v = getattr(p, name)
-            self._set(h, "value", int(v) if isinstance(v, int) and not isinstance(v, bool) else float(v))
+            if isinstance(h, NumberBox):
+                h.show(float(v))
+            else:
+                self._set(h, "value", int(v) if isinstance(v, int) and not isinstance(v, bool) else float(v))
         for name, (scal, entries) in self._diag_widgets.items():
             vals = getattr(p, name)
-            self._set(scal, "value", float(vals[0]))
+            if len(set(vals)) == 1:
+                scal.show(float(vals[0]))
+            else:                           # no single s: the diagonal below says what Q is
+                scal.blank()
             for eh, v in zip(entries, vals):
-                self._set(eh, "value", float(v))
+                eh.show(float(v))
         for name, (s, lo, hi) in self._log_sliders.items():
             v = getattr(p, name)
             v = v[0] if isinstance(v, tuple) else v

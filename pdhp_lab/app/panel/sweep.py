@@ -9,7 +9,7 @@ import numpy as np
 
 from ...methods import METHOD_LABELS
 from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES, axis_symbol
-from .base import REFUSALS, fmt
+from .base import REFUSALS, exact_text, fmt, read_number
 
 __all__ = ["SweepPanel", "heatmap_html", "SWEEP_METRICS", "cell_labels"]
 
@@ -129,8 +129,8 @@ class SweepPanel:
                 opts = labels if k == 0 else (_NONE,) + labels
                 w = (gui.add_dropdown(a, opts, initial_value=name,
                                       hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
-                     gui.add_number(f"{a} from", lo, step=0.01),
-                     gui.add_number(f"{a} to", hi, step=0.01),
+                     gui.add_text(f"{a} from", exact_text(lo), hint="typed exactly (e.g. 0.001 or 1e-3)"),
+                     gui.add_text(f"{a} to", exact_text(hi), hint="typed exactly (e.g. 0.001 or 1e-3)"),
                      gui.add_number(f"{a} cells", n, min=1, max=40, step=1),
                      gui.add_checkbox(f"{a} log spacing", initial_value=True))
                 self._axis_widgets.append(w)
@@ -168,10 +168,11 @@ class SweepPanel:
             return None
         name = SWEEP_AXES[q.value]
         n = int(n.value)
+        start = read_number(lo.value, f"Axis {k + 1} from")
         if n == 1:
-            return {"name": name, "values": [float(lo.value)]}
+            return {"name": name, "values": [start]}
         return {"name": name, ("logspace" if log.value else "linspace"):
-                {"start": float(lo.value), "stop": float(hi.value), "num": n}}
+                {"start": start, "stop": read_number(hi.value, f"Axis {k + 1} to"), "num": n}}
 
     def _start_sweep(self) -> None:
         axes = [a for a in (self._axis_spec(0), self._axis_spec(1)) if a is not None]
