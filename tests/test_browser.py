@@ -104,9 +104,10 @@ def choose(page, label: str, option: str) -> None:
 
 def text_box(page, label: str):
     """The input of viser's text box labelled ``label`` (its label has no ``for`` that
-    points at the input, unlike a number box's, so ``get_by_label`` does not find it)."""
+    points at the input, unlike a number box's, so ``get_by_label`` does not find it), or of a
+    slider's number box."""
     el = page.locator("label", has_text=re.compile("^" + re.escape(label) + "$")).first
-    return el.locator("xpath=ancestor::div[.//input][1]").locator("input").first
+    return el.locator("xpath=ancestor::div[.//input][1]").locator("input:not([type=hidden])").first
 
 
 def client_of(lab: Lab):

@@ -148,7 +148,10 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
         for label, text, now in (("μ (weight of B_o)", "1e4", lambda p: p.mu == 1e4),
                                  ("tolerance ε_1", "0.000001", lambda p: p.eps1 == 1e-6),
                                  ("μ_c (sub-critic W_c)", "2.5E-5", lambda p: p.mu_c == 2.5e-5),
-                                 ("Q₂[e_y]", "0.00003", lambda p: p.Q2 == (p.Q2[0], 3e-5) + p.Q2[2:])):
+                                 ("Q₂[e_y]", "0.00003", lambda p: p.Q2 == (p.Q2[0], 3e-5) + p.Q2[2:]),
+                                 # a linear slider's own box: decimals past its step 0.01 are kept
+                                 ("α_a (actor-1 rate)", "0.125", lambda p: p.alpha_a == 0.125),
+                                 ("β_a (sub-actor rate)", "0.005", lambda p: p.beta_a == 0.005)):
             box = text_box(page, label)
             box.scroll_into_view_if_needed()
             box.fill("")
@@ -158,6 +161,13 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
         assert lab.message == ""                    # no half-typed text was refused
         assert lab.scenario.params.Q2[0] == p.Q2[0]
         shot(page, "24-typed-exactly", settle=0.5)
+        page.get_by_role("tab", name="Scenario").click()
+        box = text_box(page, "Speed v_r [m/s]")              # step 0.1
+        box.scroll_into_view_if_needed()
+        box.fill("")
+        box.type("1.25", delay=40)
+        wait_until(lambda: lab.scenario.v_r == 1.25, timeout=10, what="v_r = 1.25 in the lab")
+        page.get_by_role("tab", name="Parameters").click()
         # a text that is no number: refused once the typing pauses, and the box put back
         box = text_box(page, "μ (weight of B_o)")
         box.fill("ten")

@@ -498,13 +498,15 @@ def test_serve_stops_cleanly_on_sigint_and_frees_the_port(tmp_path, sig):
     ("gui_or", 0.1, lambda lab: lab.scenario.obstacles[0].radius),          # below the slider's 0.3
     ("gui_rradius", 4.0, lambda lab: lab.scenario.robot.radius),             # above its 3
     ("gui_new_radius", 9.0, lambda lab: lab.new_radius),
+    ("gamma", 0.9995, lambda lab: lab.scenario.params.gamma),               # above its 0.999
+    ("beta_a", 1.5, lambda lab: lab.scenario.params.beta_a),                # above its 1
 ])
-def test_a_radius_typed_outside_its_slider_is_refused_and_the_box_put_back(lab, client, widget, value, read):
+def test_a_value_typed_outside_its_slider_is_refused_and_the_box_put_back(lab, client, widget, value, read):
     """A slider's box takes any number, but the slider can only show its range: a value the box
     and the scene would disagree on is refused with the range, and the box shows the real one."""
     lab.select_obstacle(0)
     lab.flush()
-    h = getattr(lab.gui, widget)
+    h = getattr(lab.gui, widget, None) or lab.gui._param_widgets[widget]    # a parameter's slider
     before = read(lab)
     client.set_value(h, value)
     wait_until(lambda: "outside this slider's range" in lab.message, what="the refusal")

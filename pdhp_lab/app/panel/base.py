@@ -13,7 +13,7 @@ from ...scenario_io import ScenarioError, data_dir
 from ...sweep.spec import SpecError
 from ..files import WeightsFileError
 
-__all__ = ["PanelBase", "NumberBox", "parse_number", "read_number", "exact_text", "fmt", "fmt_us", "could_not_load",
+__all__ = ["PanelBase", "NumberBox", "parse_number", "read_number", "exact_text", "typed_decimals", "fmt", "fmt_us", "could_not_load",
            "logo_data_uri", "help_text", "REFUSALS"]
 
 # what a command may raise for the user to read (anything else is a bug and is printed)
@@ -86,6 +86,14 @@ def read_number(text, what: str) -> float:
     if v is None:
         raise ValueError(f"{what}: {str(text).strip()!r} is not a number (type e.g. 0.001 or 1e-3)")
     return v
+
+
+def typed_decimals(*handles, digits: int = 4) -> None:
+    """Let viser's number boxes (and a slider's box) take ``digits`` decimals as typed. viser
+    limits a box's typed decimals to those of its step, so that 0.125 typed into a slider of
+    step 0.01 became 0.12 and 0.005 became 0; the step still sets the arrows and the drag."""
+    for h in handles:
+        h.precision = max(int(h.precision), digits)
 
 
 def exact_text(v: float) -> str:
@@ -200,9 +208,9 @@ class PanelBase:
         """A slider's value, refused when typed into its box outside the slider's range: the
         slider could only show it clamped, and the box would then disagree with the scene."""
         v, lo, hi = float(h.value), float(h.min), float(h.max)
-        if not lo <= v <= hi:
+        if math.isfinite(v) and not lo <= v <= hi:      # nan, inf: the field's own check names them
             raise ValueError(f"{what}: {v:g} is outside this slider's range {lo:g}–{hi:g} "
-                             "(a scenario file may set any value > 0)")
+                             "(a scenario file may set any value the field allows)")
         return v
 
     def _set(self, h, attr: str, value) -> None:

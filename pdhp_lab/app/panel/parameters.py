@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .base import NumberBox, exact_text
+from .base import NumberBox, exact_text, typed_decimals
 
 __all__ = ["ParametersPanel", "PARAM_SPECS", "DIAG_SPECS", "PARAM_NOTE", "log_position", "log_value"]
 
@@ -118,6 +118,7 @@ class ParametersPanel:
         gui, lab = self.gui, self.lab
         if kind == "slider":
             h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
+            typed_decimals(h, digits=6)          # 0.125 typed stays 0.125 (the drag keeps the step)
         elif kind == "log":
             s = gui.add_slider(f"log₁₀ {label.split(' (')[0]}", math.log10(lo), math.log10(hi), 0.01,
                                log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
@@ -133,7 +134,9 @@ class ParametersPanel:
             v = min(max(v, lo), hi)      # a YAML file may hold any value (shown clamped)
             h = gui.add_number(label, int(v) if kind == "int" else float(v), min=lo, max=hi, step=step, hint=hint)
         h.on_update(lambda ev, name=name, h=h, kind=kind: self._input(
-            ev, lambda: lab.set_params(**{name: int(h.value) if kind == "int" else float(h.value)}),
+            ev, lambda: lab.set_params(**{name: int(h.value) if kind == "int" else
+                                          self._in_range(h, f"params.{name}") if kind == "slider" else
+                                          float(h.value)}),
             revert=True))
         self._param_widgets[name] = h
 

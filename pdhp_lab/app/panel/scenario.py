@@ -5,6 +5,7 @@ import math
 
 from ...scenario_io import preset_names, scenario_warnings
 from ..state import MODES, Mode
+from .base import typed_decimals
 
 __all__ = ["ScenarioPanel", "MODE_HINTS"]
 
@@ -35,8 +36,8 @@ class ScenarioPanel:
             self.gui_new_radius.on_update(self._on_new_radius)
             self.gui_sel = gui.add_dropdown("Selected", ("none",), initial_value="none")
             self.gui_sel.on_update(self._on_select)
-            self.gui_ox = gui.add_number("x [m]", 0.0, step=0.01, disabled=True)
-            self.gui_oy = gui.add_number("y [m]", 0.0, step=0.01, disabled=True)
+            self.gui_ox = gui.add_number("x [m]", 0.0, step=0.1, disabled=True)
+            self.gui_oy = gui.add_number("y [m]", 0.0, step=0.1, disabled=True)
             self.gui_or = gui.add_slider("r_o [m]", 0.3, 5.0, 0.05, 1.0, disabled=True)
             for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"), (self.gui_or, "r")):
                 h.on_update(lambda ev, key=key: self._on_obstacle_field(ev, key))
@@ -50,7 +51,7 @@ class ScenarioPanel:
                                               initial_value=sc.path.type)
             self.gui_ptype.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_path_type(self.gui_ptype.value), revert=True))
-            self.gui_pstart = gui.add_vector2("Start x, y [m]", (0.0, 0.0), step=0.01)
+            self.gui_pstart = gui.add_vector2("Start x, y [m]", (0.0, 0.0), step=0.1)
             self.gui_pheading = gui.add_number("Heading [°]", 0.0, min=-360, max=360, step=1.0)
             self.gui_plength = gui.add_number("Length [m]", 50.0, min=2.0, max=1000.0, step=1.0)
             self.gui_pradius = gui.add_number("Radius [m]", 15.0, min=1.0, max=500.0, step=0.5)
@@ -75,7 +76,7 @@ class ScenarioPanel:
             self.gui_draw_clear.on_click(lambda ev: self._call(ev, lab.draw_clear))
             self._scenario_widgets += [self.gui_ptype, *self._path_fields.values()]
         with gui.add_folder("Robot"):
-            self.gui_rpos = gui.add_vector2("Start x, y [m]", (sc.robot.x, sc.robot.y), step=0.01)
+            self.gui_rpos = gui.add_vector2("Start x, y [m]", (sc.robot.x, sc.robot.y), step=0.1)
             self.gui_rheading = gui.add_number("Start heading [°]", math.degrees(sc.robot.theta),
                                                min=-360, max=360, step=1.0)
             self.gui_rradius = gui.add_slider("Radius r [m]", 0.3, 3.0, 0.05, sc.robot.radius)
@@ -92,6 +93,8 @@ class ScenarioPanel:
             self.gui_rstart.on_click(lambda ev: self._call(ev, lab.robot_to_path_start))
             self._scenario_widgets += [self.gui_rpos, self.gui_rheading, self.gui_rradius,
                                        self.gui_vr, self.gui_rstart]
+        typed_decimals(self.gui_new_radius, self.gui_ox, self.gui_oy, self.gui_or, *self._path_fields.values(),
+                       self.gui_rpos, self.gui_rheading, self.gui_rradius, self.gui_vr)
 
     # ------------------------------------------------------------ callbacks
     def _on_preset(self, ev) -> None:
