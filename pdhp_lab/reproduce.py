@@ -32,6 +32,7 @@ from .config import Scenario
 from .evaluate import J_E_READINGS, j_e_by_reading, obstacle_arrays, rollout_metrics, simulate
 from .learn import Learner, PDHPPolicy
 from .scenario_io import resolve_scenario
+from .sweep.engine import kill_pool
 
 __all__ = ["reproduce", "reproduce_command", "PAPER"]
 
@@ -99,8 +100,7 @@ def _mpc_run(sc_doc: dict, kind: str) -> dict:
 def _mpc_pool(jobs: list[tuple[float, str, Scenario]], workers: int):
     """Start the MPC runs in worker processes (spawn: no fork of a process with numba's threads);
     returns {(v_r, kind): future}. With workers = 0 they run here, one after the other."""
-    from concurrent.futures import Future, ProcessPoolExecutor
-    import multiprocessing as mp
+    from concurrent.futures import Future
 
     from .scenario_io import scenario_to_dict
 
@@ -111,8 +111,10 @@ def _mpc_pool(jobs: list[tuple[float, str, Scenario]], workers: int):
             f.set_result(_mpc_run(scenario_to_dict(sc), kind))
             out[(v, kind)] = f
         return None, out
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-    return pool, {(v, kind): pool.submit(_mpc_run, scenario_to_dict(sc), kind) for v, kind, sc in jobs}
+    from .sweep.engine import start_pool, submit_quietly
+
+    pool = start_pool(workers)
+    return pool, {(v, kind): submit_quietly(pool, _mpc_run, scenario_to_dict(sc), kind) for v, kind, sc in jobs}
 
 
 def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None = None) -> dict:
@@ -139,6 +141,11 @@ def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None
                                               "mpc_workers": workers,
                                               "detect_half_angle_deg": three.params.detect_half_angle_deg},
                           n_tests=n_tests, n_t2=n_t2, three=three, mpc=mpc, tick=tick, t_start=t_start)
+    except KeyboardInterrupt:
+        if pool is not None:
+            kill_pool(pool)             # the MPC runs take a minute: do not wait for them
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
@@ -158,6 +165,8 @@ def _reproduce(out: Path, R_base: dict, n_tests: int, n_t2: int, three: Scenario
                            "seeds": n_tests, "variant": variant, "axes": [{"name": rate, "values": list(LRS)}]})
         run = run_sweep(spec, None, on_cell=lambda cell, rows, m=row, r=rate: tick(
             f"Table I: {m} at actor learning rate {cell.value_dict()[r]}"))
+        if run.interrupted:             # Ctrl-C: the sweep engine kept its finished cells; stop here,
+            raise KeyboardInterrupt     # before any file of the output folder is touched
         for lr in LRS:
             ms = sorted((x for x in run.rows if x[rate] == lr), key=lambda x: x["seed"])
             bad = [x["error"] for x in ms if x.get("error")]

@@ -95,3 +95,45 @@ def test_target_rows_judge_each_target_on_its_number():
     # a seed short on three-obstacles fails its success target
     rows = {c: ok for c, _, _, ok in target_rows(_fake_report(J_e_pdhp=1.0, converged=100, success=99))}
     assert not rows["three-obstacles at v_r = 1.3: success, min clearance over all seeds"]
+
+
+def test_ctrl_c_stops_reproduce_at_once_and_leaves_the_earlier_report(tmp_path):
+    """Ctrl-C in a terminal (SIGINT to the whole process group, the MPC workers too): the run
+    stops within seconds with code 130, no traceback, and the output folder is as it was. (The
+    sweep engine used to swallow the interrupt: the run went on for a minute, then crashed and
+    overwrote report.json with an empty Table I.)"""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "report.md").write_text("the earlier report\n")
+    p = subprocess.Popen([sys.executable, "-m", "pdhp_lab.cli", "reproduce", "--quick", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    err: list[str] = []
+    started = threading.Event()
+
+    def read():
+        for line in p.stderr:
+            err.append(line)
+            if "Table I:" in line:
+                started.set()
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    assert started.wait(120), "".join(err)
+    time.sleep(1.0)                               # inside Table I's sweeps, the MPC workers running
+    t0 = time.monotonic()
+    os.killpg(p.pid, signal.SIGINT)
+    p.wait(timeout=60)
+    took = time.monotonic() - t0
+    t.join(10)
+    text = "".join(err)
+    assert p.returncode == 130 and "interrupted" in text, text
+    assert "Traceback" not in text, text
+    assert took < 20, f"took {took:.1f} s to stop"   # (it stops in ~0.2 s; the bound is for a loaded machine)
+    assert sorted(x.name for x in out.iterdir()) == ["report.md"]
+    assert (out / "report.md").read_text() == "the earlier report\n"

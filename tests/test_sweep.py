@@ -16,9 +16,9 @@ import pytest
 import yaml
 
 from pdhp_lab.learn import Learner, Variant
-from pdhp_lab.scenario_io import save_scenario
+from pdhp_lab.scenario_io import load_scenario, save_scenario, scenario_to_dict
 from pdhp_lab.sweep import SpecError, SweepError, load_spec, parse_spec, read_results, run_cell, run_sweep, wilson
-from pdhp_lab.sweep.engine import TIMING_COLUMNS, cell_docs
+from pdhp_lab.sweep.engine import TIMING_COLUMNS, WORKER_DIED, cell_docs
 from pdhp_lab.sweep.spec import cell_scenario, cell_variant
 
 from scenarios import small
@@ -74,6 +74,7 @@ def comparable(rows):
     ({"deploy": True, "methods": ["mpc-lc"], "axes": [{"name": "v_r", "values": [1.0]}]},
      "spec.deploy: only a trained policy can be deployed (pdhp, cs-rl), not mpc-lc"),
     ({"resize_gain": 1.0}, "spec.resize_gain: only with deploy: true"),
+    ({"axes": [{"name": "seed", "values": [0, 10]}]}, "spec.axes[0].name: 'seed' cannot be an axis"),
     ({"deploy": True, "resize_gain": -1, "axes": [{"name": "v_r", "values": [1.0]}]},
      "spec.resize_gain: must be within 0..10, got -1.0"),
 ])
@@ -170,7 +171,9 @@ def test_local_sweep_writes_results_summary_figures_and_spec(base, tmp_path):
     assert figs == ["pdhp_J_e_median.png", "pdhp_min_clearance_m_median.png", "pdhp_path_length_m_median.png",
                     "pdhp_success_rate.png"]
     doc = yaml.safe_load((out / "spec.yaml").read_text())
-    assert doc.pop("pdhp_lab_version") == __import__("pdhp_lab").__version__ and doc == s.to_dict()
+    assert doc.pop("pdhp_lab_version") == __import__("pdhp_lab").__version__
+    assert doc.pop("base_scenario") == yaml.safe_load(yaml.safe_dump(scenario_to_dict(load_scenario(base))))
+    assert doc == s.to_dict()
 
 
 @pytest.mark.parametrize("axes, cells", [
@@ -222,6 +225,59 @@ def test_a_stopped_sweep_resumes_to_the_same_results_as_an_uninterrupted_one(bas
         run_sweep(other, out, resume=True)
 
 
+def test_resume_refuses_a_folder_it_cannot_tell_is_the_same_sweep(base, tmp_path):
+    """--resume appends to results.csv only when spec.yaml says they are this spec's, with the
+    same base scenario: without it (or unreadable), or after the base file was edited, the
+    earlier results would be mixed with, or replaced by, another sweep's."""
+    s = parse_spec(spec_of(base, seeds=1, axes=[{"name": "mu", "values": [0.5, 2.0]}]))
+    out = tmp_path / "out"
+    run_sweep(s, out, figures=False)
+    results = (out / "results.csv").read_bytes()
+    spec_yaml = (out / "spec.yaml").read_bytes()
+    (out / "spec.yaml").unlink()
+    with pytest.raises(SweepError, match="has results but no spec.yaml"):
+        run_sweep(s, out, resume=True, figures=False)
+    (out / "spec.yaml").write_text("not: [valid")
+    with pytest.raises(SweepError, match=r"spec.yaml: not the spec a sweep wrote \(while parsing"):
+        run_sweep(s, out, resume=True, figures=False)
+    (out / "spec.yaml").write_bytes(spec_yaml)
+    sc = load_scenario(base)                                 # the base file edited since
+    save_scenario(sc.with_params(mu=sc.params.mu * 2), base)
+    with pytest.raises(SweepError, match="the base scenario .* has changed since"):
+        run_sweep(parse_spec(spec_of(base, seeds=1, axes=[{"name": "mu", "values": [0.5, 2.0]}])), out,
+                  resume=True, figures=False)
+    assert (out / "results.csv").read_bytes() == results     # nothing lost on any refusal
+
+
+def test_resume_runs_a_cell_again_whose_worker_died(base, tmp_path):
+    """A worker process killed (Ctrl-C reaches it too, or out of memory) leaves its cell as an
+    error row; --resume runs that cell again instead of keeping the error as its result."""
+    s = parse_spec(spec_of(base, seeds=1, axes=[{"name": "mu", "values": [0.5, 2.0]}]))
+    whole = run_sweep(s, tmp_path / "whole", figures=False)
+    out = tmp_path / "out"
+    run_sweep(s, out, figures=False)
+    text = (out / "results.csv").read_text().splitlines()
+    cols = text[0].split(",")
+    died = {c: "" for c in cols} | {"cell": "1", "method": "pdhp", "mu": "2.0",
+                                     "error": f"{WORKER_DIED}: BrokenProcessPool: a child process terminated"}
+    kept = [ln for ln in text[1:] if not ln.startswith("1,")]
+    (out / "results.csv").write_text("\n".join([text[0], *kept, ",".join(died[c] for c in cols)]) + "\n")
+    rest = run_sweep(s, out, resume=True, figures=False)
+    assert rest.resumed == 1 and rest.cells_done == 2 and rest.cells_failed == 0
+    _, rows = read_results(out / "results.csv")
+    assert comparable(rows) == comparable(whole.rows)
+
+
+def test_a_relative_base_file_is_found_next_to_the_spec(tmp_path, monkeypatch):
+    d = tmp_path / "study"
+    d.mkdir()
+    save_scenario(small(iters=3), d / "base.yaml")
+    (d / "spec.yaml").write_text(yaml.safe_dump(spec_of("base.yaml", seeds=1)))
+    monkeypatch.chdir(tmp_path)                               # not the spec's folder
+    s = load_spec(str(d / "spec.yaml"))
+    assert s.base == str(d / "base.yaml") and s.base_scenario() == load_scenario(d / "base.yaml")
+
+
 def test_a_sweep_whose_variant_has_tuple_fields_resumes(base, tmp_path):
     """u_max and feature_scale are tuples in a Variant and lists in spec.yaml: --resume must see
     the same spec (it once refused it as "another spec")."""
@@ -260,6 +316,31 @@ def test_ctrl_c_then_resume_on_the_command_line(base, tmp_path):
     assert comparable(rows) == comparable(whole.rows)
 
 
+def test_ctrl_c_of_the_process_group_with_worker_processes_then_resume(base, tmp_path):
+    """One seed per cell: the cells run in worker processes, which a terminal's Ctrl-C reaches
+    too. No worker prints a traceback, and --resume gives the uninterrupted run's results (a
+    worker that died runs its cell again)."""
+    spec = tmp_path / "s.yaml"
+    spec.write_text(yaml.safe_dump(spec_of(base, seeds=1, axes=[{"name": "mu", "linspace": {"start": 0.2, "stop": 5.0,
+                                                                                           "num": 60}}])))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "pdhp_lab.cli", "sweep", str(spec), "--out", str(out), "--workers", "2"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t_end = time.monotonic() + 120
+    while time.monotonic() < t_end:
+        if (out / "results.csv").exists() and len((out / "results.csv").read_text().splitlines()) > 3:
+            break
+        time.sleep(0.02)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "--resume" in err and "Traceback" not in err, err
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    whole = run_sweep(load_spec(str(spec)), tmp_path / "whole", figures=False)
+    _, rows = read_results(out / "results.csv")
+    assert comparable(rows) == comparable(whole.rows)
+
+
 def test_the_command_line_refuses_a_bad_spec_in_one_line(tmp_path):
     bad = tmp_path / "b.yaml"
     bad.write_text("base: single-obstacle\naxes: [{name: speed, values: [1]}]\n")
@@ -284,7 +365,7 @@ def test_small_cells_run_in_worker_processes_and_equal_the_in_process_results(ba
 
     s = parse_spec(spec_of(base, seeds=1))
     here = run_sweep(s, None, workers=1)
-    submitted, real_pool = [], engine._pool
+    submitted, real_pool = [], engine.start_pool
 
     def counting_pool(workers):
         pool = real_pool(workers)
@@ -292,7 +373,7 @@ def test_small_cells_run_in_worker_processes_and_equal_the_in_process_results(ba
         pool.submit = lambda fn, doc: (submitted.append(doc["cell"]), submit(fn, doc))[1]
         return pool
 
-    monkeypatch.setattr(engine, "_pool", counting_pool)
+    monkeypatch.setattr(engine, "start_pool", counting_pool)
     pool = run_sweep(s, None, workers=2)
     assert sorted(submitted) == sorted({r["cell"] for r in here.rows}) and len(submitted) == 4
     assert comparable(pool.rows) == comparable(here.rows)

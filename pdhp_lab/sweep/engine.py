@@ -211,16 +211,22 @@ def read_results(path: Path) -> tuple[list[str], list[dict]]:
 
 
 def _complete_cells(spec: SweepSpec, rows: list[dict]) -> dict[int, list[dict]]:
-    """Rows per cell, for the cells whose rows are all there (every seed, or their error row)."""
+    """Rows per cell, for the cells whose rows are all there (every seed, or their error row).
+    A cell whose worker process died (Ctrl-C, out of memory: ``WORKER_DIED``) is run again."""
     by: dict[int, list[dict]] = {}
     for r in rows:
         by.setdefault(r["cell"], []).append(r)
     out = {}
     for i, rs in by.items():
         method = rs[0]["method"]
+        if any(str(r.get("error") or "").startswith(WORKER_DIED) for r in rs):
+            continue
         if any(r.get("error") for r in rs) or len(rs) == len(spec.seed_list(method)):
             out[i] = rs
     return out
+
+
+WORKER_DIED = "worker failed"     # a cell's error when its worker process died (retried by --resume)
 
 
 # -- the run ------------------------------------------------------------------------------------
@@ -316,28 +322,81 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SweepError(f"cannot create the output folder {out}: {exc.strerror}") from None
+    from ..scenario_io import scenario_to_dict
+
     results = out / "results.csv"
     spec_file = out / "spec.yaml"
-    doc = {"pdhp_lab_version": __version__, **spec.to_dict()}
+    # the base scenario as it was run: a base file edited between two runs is another sweep
+    doc = {"pdhp_lab_version": __version__, **spec.to_dict(), "base_scenario": scenario_to_dict(spec.base_scenario())}
     if results.exists() and results.stat().st_size > 0:
         if not resume:
             raise SweepError(f"{out} has the results of a sweep already: --resume continues it; or choose "
                              "another --out")
-        if spec_file.exists():
-            old = yaml.safe_load(spec_file.read_text(encoding="utf-8")) or {}
-            old.pop("pdhp_lab_version", None)
-            if old != spec.to_dict():
-                raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
-                                 "only; choose another --out for a new one")
+        if not spec_file.exists():
+            raise SweepError(f"{out} has results but no spec.yaml, so it cannot tell which sweep they are of: "
+                             "--resume continues a sweep only with its spec.yaml; choose another --out")
+        try:
+            old = yaml.safe_load(spec_file.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise SweepError(f"{spec_file}: not the spec a sweep wrote ({str(exc).splitlines()[0]}); "
+                             "choose another --out") from None
+        if not isinstance(old, dict):
+            raise SweepError(f"{spec_file}: not the spec a sweep wrote; choose another --out")
+        old.pop("pdhp_lab_version", None)
+        old_base = old.pop("base_scenario", None)       # (spec.yaml of earlier versions: none)
+        if old != spec.to_dict():
+            raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
+                             "only; choose another --out for a new one")
+        if old_base is not None and old_base != yaml.safe_load(yaml.safe_dump(doc["base_scenario"])):
+            raise SweepError(f"the base scenario {spec.base_name} has changed since {out} was started (its "
+                             f"spec.yaml keeps the scenario it ran): --resume would mix two scenarios' "
+                             "results; choose another --out")
     write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode("utf-8"))
     return results
 
 
-def _pool(workers: int):
+# -- worker processes and Ctrl-C ---------------------------------------------------------------
+# Ctrl-C in a terminal reaches every process of the group. The parent stops the sweep and says
+# so; a worker should neither print a traceback nor keep the parent waiting for its cell.
+def quiet_worker() -> None:
+    """A pool worker's initializer: Ctrl-C ends the worker at once, without a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+
+
+def start_pool(workers: int):
+    """A process pool (spawn: no fork of a process with numba's threads) of quiet workers."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=quiet_worker)
+
+
+def submit_quietly(pool, fn, *args):
+    """``pool.submit``, with Ctrl-C ignored while it may start a worker (main thread only): an
+    ignored signal stays ignored in the new process until ``quiet_worker`` runs, so a Ctrl-C
+    while the worker imports numpy and numba does not print its traceback."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return pool.submit(fn, *args)
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return pool.submit(fn, *args)
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def kill_pool(pool) -> None:
+    """After Ctrl-C: end the workers now (a worker that was still starting ignored the signal
+    and would run its cell to the end) and drop the queued cells."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):    # (no public way)
+        try:
+            proc.terminate()
+        except Exception:
+            pass
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_local(spec, todo, workers, record, stop) -> None:
@@ -350,7 +409,7 @@ def _run_local(spec, todo, workers, record, stop) -> None:
     in_pool = [d["method"].startswith("mpc") or (small and workers > 1) for d in docs]
     pooled = [d for d, p in zip(docs, in_pool) if p]
     here = [d for d, p in zip(docs, in_pool) if not p]
-    pool = _pool(workers) if pooled else None
+    pool = start_pool(workers) if pooled else None
     futures = {}
     try:
         it = iter(pooled)
@@ -361,7 +420,7 @@ def _run_local(spec, todo, workers, record, stop) -> None:
                 d = next(it, None)
                 if d is None:
                     return
-                futures[pool.submit(_run_cell_one_thread, d)] = d
+                futures[submit_quietly(pool, _run_cell_one_thread, d)] = d
 
         def collect(block: bool):
             if not futures:
@@ -373,7 +432,7 @@ def _run_local(spec, todo, workers, record, stop) -> None:
                     rows = f.result()
                 except Exception as exc:       # the worker process died
                     rows = [{"cell": d["cell"], "method": d["method"], **dict(d["values"]), "seed": None,
-                             "error": f"worker failed: {type(exc).__name__}: {exc}"[:500]}]
+                             "error": f"{WORKER_DIED}: {type(exc).__name__}: {exc}"[:500]}]
                 record(by_index[d["cell"]], rows)
 
         if pool is not None:
@@ -391,6 +450,11 @@ def _run_local(spec, todo, workers, record, stop) -> None:
             collect(block=True)
             if stop is None or not stop.is_set():
                 top_up()
+    except KeyboardInterrupt:
+        if pool is not None:
+            kill_pool(pool)
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
@@ -36,7 +37,7 @@ _SCENARIO_AXES = ("v_r", "dh", "robot.radius", "robot.x", "robot.y", "robot.thet
                   "path.amplitude")
 _OBSTACLE_AXIS = re.compile(r"obstacles\[(\d+)\]\.(x|y|radius|offset)$")
 _NUMERIC_VARIANT = tuple(f.name for f in fields(Variant) if f.type in ("float", "int", "Optional[float]"))
-AXIS_HELP = ("a Params field (" + ", ".join(f.name for f in fields(Params)) + "), variant.<"
+AXIS_HELP = ("a Params field (" + ", ".join(f.name for f in fields(Params) if f.name != "seed") + "), variant.<"
              + "|".join(_NUMERIC_VARIANT) + ">, " + ", ".join(_SCENARIO_AXES)
              + ", obstacles[i].x|y|radius|offset")
 
@@ -180,6 +181,9 @@ def _keys(d, where: str, allowed: set, required: set = frozenset()) -> dict:
 def _check_axis_name(name: Any, where: str, base: Scenario) -> str:
     if not isinstance(name, str):
         raise SpecError(f"{where}: must be text, got {name!r}")
+    if name == "seed":     # every cell trains the seeds first_seed, first_seed + 1, ...: an axis would not
+        raise SpecError(f"{where}: 'seed' cannot be an axis: every cell trains the seeds given by the spec's "
+                        "'seeds' and 'first_seed' (results.csv has a row per seed)")
     if name in {f.name for f in fields(Params)} or name in _SCENARIO_AXES:
         return name
     if name.startswith("variant."):
@@ -223,8 +227,9 @@ def _axis(d, where: str, base: Scenario) -> Axis:
     return Axis(name=name, values=tuple(float(v) for v in vs), kind=kind, low=lo, high=hi)
 
 
-def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
-    """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field."""
+def parse_spec(d: Any, source: str = "spec", root: Optional[Path] = None) -> SweepSpec:
+    """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field.
+    ``root``: the spec file's folder, where a relative base file is looked for first."""
     d = _keys(d, source, {"name", "description", "base", "methods", "seeds", "first_seed", "variant", "axes",
                           "cells", "deploy", "resize_gain"}, {"base", "axes"})
     name = d.get("name", "sweep")
@@ -240,6 +245,9 @@ def parse_spec(d: Any, source: str = "spec") -> SweepSpec:
             raise SpecError(str(exc)) from None
         base_value = scenario_to_dict(base)
     elif isinstance(d["base"], str):
+        b = Path(d["base"])
+        if root is not None and not b.is_absolute() and b.suffix in (".yaml", ".yml") and (root / b).is_file():
+            d = {**d, "base": str(root / b)}     # next to the spec file (else: the current folder)
         try:
             base = resolve_scenario(d["base"])
         except ScenarioError as exc:
@@ -329,7 +337,6 @@ def load_spec(path_or_name: str) -> SweepSpec:
     import yaml
 
     from ..scenario_io import read_bounded
-    from pathlib import Path
 
     p = Path(path_or_name)
     if not p.suffix and not p.exists():
@@ -342,7 +349,7 @@ def load_spec(path_or_name: str) -> SweepSpec:
         d = yaml.safe_load(raw)
     except yaml.YAMLError as exc:
         raise SpecError(f"{p}: invalid YAML: {str(exc).splitlines()[0]}") from None
-    return parse_spec(d, str(p))
+    return parse_spec(d, str(p), root=p.parent)
 
 
 # -- a cell's scenario ----------------------------------------------------------------------
