@@ -171,7 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["pdhp", "cs-rl"], default="pdhp")
     p.add_argument("--seeds", type=int, default=1, metavar="N", help="random initialisations trained at once (default 1)")
     p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's params.seed)")
-    p.add_argument("--out", default="runs/latest", metavar="DIR", help="output folder (default runs/latest)")
+    p.add_argument("--out", default="runs/latest", metavar="DIR",
+                   help="output folder (default runs/latest, which each run replaces; another folder that "
+                        "holds a run is refused without --force)")
+    p.add_argument("--force", action="store_true", help="replace the run an --out folder holds")
     p.add_argument("--literal", action="store_true",
                    help="the paper's equations as printed (Variant.literal(); docs/algorithm.md) instead of the chosen reading")
     p.add_argument("--variant", default=None, metavar="MAPPING",
@@ -186,7 +189,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO")
     p.add_argument("--weights", metavar="FILE", help="weights JSON written by 'pdhp-lab train' or the lab")
     p.add_argument("--method", choices=["mpc-lc", "mpc-dc"], default=None)
-    p.add_argument("--out", default="runs/eval", metavar="DIR", help="output folder (default runs/eval)")
+    p.add_argument("--out", default="runs/eval", metavar="DIR",
+                   help="output folder (default runs/eval, which each run replaces; another folder that "
+                        "holds a run is refused without --force)")
+    p.add_argument("--force", action="store_true", help="replace the run an --out folder holds")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="speed benchmarks (prints one JSON object)",

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -121,13 +123,64 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
     return box["result"]
 
 
-def _out_dir(arg: str) -> Path:
-    out = Path(arg)
+DEFAULT_OUT = {"train": "runs/latest", "eval": "runs/eval"}
+
+
+def _earlier_run(out: Path) -> list[Path]:
+    """The files of a run that ``out`` holds already (metrics.json, weights/seed-<k>.json)."""
+    files = [out / "metrics.json"] if (out / "metrics.json").is_file() else []
+    if (out / "weights").is_dir():
+        files += sorted((out / "weights").glob("seed-*.json"))
+    return files
+
+
+def _out_dir(args, weights: bool) -> tuple[Path, list[Path]]:
+    """The output folder, checked before the run: (folder, the earlier run's files to replace).
+    The default folder is replaced by each run; another folder that holds a run is refused
+    unless --force, so that no run is lost to a typo or mixed with another (a folder of a
+    4-seed training then a 1-seed one kept seed-1..3.json of the first)."""
+    out = Path(args.out)
+    for p in (out, out / "weights") if weights else (out,):
+        if p.exists() and not p.is_dir():
+            raise CliError(f"{p} is a file: --out needs a folder there (the weights go into {out / 'weights'}/)"
+                           if p.name == "weights" and p != out else f"--out {out}: is a file, not a folder")
+    earlier = _earlier_run(out)
+    if earlier and not (getattr(args, "force", False) or args.out == DEFAULT_OUT[args.command]):
+        raise CliError(f"{out} holds an earlier run ({len(earlier)} file(s): {', '.join(str(p.relative_to(out)) for p in earlier[:3])}"
+                       f"{', …' if len(earlier) > 3 else ''}): choose another --out, or add --force to replace it")
     try:
-        (out / "weights").mkdir(parents=True, exist_ok=True)
+        (out / "weights" if weights else out).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CliError(f"cannot create output folder {out}: {exc.strerror}") from None
-    return out
+    return out, earlier
+
+
+def _replace(earlier: list[Path]) -> None:
+    """Remove the earlier run's files, once this run has its results (a failed run keeps them)."""
+    for p in earlier:
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            raise CliError(f"cannot replace {p}: {exc.strerror}") from None
+
+
+def warm_kernels(quiet: bool = False) -> float:
+    """Compile the kernels (first run after an install: 15-25 s) or load them from the cache
+    (~0.2 s), so that train_time_s is the training's own time. Returns the seconds it took."""
+    from .learn import warm
+
+    t0 = time.perf_counter()
+    slow = threading.Timer(1.0, lambda: None if quiet else print(
+        "compiling the learner's kernels (once after an install; about 20 s) ...", file=sys.stderr, flush=True))
+    slow.daemon = True
+    slow.start()
+    try:
+        warm()
+    finally:
+        slow.cancel()
+    return time.perf_counter() - t0
 
 
 def train_command(args) -> int:
@@ -137,16 +190,19 @@ def train_command(args) -> int:
     if not 1 <= args.seeds <= 1000:
         raise CliError(f"--seeds must be between 1 and 1000, got {args.seeds}")
     variant = parse_variant(args.variant, args.literal)
-    out = _out_dir(args.out)
+    out, earlier = _out_dir(args, weights=True)
+    t_load = warm_kernels(args.quiet)
     t0 = time.perf_counter()
     try:
         res = train(sc, args.method, args.seeds, args.seed, Progress(quiet=args.quiet), variant)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
+    train_s = time.perf_counter() - t0
+    _replace(earlier)
     seeds = res.metrics
     for m, W in zip(seeds, res.weights):
         save_weights(make_weights(sc, args.method, m["seed"], W, m, res.variant), out / "weights" / f"seed-{m['seed']}.json")
-    doc = write_metrics(out, sc, args.method, seeds, {"train_time_s": time.perf_counter() - t0})
+    doc = write_metrics(out, sc, args.method, seeds, {"train_time_s": train_s, "kernel_load_s": t_load})
     s = doc["summary"]
     print(f"{sc.name} · {args.method}: success {s['success_count']}/{s['seeds']} "
           f"({100 * s['success_rate']:.0f}%), collisions {s['collisions']}, diverged {s['diverged']}")
@@ -163,7 +219,7 @@ def eval_command(args) -> int:
     sc = resolve_scenario(args.scenario)
     if bool(args.weights) == bool(args.method):
         raise CliError("give exactly one of --weights FILE or --method mpc-lc|mpc-dc")
-    out = _out_dir(args.out)
+    out, earlier = _out_dir(args, weights=False)
     prog = Progress()
     if args.weights:
         try:
@@ -193,6 +249,7 @@ def eval_command(args) -> int:
     entry.update(m)
     if hasattr(ctrl, "failures"):
         entry["solver_failures"] = int(ctrl.failures)
+    _replace(earlier)
     doc = write_metrics(out, sc, method, [entry])
     s = doc["seeds"][0]
     clr = "n/a" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"

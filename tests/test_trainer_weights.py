@@ -240,6 +240,51 @@ def test_train_and_eval_cli_write_metrics(tmp_path, capsys):
         assert doc2["seeds"][0][k] == pytest.approx(doc["seeds"][0][k], rel=1e-9, abs=1e-12)
 
 
+def test_train_and_eval_do_not_mix_or_lose_runs_in_their_output_folder(tmp_path, capsys, monkeypatch):
+    """A folder that holds a run is refused (its files untouched) unless --force, which replaces
+    the whole run (no seed-1.json of a 2-seed run left beside a 1-seed one); the default folder
+    is replaced by each run; a failed run keeps the earlier one."""
+    f = tmp_path / "small.yaml"
+    save_scenario(small(iters=2), f)
+    out = tmp_path / "run"
+    assert cli.main(["train", str(f), "--seeds", "2", "--out", str(out), "--quiet"]) == 0
+    before = {p.name: p.read_bytes() for p in (out / "metrics.json", out / "weights" / "seed-1.json")}
+    capsys.readouterr()
+    assert cli.main(["train", str(f), "--seeds", "1", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out} holds an earlier run (3 file(s): metrics.json, weights/seed-0.json, weights/seed-1.json)" in err
+    assert "--force" in err and "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in (out / "metrics.json", out / "weights" / "seed-1.json")} == before
+    # eval into a training's folder: refused the same way (it would replace the training's metrics)
+    assert cli.main(["eval", str(f), "--weights", str(out / "weights" / "seed-0.json"), "--out", str(out)]) == 2
+    assert "holds an earlier run" in capsys.readouterr().err
+    assert cli.main(["train", str(f), "--seeds", "1", "--out", str(out), "--quiet", "--force"]) == 0
+    assert sorted(p.name for p in (out / "weights").iterdir()) == ["seed-0.json"]
+    assert json.loads((out / "metrics.json").read_text())["summary"]["seeds"] == 1
+    # a run that fails keeps the earlier one
+    wild = tmp_path / "wild.yaml"
+    save_scenario(small(iters=2), wild)
+    monkeypatch.setattr("pdhp_lab.runs.train", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("boom")))
+    assert cli.main(["train", str(wild), "--out", str(out), "--quiet", "--force"]) == 2
+    assert sorted(p.name for p in (out / "weights").iterdir()) == ["seed-0.json"]
+    monkeypatch.undo()
+    # the default folder: each run replaces it; eval writes no weights folder
+    monkeypatch.chdir(tmp_path)
+    for n in (2, 1):
+        assert cli.main(["train", str(f), "--seeds", str(n), "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "runs" / "latest" / "weights").iterdir()) == ["seed-0.json"]
+    assert cli.main(["eval", str(f), "--weights", "runs/latest/weights/seed-0.json"]) == 0
+    assert sorted(p.name for p in (tmp_path / "runs" / "eval").iterdir()) == ["metrics.json"]
+    # a file where the folder (or its weights folder) should be
+    (tmp_path / "wf").mkdir()
+    (tmp_path / "wf" / "weights").write_text("")
+    capsys.readouterr()
+    assert cli.main(["train", str(f), "--out", str(tmp_path / "wf"), "--quiet"]) == 2
+    assert f"{tmp_path / 'wf' / 'weights'} is a file: --out needs a folder there" in capsys.readouterr().err
+    doc = json.loads((tmp_path / "runs" / "latest" / "metrics.json").read_text())["summary"]
+    assert doc["kernel_load_s"] >= 0 and doc["train_time_s"] > 0
+
+
 def test_eval_cli_on_a_grown_obstacle_deploys_as_the_lab_does(tmp_path, capsys):
     """pdhp-lab eval --weights on a scenario whose obstacle grew: the what-if's metrics, and the
     console names the field shift."""
@@ -434,7 +479,7 @@ def test_train_cli_literal_and_variant_are_recorded_in_the_weights(tmp_path, cap
                        (["--literal", "--variant", '{"u_max": [2, 3]}'], dc_replace(Variant.literal(), u_max=(2.0, 3.0))),
                        (["--variant", "{feature_scale: [3, 1, 1, 3, 1]}"], Variant(feature_scale=(3, 1, 1, 3, 1)))):
         out = tmp_path / "run"
-        assert cli.main(["train", str(f), "--out", str(out), "--quiet", *argv]) == 0
+        assert cli.main(["train", str(f), "--out", str(out), "--quiet", "--force", *argv]) == 0
         assert load_weights((out / "weights" / "seed-0.json").read_text(), "w")["variant_obj"] == want
         assert "readings changed from the default" in capsys.readouterr().out
     assert cli.main(["train", str(f), "--out", str(tmp_path / "d"), "--quiet"]) == 0
