@@ -61,12 +61,13 @@ def parse_variant(text: str | None, literal: bool = False):
     import yaml
 
     from .learn import Variant
+    from .scenario_io import safe_load
 
     base = Variant.literal() if literal else Variant()
     if text is None:
         return base
     try:
-        d = yaml.safe_load(text)
+        d = safe_load(text)
     except yaml.YAMLError as exc:
         raise CliError(f"--variant: not a YAML/JSON mapping ({str(exc).splitlines()[0]})") from None
     if not isinstance(d, dict):

@@ -1,7 +1,7 @@
 """Scenario files: YAML <-> frozen dataclasses, with clear errors.
 
-Only ``yaml.safe_load`` is used. Every problem is reported as one
-``ScenarioError`` whose message names the file, the field and the problem,
+Only ``yaml.safe_load``'s loader is used (``safe_load``: it, refusing duplicate keys). Every
+problem is reported as one ``ScenarioError`` whose message names the file, the field and the problem,
 for example ``my.yaml: obstacles[1].radius: must be > 0, got -1``.
 """
 from __future__ import annotations
@@ -300,6 +300,41 @@ def save_scenario(sc: Scenario, path: str | os.PathLike) -> None:
     write_atomic(path, dumps_scenario(sc))
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` (the same safe tags), refusing a key given twice in one mapping:
+    PyYAML keeps the last one, so that ``v_r: 1`` then ``v_r: 2`` read as 2 without a word."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    twice = key in seen
+                except TypeError:           # an unhashable key: SafeLoader says so
+                    break
+                if twice:
+                    raise yaml.constructor.ConstructorError(
+                        "while reading a mapping", node.start_mark, f"duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def yaml_problem(exc: Exception) -> str:
+    """A YAML error in one line: "invalid YAML at line 4, column 1: duplicate key 'v_r'"."""
+    mark = getattr(exc, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    return f"invalid YAML{where}: {problem}"
+
+
+def safe_load(text):
+    """``yaml.safe_load`` that refuses duplicate keys (``_UniqueKeyLoader``)."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)
+
+
 def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
     if isinstance(text, bytes):
         if len(text) > MAX_FILE_BYTES:
@@ -311,12 +346,9 @@ def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
     if len(text) > MAX_FILE_BYTES:
         raise ScenarioError(f"{source}: file is {len(text)} characters; a scenario is at most {MAX_FILE_BYTES}")
     try:
-        data = yaml.safe_load(text)
+        data = safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ScenarioError(f"{source}: invalid YAML{where}: {problem}") from None
+        raise ScenarioError(f"{source}: {yaml_problem(exc)}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: invalid YAML: nesting too deep") from None
     except (ValueError, OverflowError) as exc:

@@ -495,3 +495,10 @@ def test_docs_list_every_numeric_variant_axis():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text(encoding="utf-8")
     row = next(line for line in doc.splitlines() if line.startswith("| `variant.<field>`"))
     assert re.findall(r"`(\w+)`", row.split("|")[1]) == list(_NUMERIC_VARIANT)
+
+
+def test_a_spec_with_a_key_given_twice_is_refused(base, tmp_path):
+    f = tmp_path / "twice.yaml"
+    f.write_text(f"name: t\nbase: {base}\nseeds: 2\nseeds: 3\naxes: [{{name: mu, values: [1]}}]\n")
+    with pytest.raises(SpecError, match=r"twice.yaml: invalid YAML at line 4, column 1: duplicate key 'seeds'"):
+        load_spec(str(f))

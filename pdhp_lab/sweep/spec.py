@@ -336,7 +336,7 @@ def load_spec(path_or_name: str) -> SweepSpec:
     """A spec file, or the name of one in presets/sweeps/."""
     import yaml
 
-    from ..scenario_io import read_bounded
+    from ..scenario_io import read_bounded, safe_load, yaml_problem
 
     p = Path(path_or_name)
     if not p.suffix and not p.exists():
@@ -346,9 +346,9 @@ def load_spec(path_or_name: str) -> SweepSpec:
     raw = read_bounded(p, 1_000_000, SpecError, too_large="{p}: {size} bytes is too large for a sweep spec",
                        missing="{p}: no such file (nor a sweep preset)", directory="{p}: is a directory")
     try:
-        d = yaml.safe_load(raw)
+        d = safe_load(raw)
     except yaml.YAMLError as exc:
-        raise SpecError(f"{p}: invalid YAML: {str(exc).splitlines()[0]}") from None
+        raise SpecError(f"{p}: {yaml_problem(exc)}") from None
     return parse_spec(d, str(p), root=p.parent)
 
 
