@@ -7,6 +7,7 @@ clear line on stderr and a non-zero exit code, never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from . import __version__
@@ -221,8 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures",
                        description="Run the paper's experiments and write DIR/report.md with PNG figures.")
-    p.add_argument("--quick", action="store_true", help="fewer tests (a few minutes)")
-    p.add_argument("--out", default="runs/reproduce", metavar="DIR")
+    p.add_argument("--quick", action="store_true", help="10 tests per row instead of 100 (under a minute here; "
+                                                        "the full run takes about two)")
+    p.add_argument("--out", default="runs/reproduce", metavar="DIR", help="output folder (default runs/reproduce)")
     p.set_defaults(func=cmd_reproduce)
     return ap
 
@@ -243,6 +245,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"pdhp-lab {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``pdhp-lab train ... | head -1``): stop quietly, as
+        # Unix tools do, and keep Python from reporting the pipe again at exit
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 141
 
 
 if __name__ == "__main__":

@@ -254,3 +254,15 @@ def test_serve_bad_host_exits_2_with_the_reason(host, says, capsys):
     assert cli.main(["serve", "--host", host, "--port", "8099", "--no-autosave"]) == 2
     err = capsys.readouterr().err
     assert says in err and "already in use" not in err and "Traceback" not in err
+
+
+def test_a_closed_stdout_ends_quietly(monkeypatch, capsys):
+    """``pdhp-lab train ... | head -1``: the reader went away; exit 141 as Unix tools do, no
+    BrokenPipeError traceback."""
+    from pdhp_lab import cli
+
+    def gone(args):
+        raise BrokenPipeError(32, "Broken pipe")
+    monkeypatch.setattr(cli, "cmd_presets", gone)
+    assert cli.main(["presets"]) == 141
+    assert "Traceback" not in capsys.readouterr().err
