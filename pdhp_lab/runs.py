@@ -190,6 +190,10 @@ def train_command(args) -> int:
     sc = resolve_scenario(args.scenario)
     if not 1 <= args.seeds <= 1000:
         raise CliError(f"--seeds must be between 1 and 1000, got {args.seeds}")
+    first = sc.params.seed if args.seed is None else args.seed
+    if not 0 <= first <= 2**32 - args.seeds:      # the seeds are first, first + 1, ... (numpy: 0 .. 2^32 - 1)
+        raise CliError(f"--seed must be 0..{2**32 - args.seeds} with --seeds {args.seeds} (the seeds are "
+                       f"{first}, {first} + 1, …, each at most 2^32 - 1), got {first}")
     variant = parse_variant(args.variant, args.literal)
     out, earlier = _out_dir(args, weights=True)
     t_load = warm_kernels(args.quiet)

@@ -88,10 +88,12 @@ def _number(v: Any, where: str, integer: bool = False) -> float | int:
 
 def _bounded(name: str, v: float, where: str) -> float:
     lo, hi, lo_inc = _BOUNDS.get(name, (None, None, True))
+    def show(x):            # integers whole (a seed 4294967296 is not "4.29497e+09")
+        return str(x) if isinstance(x, int) else f"{x:g}"
     if lo is not None and (v < lo or (v == lo and not lo_inc)):
-        raise ScenarioError(f"{where}: must be {'>=' if lo_inc else '>'} {lo:g}, got {v:g}")
+        raise ScenarioError(f"{where}: must be {'>=' if lo_inc else '>'} {show(lo)}, got {show(v)}")
     if hi is not None and v > hi:
-        raise ScenarioError(f"{where}: must be <= {hi:g}, got {v:g}")
+        raise ScenarioError(f"{where}: must be <= {show(hi)}, got {show(v)}")
     return v
 
 
@@ -236,7 +238,9 @@ def _check_semantics(sc: Scenario, source: str | None) -> None:
                 f"{r + o.radius:.3g} m of obstacles[{i}], got {sc.params.r_d:g} (raise r_d, or make the "
                 "obstacle or the robot smaller)")
     if sc.params.delta_bar_o >= sc.params.r_d:
-        raise ScenarioError(f"{_where(source, 'params.delta_bar_o')}: must be below r_d = {sc.params.r_d:g}")
+        raise ScenarioError(f"{_where(source, 'params.delta_bar_o')}: must be below r_d = {sc.params.r_d:g}, got "
+                            f"{sc.params.delta_bar_o:g} (set both: δ̄_o, the expanded field's reach, lies within "
+                            "the detection radius r_d)")
 
 
 def scenario_warnings(sc: Scenario) -> list[str]:

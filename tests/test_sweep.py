@@ -347,6 +347,12 @@ def test_the_command_line_refuses_a_bad_spec_in_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pdhp_lab.cli", "sweep", str(bad), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "unknown axis 'speed'" in r.stderr and "Traceback" not in r.stderr
+    assert f"{bad}: spec.axes[0].name: unknown axis 'speed'" in r.stderr     # file, then the field
+
+
+def test_a_scenario_file_given_as_a_spec_is_named_so(tmp_path):
+    with pytest.raises(SpecError, match=r"single-obstacle.yaml: spec: a scenario, not a sweep spec"):
+        load_spec(str(ROOT / "presets" / "single-obstacle.yaml"))
 
 
 def test_mpc_cells_run_in_the_process_pool(base, tmp_path):

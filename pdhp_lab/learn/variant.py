@@ -231,7 +231,11 @@ class Variant:
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"Variant.{name} must be >= 0 or None, got {getattr(self, name)!r}")
         if self.u_max is not None:
-            object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
+            try:
+                object.__setattr__(self, "u_max", tuple(float(x) for x in self.u_max))
+            except (TypeError, ValueError):
+                raise ValueError(f"Variant.u_max must be two positive bounds (a_v, a_ω) or None, "
+                                 f"got {self.u_max!r}") from None
         for name, allowed in (("activation", ACTIVATIONS), ("switch_off", SWITCH_OFF),
                               ("u_max_mode", U_MAX_MODES), ("critic_field", ("expanded", "tight")),
                               ("side", ("offset", "curve", "none")), ("ubar_fade_inputs", ("steer", "both")),

@@ -230,6 +230,9 @@ def _axis(d, where: str, base: Scenario) -> Axis:
 def parse_spec(d: Any, source: str = "spec", root: Optional[Path] = None) -> SweepSpec:
     """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field.
     ``root``: the spec file's folder, where a relative base file is looked for first."""
+    if isinstance(d, dict) and "axes" not in d and {"path", "robot", "obstacles", "params"} & set(d):
+        raise SpecError(f"{source}: a scenario, not a sweep spec (a spec has 'base: <scenario>' and 'axes'; "
+                        "docs/sweeps.md)")
     d = _keys(d, source, {"name", "description", "base", "methods", "seeds", "first_seed", "variant", "axes",
                           "cells", "deploy", "resize_gain"}, {"base", "axes"})
     name = d.get("name", "sweep")
@@ -349,7 +352,7 @@ def load_spec(path_or_name: str) -> SweepSpec:
         d = safe_load(raw)
     except yaml.YAMLError as exc:
         raise SpecError(f"{p}: {yaml_problem(exc)}") from None
-    return parse_spec(d, str(p), root=p.parent)
+    return parse_spec(d, f"{p}: spec", root=p.parent)
 
 
 # -- a cell's scenario ----------------------------------------------------------------------
