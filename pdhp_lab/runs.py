@@ -184,10 +184,30 @@ def warm_kernels(quiet: bool = False) -> float:
     return time.perf_counter() - t0
 
 
+def warn(sc: Scenario) -> None:
+    """The scenario's warnings (those of ``pdhp-lab check``), on stderr before a run."""
+    from .scenario_io import scenario_warnings
+
+    for w in scenario_warnings(sc):
+        print(f"warning: {w}", file=sys.stderr)
+
+
+def failures(seeds: list[dict], most: int = 3) -> list[str]:
+    """Why the seeds that failed did (evaluate.failure_reasons), a line per seed, at most ``most``."""
+    from .evaluate import failure_reasons
+
+    bad = [(s.get("seed"), failure_reasons(s)) for s in seeds if not s["success"]]
+    lines = [f"  {'seed ' + str(k) if k is not None else 'the run'}: {'; '.join(r)}" for k, r in bad[:most]]
+    if len(bad) > most:
+        lines.append(f"  … and {len(bad) - most} more (metrics.json has every seed)")
+    return lines
+
+
 def train_command(args) -> int:
     from .weights import make_weights, save_weights
 
     sc = resolve_scenario(args.scenario)
+    warn(sc)
     if not 1 <= args.seeds <= 1000:
         raise CliError(f"--seeds must be between 1 and 1000, got {args.seeds}")
     first = sc.params.seed if args.seed is None else args.seed
@@ -211,6 +231,8 @@ def train_command(args) -> int:
     s = doc["summary"]
     print(f"{sc.name} · {args.method}: success {s['success_count']}/{s['seeds']} "
           f"({100 * s['success_rate']:.0f}%), collisions {s['collisions']}, diverged {s['diverged']}")
+    for line in failures(seeds):
+        print(line)
     changed = variant_changes(variant)
     if changed:
         print(f"readings changed from the default (docs/algorithm.md): {changed}")
@@ -222,6 +244,7 @@ def eval_command(args) -> int:
     from .weights import WeightsError, deploy_weights, load_weights_file
 
     sc = resolve_scenario(args.scenario)
+    warn(sc)
     if bool(args.weights) == bool(args.method):
         raise CliError("give exactly one of --weights FILE or --method mpc-lc|mpc-dc")
     out, earlier = _out_dir(args, weights=False)
@@ -233,9 +256,13 @@ def eval_command(args) -> int:
             raise CliError(str(exc)) from None
         # the lab's what-if rules: the trained parameters, the obstacles mapped, a grown one's
         # field moved out (docs/algorithm.md, "Deployed on an edited scene")
+        given = sc
         ctrl, sc, note = deploy_weights(w, sc)
         if note:
             print(f"{sc.name}: {note}")
+        if sc.params != given.params:
+            print(f"{sc.name}: the policy runs with the learner parameters it was trained with (the weights "
+                  "file's; docs/files.md), not the scenario's", file=sys.stderr)
         method, seed, train_m = w["method"], w["seed"], w.get("metrics") or {}
     else:
         from .mpc import MPCController
@@ -260,5 +287,7 @@ def eval_command(args) -> int:
     clr = "n/a" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"
     print(f"{sc.name} · {method}: {'success' if s['success'] else 'failure'} · min clearance {clr} · path "
           f"{s['path_length_m']:.2f} m · J_e {s['J_e']:.3f} · final error {s['final_tracking_error_m']:.3f} m")
+    for line in failures([s]):
+        print(line)
     print(f"wrote {out / 'metrics.json'}")
     return 0

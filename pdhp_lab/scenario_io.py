@@ -243,6 +243,9 @@ def _check_semantics(sc: Scenario, source: str | None) -> None:
                             "the detection radius r_d)")
 
 
+START_WARN_M = 10.0     # a start farther than this from the path's start is warned of [m]
+
+
 def scenario_warnings(sc: Scenario) -> list[str]:
     """Problems that do not stop a run but that a user should know about."""
     out = []
@@ -266,6 +269,12 @@ def scenario_warnings(sc: Scenario) -> list[str]:
                    f"(s = {s_k[k]:.1f} m), tighter than the robot's radius r = {sc.robot.radius:g} m "
                    f"(a drawn path that doubles back has a cusp there); the leader turns at "
                    f"{abs(sc.v_r * kappa[k]):.3g} rad/s there and the robot may not follow")
+    p0, _, _ = sc.path.sample(np.array([0.0]))
+    d0 = float(np.hypot(sc.robot.x - p0[0, 0], sc.robot.y - p0[0, 1]))
+    if d0 > START_WARN_M:
+        out.append(f"robot: starts {d0:.3g} m from the path's start ({p0[0, 0]:.3g}, {p0[0, 1]:.3g}), where the "
+                   f"leader is at t = 0; the learner is trained from errors of a few metres, and from "
+                   f"{d0:.3g} m it may diverge (set robot.x, robot.y near it; in the lab: 'Robot to path start')")
     if sc.obstacles:
         s, _, dist = sc.path.closest(np.asarray(q))
         for i, (si, di) in enumerate(zip(np.atleast_1d(s), np.atleast_1d(dist))):

@@ -385,6 +385,13 @@ def test_overlapping_influence_regions_warn():
     assert any("obstacles[0] and obstacles[1]" in w and "overlap" in w for w in ws)
 
 
+def test_a_start_far_from_the_path_warns_and_a_near_one_does_not():
+    far = scenario_warnings(parse_scenario(_with(robot={"x": 500.0, "y": 500.0}), "w.yaml"))
+    assert [w for w in far if w.startswith("robot: starts 707 m from the path's start (0, 0)")]
+    near = scenario_warnings(parse_scenario(_with(robot={"x": -3.0, "y": 4.0}), "w.yaml"))
+    assert not [w for w in near if w.startswith("robot:")]
+
+
 @pytest.mark.parametrize("name", PRESETS)
 def test_presets_have_no_overlap_warning(name):
     assert not any("overlap" in w for w in scenario_warnings(resolve_scenario(name)))

@@ -285,6 +285,30 @@ def test_train_and_eval_do_not_mix_or_lose_runs_in_their_output_folder(tmp_path,
     assert doc["kernel_load_s"] >= 0 and doc["train_time_s"] > 0
 
 
+def test_train_and_eval_print_the_warnings_and_why_a_seed_failed(tmp_path, capsys):
+    """What `pdhp-lab check` warns of is said before a run, and a failure says why (it was only
+    in metrics.json: "success 0/1" and nothing else)."""
+    o = small().obstacles[0]
+    beyond = replace(small(iters=2), obstacles=(replace(o, x=small().path.length + 8.0, y=0.0),))
+    f = tmp_path / "beyond.yaml"
+    save_scenario(beyond, f)
+    assert cli.main(["train", str(f), "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    got = capsys.readouterr()
+    assert "warning: obstacles[0]: lies beyond an end of the path" in got.err
+    assert "success 0/1 (0%)" in got.out and "  seed 0: did not pass every obstacle" in got.out
+    assert cli.main(["eval", str(f), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
+                     "--out", str(tmp_path / "e")]) == 0
+    got = capsys.readouterr()
+    assert "warning: obstacles[0]: lies beyond an end of the path" in got.err
+    assert "  seed 0: did not pass every obstacle" in got.out
+    assert "learner parameters it was trained with" not in got.err
+    g = tmp_path / "other-params.yaml"                        # the scenario's parameters are not the policy's
+    save_scenario(beyond.with_params(kappa_bar_o=beyond.params.kappa_bar_o * 2), g)
+    assert cli.main(["eval", str(g), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
+                     "--out", str(tmp_path / "e"), "--force"]) == 0
+    assert "the policy runs with the learner parameters it was trained with" in capsys.readouterr().err
+
+
 def test_eval_cli_on_a_grown_obstacle_deploys_as_the_lab_does(tmp_path, capsys):
     """pdhp-lab eval --weights on a scenario whose obstacle grew: the what-if's metrics, and the
     console names the field shift."""
