@@ -31,7 +31,27 @@ def cmd_presets(args) -> int:
     for name in preset_names():
         sc = resolve_scenario(name)
         print(f"{name:18s} {sc.description}")
+    sweeps = sweep_preset_names()
+    if sweeps:
+        print("\nsweep specs (pdhp-lab sweep NAME --out DIR):")
+        for name, text in sweeps:
+            print(f"{name:18s} {text}")
     return 0
+
+
+def sweep_preset_names() -> list[tuple[str, str]]:
+    """The sweep presets (presets/sweeps/*.yaml): (name, their description's first line)."""
+    from .scenario_io import _presets_dir, safe_load
+
+    out = []
+    for p in sorted((_presets_dir() / "sweeps").glob("*.yaml")):
+        try:
+            d = safe_load(p.read_text(encoding="utf-8")) or {}
+            text = str(d.get("description", "")).strip().splitlines()[0] if d.get("description") else ""
+        except Exception:
+            text = ""
+        out.append((p.stem, text))
+    return out
 
 
 def cmd_check(args) -> int:

@@ -66,10 +66,20 @@ def test_version():
 def test_presets_lists_every_preset_with_description():
     r = run("presets")
     assert r.returncode == 0, r.stderr
-    lines = r.stdout.strip().splitlines()
+    scenarios, sweeps = r.stdout.strip().split("\n\n")
+    lines = scenarios.splitlines()
     assert [ln.split()[0] for ln in lines] == preset_names()
     for ln, name in zip(lines, preset_names()):
         assert resolve_scenario(name).description in ln
+    # then the sweep presets, each a name `pdhp-lab sweep` finds
+    from pdhp_lab.sweep import load_spec
+
+    head, *rows = sweeps.splitlines()
+    assert head == "sweep specs (pdhp-lab sweep NAME --out DIR):"
+    names = [ln.split()[0] for ln in rows]
+    assert names == sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "presets" / "sweeps").glob("*.yaml"))
+    for ln, name in zip(rows, names):
+        assert load_spec(name).description.strip().splitlines()[0] in ln
 
 
 @pytest.mark.parametrize("name", preset_names())

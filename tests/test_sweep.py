@@ -196,6 +196,7 @@ def test_wilson_interval_known_values():
     assert wilson(10, 10) == pytest.approx((0.72247, 1.0), abs=1e-5)
     assert wilson(5, 10) == pytest.approx((0.23659, 0.76341), abs=1e-5)
     assert wilson(0, 0) == (0.0, 1.0)
+    assert wilson(0, 3)[0] == 0.0 and wilson(3, 3)[1] == 1.0      # exactly (was 5.55e-17 at 0/3)
 
 
 def test_a_stopped_sweep_resumes_to_the_same_results_as_an_uninterrupted_one(base, tmp_path):
