@@ -5,14 +5,16 @@ into the page. Screenshots go to test-artifacts/ (look at them).
 from __future__ import annotations
 
 import re
+import time
 
 import pytest
 
 from test_app import short_scenario
-from test_browser import browser, open_lab, scene_names, shot, text_box, wait_until  # noqa: F401
+from test_browser import browser, choose, open_lab, scene_names, shot, text_box, wait_until  # noqa: F401
 
 from pdhp_lab import autosave
 from pdhp_lab.app.lab import Lab
+from pdhp_lab.app.panel.base import PanelBase
 
 pytestmark = pytest.mark.browser
 
@@ -151,7 +153,9 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
                                  ("Q₂[e_y]", "0.00003", lambda p: p.Q2 == (p.Q2[0], 3e-5) + p.Q2[2:]),
                                  # a linear slider's own box: decimals past its step 0.01 are kept
                                  ("α_a (actor-1 rate)", "0.125", lambda p: p.alpha_a == 0.125),
-                                 ("β_a (sub-actor rate)", "0.005", lambda p: p.beta_a == 0.005)):
+                                 ("β_a (sub-actor rate)", "0.005", lambda p: p.beta_a == 0.005),
+                                 # its first key, 0, is below the slider's 0.5: not refused while typing
+                                 ("γ (discount)", "0.9", lambda p: p.gamma == 0.9)):
             box = text_box(page, label)
             box.scroll_into_view_if_needed()
             box.fill("")
@@ -162,11 +166,22 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
         assert lab.scenario.params.Q2[0] == p.Q2[0]
         shot(page, "24-typed-exactly", settle=0.5)
         page.get_by_role("tab", name="Scenario").click()
-        box = text_box(page, "Speed v_r [m/s]")              # step 0.1
-        box.scroll_into_view_if_needed()
-        box.fill("")
-        box.type("1.25", delay=40)
-        wait_until(lambda: lab.scenario.v_r == 1.25, timeout=10, what="v_r = 1.25 in the lab")
+        # slider boxes of the scene, key by key: '0' (below the range: 0.3 / 0.2) then '0.', '0.55'.
+        # Refusing the '0' at once put the box back, and the keys after it made 0.55 into 1.55.
+        choose(page, "Selected", "1")
+        wait_until(lambda: lab.selected == 0, what="obstacle selected")
+        for label, text, now in (("r_o [m]", "0.55", lambda: lab.scenario.obstacles[0].radius == 0.55),
+                                 ("Speed v_r [m/s]", "0.55", lambda: lab.scenario.v_r == 0.55),
+                                 ("Speed v_r [m/s]", "1.25", lambda: lab.scenario.v_r == 1.25)):
+            box = text_box(page, label)
+            box.scroll_into_view_if_needed()
+            wait_until(lambda: box.is_enabled(), what=f"{label} enabled")
+            box.fill("")
+            box.type(text, delay=40)
+            wait_until(now, timeout=10, what=f"{label} = {text} in the lab")
+            time.sleep(PanelBase.refusal_pause + 0.3)       # no refusal comes after the typing
+            assert box.input_value() == text and now()
+        assert lab.message == "", lab.message
         page.get_by_role("tab", name="Parameters").click()
         # a text that is no number: refused once the typing pauses, and the box put back
         box = text_box(page, "μ (weight of B_o)")

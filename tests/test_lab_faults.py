@@ -252,18 +252,25 @@ def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):
     assert "overlaps the robot's start" in lab.gui.gui_message.content
     # typed into the selected obstacle's x / y
     lab.select_obstacle(0)
+    lab.flush()                                    # the boxes show obstacle 0 (else x = 0 was no change)
     o0 = before.obstacles[0]
+    assert lab.gui.gui_ox.value == round(o0.x, 3) != before.robot.x
+    lab.show_message("")                           # (the click's refusal said the same)
     lab.gui.gui_ox.value = before.robot.x          # (robot.x, o0.y): on the robot's start -> refused
+    # a typed value is refused once typing pauses (the next key may make it one the lab takes)
+    assert lab.gui.gui_ox.value == before.robot.x and lab.message == ""
+    wait_until(lambda: "overlaps the robot's start" in lab.message, what="the refusal")
     lab.flush()
     lab.flush()                                    # (the refusal puts the box back)
     assert lab.scenario.obstacles == before.obstacles and lab.gui.gui_ox.value == round(o0.x, 3)
-    assert "overlaps the robot's start" in lab.message
     lab.gui.gui_oy.value = before.robot.y          # (o0.x, robot.y): far from the start -> accepted
     lab.flush()
     assert lab.scenario.obstacles[0] == dataclasses.replace(o0, y=before.robot.y)
     assert math.hypot(o0.x - before.robot.x, 0.0) > o0.radius + before.robot.radius
     # and the robot moved onto an obstacle
+    lab.show_message("")
     lab.gui.gui_rpos.value = (before.obstacles[0].x, before.obstacles[0].y)
+    wait_until(lambda: "overlap" in lab.message, what=f"the refusal (got {lab.message!r})")
     lab.flush()
     lab.flush()
     assert (lab.scenario.robot.x, lab.scenario.robot.y) == (before.robot.x, before.robot.y)

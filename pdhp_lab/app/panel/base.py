@@ -169,8 +169,12 @@ class PanelBase:
     lab: Any
     gui: Any
 
+    refusal_pause = 0.5                 # s: a refused typed value waits this long for the next key
+
     def _init_base(self) -> None:
         self._local = threading.local()     # .syncing: setting values from Python
+        self._pending: dict[int, threading.Timer] = {}     # id(handle) -> its deferred refusal
+        self._pending_lock = threading.Lock()
 
     @property
     def _syncing(self) -> bool:
@@ -192,16 +196,56 @@ class PanelBase:
         except REFUSALS as exc:
             self.refuse(getattr(ev, "client", None), str(exc))
 
-    def _input(self, ev, fn: Callable[[], Any], revert: bool = False) -> None:
-        """An input widget changed: apply it; on refusal put every widget back."""
+    def _input(self, ev, fn: Callable[[], Any], revert: bool = False,
+               put_back: Callable[[], Any] | None = None) -> None:
+        """An input widget changed: apply it; on refusal put every widget back (``put_back``:
+        this widget's own way, default a full refresh).
+
+        A number typed into a box (a number box, a slider's box) reaches the lab key by key:
+        typing 0.5 into a box of range 0.3-5 sends 0 first. Refusing that 0 at once put the box
+        back to its old value, the next keys were typed into it, and 0.5 became 1.5 without a
+        word. So a typed value the lab refuses is left in the box for ``refusal_pause`` s; the
+        next key cancels the refusal, and only a value still refused when typing pauses is
+        refused and put back. While it waits, the lab's refresh leaves the box alone (``_set``)."""
         if self._syncing:
             return
+        h = getattr(ev, "target", None)
+        typed = revert and h is not None and hasattr(h, "step")        # number, slider, vector boxes
+        if typed:
+            self._cancel_pending(h)
         try:
             fn()
         except (*REFUSALS, TypeError) as exc:
+            back = put_back or (lambda: self.lab.mark("sync"))
+            if typed and not isinstance(exc, LabBusy):     # (busy: no next key can make it pass)
+                self._refuse_later(ev, h, str(exc), back)
+                return
             self.refuse(getattr(ev, "client", None), str(exc))
             if revert:
-                self.lab.mark("sync")
+                back()
+
+    def _cancel_pending(self, h) -> None:
+        with self._pending_lock:
+            t = self._pending.pop(id(h), None)
+        if t is not None:
+            t.cancel()
+
+    def _refuse_later(self, ev, h, text: str, back: Callable[[], Any]) -> None:
+        def fire():
+            with self._pending_lock:
+                if self._pending.get(id(h)) is not timer:     # a newer key came: not this one's
+                    return
+                del self._pending[id(h)]
+            back()                       # put back first: the refusal's message then follows
+            self.refuse(getattr(ev, "client", None), text)
+        timer = threading.Timer(self.refusal_pause, fire)
+        timer.daemon = True
+        with self._pending_lock:
+            old = self._pending.pop(id(h), None)
+            self._pending[id(h)] = timer
+        if old is not None:
+            old.cancel()
+        timer.start()
 
     @staticmethod
     def _in_range(h, what: str) -> float:
@@ -217,6 +261,8 @@ class PanelBase:
         """Set a widget property only if it differs from the widget's current one
         (which follows the browser), so unchanged values cost no traffic. Numbers
         are clamped to the widget's range (a YAML file may hold any value)."""
+        if attr == "value" and id(h) in self._pending:      # the user is typing a refused value
+            return
         if attr == "value" and isinstance(value, (int, float)) and not isinstance(value, bool):
             lo, hi = getattr(h, "min", None), getattr(h, "max", None)
             if isinstance(lo, (int, float)) and value < lo:

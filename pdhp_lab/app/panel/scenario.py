@@ -109,13 +109,8 @@ class ScenarioPanel:
         self.lab.select_obstacle(None if v == "none" else int(v) - 1)
 
     def _on_new_radius(self, ev) -> None:
-        if self._syncing:
-            return
-        try:
-            self.lab.set_new_obstacle_radius(self._in_range(self.gui_new_radius, "new obstacle r_o"))
-        except ValueError as exc:
-            self.refuse(getattr(ev, "client", None), str(exc))
-            self._set(self.gui_new_radius, "value", float(self.lab.new_radius))
+        self._input(ev, lambda: self.lab.set_new_obstacle_radius(self._in_range(self.gui_new_radius, "new obstacle r_o")),
+                    revert=True, put_back=lambda: self._set(self.gui_new_radius, "value", float(self.lab.new_radius)))
 
     def _on_obstacle_field(self, ev, key: str) -> None:
         if self._syncing:
