@@ -64,6 +64,24 @@ def test_every_change_and_every_finished_training_is_saved(data):
         lab.close()
 
 
+def test_a_retrained_result_is_saved_too(data):
+    """Retrain on change (on by default in pdhp-lab serve) installs its training as the shown
+    run: its weights are saved like a Train's, so that a restart offers them."""
+    lab = make_lab()
+    try:
+        lab.set_retrain_on_change(True)
+        lab.set_params(mu=2.0)
+        wait_for = __import__("test_lab_faults").wait_until
+        wait_for(lambda: lab.retrain_runs >= 1 and lab.result is not None and lab.result.live, timeout=60,
+                 what="the retrained result")
+        assert lab.autosave_flush()
+        w = json.loads((data / autosave.WEIGHTS_FILE).read_text())
+        assert w["weights"] == json.loads(lab.export_weights()[1])["weights"]
+        assert w["scenario"]["params"]["mu"] == 2.0
+    finally:
+        lab.close()
+
+
 def test_a_restarted_lab_offers_to_restore_and_restores_on_request(data):
     lab = make_lab()
     try:

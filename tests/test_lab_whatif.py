@@ -5,6 +5,7 @@ independence from viser."""
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import time
@@ -292,6 +293,23 @@ def test_retrain_on_change_turns_off_for_long_trainings(session):
     assert not session.retrain_on_change
     assert "Retrain on change is off" in session.message and "100 seed(s)" in session.message
     assert session.retrain_runs == 0
+
+
+def test_retrain_on_change_turns_off_after_two_slow_trainings_in_a_row(session, monkeypatch):
+    """One slow training (the kernels' first load, a busy machine) does not turn it off; a
+    second one in a row does, and says how long both took."""
+    from pdhp_lab.app import live
+
+    monkeypatch.setattr(live, "RETRAIN_MAX_S", 0.0)         # every training counts as slow,
+    monkeypatch.setattr(live, "SEED_STEP_S", 0.0)           # and none is estimated to be
+    session.set_retrain_on_change(True)
+    wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="retrain 1")
+    assert session.retrain_on_change and "is off" not in session.message
+    session.set_params(mu=0.6)
+    wait_for(lambda: session.retrain_runs == 2 and not session.snapshot()["live"]["running"], what="retrain 2")
+    wait_for(lambda: not session.retrain_on_change, what="turned off")
+    assert re.search(r"Retrain on change is off: the last two trainings took \d+\.\d and \d+\.\d s",
+                     session.message), session.message
 
 
 def test_train_cancels_a_pending_retrain(session):

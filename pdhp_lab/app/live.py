@@ -60,6 +60,8 @@ class LiveMixin:
         self._live_thread: Optional[threading.Thread] = None
         self.whatif_times: list[tuple[float, float]] = []   # (t_request, t_done) perf_counter, instrumentation
         self.retrain_runs = 0                               # trainings the live thread started (tests)
+        self._slow_retrains = 0                             # retrains in a row over RETRAIN_MAX_S
+        self._last_slow_s = 0.0
 
     # -- commands -------------------------------------------------------------------
     def set_retrain_on_change(self, on: bool) -> None:
@@ -280,11 +282,20 @@ class LiveMixin:
             self._live_last = {"seconds": seconds, "scenario": sc,
                                "status": "superseded" if superseded else getattr(getattr(ev, "result", None),
                                                                                  "status", "error")}
-            if not superseded and seconds > RETRAIN_MAX_S and self.retrain_on_change and not self._retrain_forced:
+            if not superseded:
+                # two slow trainings in a row turn it off: one alone may be the kernels' first
+                # load or a busy machine (the first retrain took 1.07 s once at a load of 6)
+                self._slow_retrains = self._slow_retrains + 1 if seconds > RETRAIN_MAX_S else 0
+            if (not superseded and self._slow_retrains >= 2 and self.retrain_on_change
+                    and not self._retrain_forced):
                 self.retrain_on_change = False
-                self._message = (f"Retrain on change is off: that training took {seconds:.1f} s (more than "
-                                 f"{RETRAIN_MAX_S:.0f} s). Press Train, or tick it again.")
+                self._slow_retrains = 0
+                self._message = (f"Retrain on change is off: the last two trainings took {self._last_slow_s:.1f} "
+                                 f"and {seconds:.1f} s (more than {RETRAIN_MAX_S:.0f} s each). Press Train, or "
+                                 "tick it again.")
                 self._message_level = "warning"
+            if not superseded and seconds > RETRAIN_MAX_S:
+                self._last_slow_s = seconds
         self.mark(Part.GUI, Part.SYNC)
 
     def _install_live(self, r, sc: Scenario, passes: list, hist: RunHistory, seconds: float,

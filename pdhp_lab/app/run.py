@@ -167,6 +167,8 @@ class RunMixin:
                          if r.weights else None)
         if r.rollout is not None:
             self._keep_result(r.method, r.rollout, list(r.metrics), sc, "run")
+        if r.status == "done" and docs:   # Train's run and Retrain on change's alike
+            self._autosave_weights(docs[j])
         return docs
 
     def _on_event(self, rid: int, stop_flag: threading.Event, ev) -> None:
@@ -210,9 +212,6 @@ class RunMixin:
                 self._state = "stopped" if r.status == "stopped" else "done"
                 if r.rollout is None:
                     self._message = "The run ended without a deployed-policy rollout."
-                if r.status == "done" and docs:
-                    ok = [j for j, m in enumerate(r.metrics) if m.get("success")]
-                    self._autosave_weights(docs[ok[0] if ok else 0])
                 self._dirty.update((Part.TRAJ, Part.BUNDLE, Part.REPLAY, Part.GUI, Part.PLOTS,
                                     Part.OBSTACLES, Part.METRICS, Part.COMPARE, Part.WHATIF))
             elif isinstance(ev, ErrorEvent):
