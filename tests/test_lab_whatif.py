@@ -541,3 +541,33 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
     assert msg.endswith("the robot: 0.96 m off the path, 17° to the path, at 0.00 m/s."), msg
     assert phase1_note(sc, Variant.literal()) == ""
     assert phase1_note(sc, Variant(phase1_e_v=None, phase1_excite_x=None, phase1_excite=1.0)) == ""   # 1 m off
+
+
+def test_the_passing_side_arc_and_its_legend_agree():
+    """An obstacle passed on the left of a path along +x: the arc lies above it and its arrow
+    points along the travel, which goes round the obstacle clockwise, as the legend's ↻ for
+    'left' says (it once said ↺, the other way round)."""
+    from pdhp_lab.app.overlays import draw_sides
+    from pdhp_lab.app.scene import legend_html
+
+    class Scene:
+        def __init__(self):
+            self.segs = {}
+
+        def remove_by_name(self, name):
+            pass
+
+        def add_line_segments(self, name, segs, *a, **k):
+            self.segs[name] = np.asarray(segs)
+
+    sc = short_scenario(obstacles=((8.0, 0.0, 1.0), (14.0, 0.0, 1.0)))
+    scene = Scene()
+    draw_sides(scene, sc, [1.0, -1.0])
+    for i, sign in ((0, 1.0), (1, -1.0)):
+        o = sc.obstacles[i]
+        pts = scene.segs[f"/sides/{i}"][:-2, 0, :2]         # the arc (the last two: the arrow head)
+        assert np.all(sign * (pts[:, 1] - o.y) > 0)          # on the side passed
+        a, b = pts[0] - (o.x, o.y), pts[-1] - (o.x, o.y)
+        turn = a[0] * b[1] - a[1] * b[0]                     # > 0: anticlockwise round the obstacle
+        assert pts[-1, 0] > pts[0, 0] and np.sign(turn) == -sign
+    assert "left of the path: ↻, right: ↺" in legend_html()

@@ -445,7 +445,7 @@ def legend_html() -> str:
     ]
     rows += [
         (sw(COLORS["whatif"]), "deployed on the edited scene (what-if)"),
-        (sw(COLORS["side"]), "passing side: ↺ left / ↻ right of the obstacle"),
+        (sw(COLORS["side"]), "passing side: an arc on the side the robot goes round the obstacle, its arrow along the travel (left of the path: ↻, right: ↺)"),
         (sw(COLORS["u_bar"]) + sw(COLORS["u_field"]) + sw(COLORS["u_total"]),
          "replay input: ū, field term ηφ, total u (forward a<sub>v</sub>, sideways a<sub>ω</sub>·r)"),
     ]
