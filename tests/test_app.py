@@ -329,9 +329,12 @@ def test_weights_export_import_round_trip(lab):
     doc = json.loads(text)
     assert doc["method"] == "pdhp" and doc["scenario"]["name"] == "short"
     msg = lab.load_file(name, text.encode())
-    assert "Evaluated" in msg
+    assert msg.startswith(f"Evaluated {name} (P-DHP) on 'short', the scene it was trained on: ")
     ev = lab.result
-    assert ev.kind == "upload" and ev.source == name
+    assert ev.kind == "upload" and ev.source == name and ev.trained_on == ""
+    # the passes the file records are the metrics table's iterations (they showed "–, –")
+    assert (ev.metrics[0]["phase1_iterations"], ev.metrics[0]["phase2_iterations"]) == \
+        (trained["phase1_iterations"], trained["phase2_iterations"])
     # the same deployed policy on the same scenario: the same rollout
     assert ev.metrics[0]["min_clearance_m"] == pytest.approx(trained["min_clearance_m"], rel=1e-9)
     assert ev.metrics[0]["path_length_m"] == pytest.approx(trained["path_length_m"], rel=1e-9)
@@ -347,6 +350,17 @@ def test_weights_export_import_round_trip(lab):
         f"Uploaded policy evaluated · trained in {len(h.J1)} + {len(h.J2)} passes (phase 1 + 2) · success ")
     # and it can be exported again
     assert json.loads(lab.export_weights()[1])["weights"] == doc["weights"]
+    # on an edited scene: a what-if, and the status line, the message and the metrics say so
+    o = lab.scenario.obstacles[0]
+    lab.move_obstacle(0, o.x, o.y + 0.9)
+    msg = lab.load_file(name, text.encode())
+    assert msg.startswith(f"Evaluated {name} (P-DHP) as a what-if: trained on 'short', deployed on this "
+                          "scene, which differs from it: ")
+    assert lab.result.trained_on == "short"
+    assert lab.status_text().startswith("Uploaded policy (trained on short) deployed on this scene · trained in ")
+    lab.flush()
+    assert f"**Uploaded {name}** (trained on short: a what-if on this scene) · P-DHP" in lab.gui.gui_metrics.content
+    lab.move_obstacle(0, o.x, o.y)
     # a file without the record: said so, no charts
     lab.load_file("bare.json", json.dumps({**doc, "metrics": {}}).encode())
     assert "no training record in the file" in lab.status_text() and lab.snapshot()["history"].J1 == []

@@ -238,7 +238,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                     "done": "Done", "stopped": "Stopped", "error": "Error"}[st]
             upload = self._result is not None and self._result.kind == "upload" and st not in BUSY
             if upload:
-                head = "Uploaded policy evaluated"
+                head = (f"Uploaded policy (trained on {self._result.trained_on}) deployed on this scene"
+                        if self._result.trained_on else "Uploaded policy evaluated")
             elif self._result is not None and self._result.live and st == "done":
                 head = f"Trained {self._result.source}" if self._result.source else "Retrained"
             if mpc:

@@ -85,6 +85,7 @@ class Evaluation:
     scenario: Optional[Scenario] = None    # what it was trained / evaluated on
     run: int = 0           # the lab's run number (shown in the metrics panel)
     live: bool = False     # trained by "retrain on change" (unpaced), not by Train
+    trained_on: str = ""   # an upload deployed on a scene other than its own: the name of its own
 
 
 @dataclass(frozen=True)

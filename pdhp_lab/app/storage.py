@@ -101,7 +101,11 @@ class StorageMixin:
         trained = Trained.from_weights(doc, name)
         origin = paired(trained.scenario, sc)
         run = what_if(trained, sc, origin)
-        ms = [run.metrics]
+        rec = doc.get("metrics") if isinstance(doc, dict) and isinstance(doc.get("metrics"), dict) else {}
+        ms = [{**run.metrics, **{k: rec[k] for k in ("phase1_iterations", "phase2_iterations")
+                                 if isinstance(rec.get(k), int) and not isinstance(rec.get(k), bool)}}]
+        t = trained.scenario          # the scene it was trained on (the deployed law keeps its params)
+        other = (t.dh, t.v_r, t.robot, t.path, t.obstacles) != (sc.dh, sc.v_r, sc.robot, sc.path, sc.obstacles)
         method = trained.method if trained.method in METHOD_LABELS else "pdhp"
         seed = doc.get("seed", 0) if isinstance(doc, dict) else 0
         with self._lock:
@@ -110,7 +114,8 @@ class StorageMixin:
             self._run_id += 1      # detach any finished run
             self._clear_run()
             self._result = Evaluation("upload", "evaluated", method, (seed,), ms, [files.exportable(doc)],
-                                      run.rollout, source=name, scenario=trained.scenario, run=self._run_id)
+                                      run.rollout, source=name, scenario=trained.scenario, run=self._run_id,
+                                      trained_on=t.name if other else "")
             self._hist = history_from_metrics(doc.get("metrics") if isinstance(doc, dict) else None)
             self._trained = trained
             self._origin = tuple(range(len(sc.obstacles))) if origin is not None else (None,) * len(sc.obstacles)
@@ -120,7 +125,9 @@ class StorageMixin:
             if self._state == "error":
                 self._state = "idle"
             note = f" ({run.note})" if run.note else ""
-            self._message = (f"Evaluated {name} ({METHOD_LABELS.get(method, method)}) on '{sc.name}': "
+            where = (f"as a what-if: trained on '{t.name}', deployed on this scene, which differs from it"
+                     if other else f"on '{sc.name}', the scene it was trained on")
+            self._message = (f"Evaluated {name} ({METHOD_LABELS.get(method, method)}) {where}: "
                              + ("success" if ms[0]["success"] else "no success") + note)
             self._message_level = "info"
             self._playing = True

@@ -306,9 +306,11 @@ class RunPanel:
         what = {"upload": f"Uploaded {res.source}", "mpc": "Closed-loop run"}.get(res.kind, "Run")
         if res.live:
             what = f"Trained {res.source}" if res.source else "Retrained on change"
-        if res.kind == "training":
+        if res.kind == "training" and not (res.live and res.source):
             what += f" {res.run}"            # (numbered: a new result is told apart from the last)
-        head = f"**{what}** · {label} · success **{ok}/{len(ms)}**"
+        other = (f" (trained on {res.trained_on}: a what-if on this scene)"
+                 if res.kind == "upload" and res.trained_on else "")
+        head = f"**{what}**{other} · {label} · success **{ok}/{len(ms)}**"
         if stale:
             head = "⚠️ *stale: the scenario changed since this run*  \n" + head
         cols = ms[:4]
