@@ -294,6 +294,23 @@ def test_presets_load_and_frame(lab):
         lab.load_preset("nope")
 
 
+def test_loading_a_preset_after_a_run_starts_afresh(lab):
+    """The old run's passes were drawn on the old path and round the old obstacles: loading
+    another scenario clears them (they stayed, stale, with a bump where no obstacle was)."""
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    lab.flush()
+    run_nodes = ("/train/trajectories", "/train/nominal", "/replay/robot", "/sides/0")
+    assert set(run_nodes) <= scene_nodes(lab)
+    lab.load_preset("three-obstacles")
+    lab.flush()
+    assert lab.result is None and lab.state == "idle" and not lab.snapshot()["stale"]
+    left = scene_nodes(lab)
+    assert not left & set(run_nodes) and not any(n.startswith("/whatif/") or n.startswith("/compare/")
+                                                 for n in left), sorted(left)
+    assert lab.snapshot()["history"].it_all == [] and "No results yet" in lab.gui.gui_metrics.content
+
+
 # ----------------------------------------------------------------- several seeds
 def test_several_seeds_bundle_and_success_count(lab):
     lab.train(n_seeds=3)

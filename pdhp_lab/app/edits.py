@@ -58,12 +58,21 @@ class EditsMixin:
         return new
 
     def load_scenario(self, sc: Scenario, frame: bool = True) -> None:
-        """Replace the scenario; kept results of other scenarios are dropped."""
+        """Replace the scenario: a new experiment. The shown run goes (its passes were drawn on
+        the old path and round the old obstacles), and kept results of other scenarios are
+        dropped; a policy is deployed on another scene by uploading its weights."""
         new = self._edit(lambda _: sc, "loading a scenario", origin=lambda o: (None,) * len(sc.obstacles))
         with self._lock:
             self._selected = None
             self._draft = []
             self._kept = {m: k for m, k in self._kept.items() if k.scenario == new}
+            self._run_id += 1                      # (detach the run: its events are ignored)
+            self._clear_run()
+            self._run_scenario = None
+            self._stale = False
+            self._state = "idle"                   # (_edit refused it while a run is busy)
+        self.mark(Part.TRAJ, Part.BUNDLE, Part.REPLAY, Part.GUI, Part.PLOTS, Part.OBSTACLES, Part.METRICS,
+                  Part.WHATIF)
         if frame:
             self.mark(Part.FRAME, Part.DRAFT)
 
