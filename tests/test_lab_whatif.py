@@ -493,6 +493,7 @@ def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(
     assert g.gui_sw_line.visible
     x, med, lo, hi = g.gui_sw_line.data
     assert np.allclose(x, [-1.0, 0.0, 1.0]) and np.all(lo <= med) and np.all(med <= hi)   # log10 of the values
+    assert [a["label"] for a in g.gui_sw_line.axes] == ["log₁₀ μ", "success rate"]      # (it said "x")
     assert "Sweep done** · 3/3 cells" in g.gui_sw_status.content
     assert g.gui_sw_cells[0].visible and tuple(g.gui_sw_cells[0].options) == ("0.1", "1", "10")
     lab.start_sweep([{"name": "mu", "values": [0.5, 2.0]}, {"name": "beta_a", "values": [0.1, 0.4]}], seeds=2)
@@ -571,3 +572,15 @@ def test_the_passing_side_arc_and_its_legend_agree():
         turn = a[0] * b[1] - a[1] * b[0]                     # > 0: anticlockwise round the obstacle
         assert pts[-1, 0] > pts[0, 0] and np.sign(turn) == -sign
     assert "left of the path: ↻, right: ↺" in legend_html()
+
+
+def test_the_clearance_chart_leaves_out_phase_1_of_p_dhp(lab):
+    """P-DHP's phase 1 learns the path without the obstacles and drives through them: its
+    passes' clearance (about -2 m, under the safe bound) is not plotted, phase 2's is."""
+    lab.train()
+    assert lab.wait(timeout=60) == "done"
+    h = lab.snapshot()["history"]
+    n1 = len(h.it1)
+    assert n1 > 0 and len(h.it2) > 0 and h.phase1_blind
+    assert all(math.isnan(c) for c in h.clearance[:n1])
+    assert all(math.isfinite(c) for c in h.clearance[n1:])

@@ -243,7 +243,7 @@ class LiveMixin:
             sc = validated(self._scenario)
             method, n_seeds = self.method, self.n_seeds
         passes: list = []
-        hist = RunHistory()
+        hist = RunHistory.for_run(method, sc)
         box: dict = {}
 
         def on_event(ev):

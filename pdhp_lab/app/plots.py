@@ -31,8 +31,17 @@ class RunHistory:
     J2: list = field(default_factory=list)
     eta: list = field(default_factory=list)      # (4,) eta_1 entries, mean over the seeds (phase 2)
     it_all: list = field(default_factory=list)   # global iteration index 1..
-    clearance: list = field(default_factory=list)  # min over the seeds [m]
+    clearance: list = field(default_factory=list)  # min over the seeds [m] (nan: not plotted)
     version: int = 0
+    phase1_blind: bool = False     # phase 1 learns the path without the obstacles (P-DHP, warm CS-RL)
+
+    @classmethod
+    def for_run(cls, method: str, sc) -> "RunHistory":
+        """The history of a run of ``method`` on ``sc``: phase 1's passes drive through the
+        obstacles when it learns the path alone, so their clearance is not plotted."""
+        from ..learn import Variant, phases
+
+        return cls(phase1_blind=phases(method, len(sc.obstacles), Variant()) == [1, 2])
 
     def add(self, ev) -> None:
         """One pass; every curve is over the seeds that have not diverged."""
@@ -49,8 +58,9 @@ class RunHistory:
                 self.eta.append(e.reshape(len(e), 4).mean(axis=0) if len(e) else np.full(4, math.nan))
         self.it_all.append(len(self.it_all) + 1)
         c = np.asarray(ev.clearance, float)[live]
-        # (no obstacles: inf, nothing to plot)
-        self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) else math.nan)
+        # (no obstacles: inf, nothing to plot; phase 1 without the obstacles: not plotted either)
+        blind = ev.phase == 1 and self.phase1_blind
+        self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) and not blind else math.nan)
         self.version += 1
 
 
@@ -136,7 +146,8 @@ class Plots:
                 (_E0, _E0, _E0),
                 ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
                  {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
-                title="min clearance ||q - q_o|| - r - r_o per pass", scales=_SCALES, axes=axes, height=150)
+                title="min clearance ||q - q_o|| - r - r_o per pass (phase 2)",
+                scales=_SCALES, axes=axes, height=150)
         self._note.visible = False
 
     def update(self, h: RunHistory) -> None:

@@ -66,6 +66,7 @@ class RunMixin:
             rid = self._run_id
             self._run_method = self.method
             self._clear_run()
+            self._hist = RunHistory.for_run(self.method, sc)
             self._run_scenario = sc
             stop_flag = threading.Event()
             self._stop_flag = stop_flag

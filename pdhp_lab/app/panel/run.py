@@ -182,11 +182,11 @@ class RunPanel:
         with self._replay_folder:
             self.gui_av = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_v [m/s²]"}, *series[2:]),
                                         title="a_v of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=140)
+                                        scales={"x": {"time": False}}, axes=axes, height=170)
             self.gui_aw = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_ω [rad/s²]",
                                                                  "stroke": "#9467bd"}, *series[2:]),
                                         title="a_ω of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=140)
+                                        scales={"x": {"time": False}}, axes=axes, height=170)
 
     def _update_inputs(self, snap) -> None:
         """The a_v and a_omega charts of the replayed run, with the bounds of D7."""
@@ -213,6 +213,10 @@ class RunPanel:
                 lim = np.full(len(t), float(np.abs(u).max()) if len(u) else 0.0)
             else:
                 lim = np.full(len(t), b[j])
+            # a fixed y range well beyond the bound: uPlot's own (and a range just past the bound) put a
+            # tick label on the top edge, where it was clipped
+            top = 1.6 * max(float(np.abs(u).max()) if len(u) else 0.0, float(lim[0]) if len(lim) else 0.0, 1e-6)
+            self._set(h, "scales", {"x": {"time": False}, "y": {"auto": False, "range": (-top, top)}})
             h.data = (t, u, lim, -lim)
 
     # ------------------------------------------------------------ texts

@@ -266,9 +266,12 @@ class SweepPanel:
             self.gui_sw_line.data = (_E0,) * 4
             return
         x = np.array([s[a.name] for s in S], float)
+        sym = axis_symbol(a.name)
         if a.kind == "logspace":
             x = np.log10(x)             # (a log axis is drawn as log10 of the value)
+            sym = f"log₁₀ {sym}"
         cols = [np.array([s[k] for s in S], float) for k in (key, klo, khi)]
+        self._set(self.gui_sw_line, "axes", ({"label": sym}, {"label": metric}))
         self.gui_sw_line.data = (x, *cols)
 
     def _update_cell_buttons(self, view) -> None:
