@@ -7,6 +7,7 @@ keeps a full run around a second.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import socket
 import subprocess
@@ -486,7 +487,10 @@ def test_divergence_is_reported(lab, monkeypatch):
 
 
 class _DivergingWildLearner(_DivergingLearner):
-    """As _DivergingLearner, the diverged seed's J and clearance gone wild."""
+    """As _DivergingLearner, the diverged seed's J and clearance gone wild; both phases."""
+
+    def phases(self):
+        return [1, 2]
 
     def iterate(self, phase, poll):
         for it, pr in super().iterate(phase, poll):
@@ -505,7 +509,9 @@ def test_several_seeds_note_and_curves_over_the_seeds_not_diverged(lab, monkeypa
     assert lab.wait(timeout=10) == "done"
     lab.flush()
     h = lab.history
-    assert h.J1 == [1.0, 1.0] and h.clearance == [3.0, 3.0]       # seed 1 left out once it diverged
+    assert h.J1 == [1.0, 1.0] and h.J2 == [1.0, 1.0]              # seed 1 left out once it diverged
+    # (phase 1's clearance is not plotted: P-DHP's phase 1 learns the path without the obstacles)
+    assert [c for c in h.clearance[2:]] == [3.0, 3.0] and all(math.isnan(c) for c in h.clearance[:2])
     note = lab.gui.gui_seeds_note
     assert note.visible and "2 seeds (0–1): the scene draws the passes of seed 0" in note.content
     lab.reset()
