@@ -98,7 +98,16 @@ def save_weights(w: dict, path: str | os.PathLike) -> None:
     write_atomic(path, weights_to_json(w))
 
 
+def _numbers_only(v: Any) -> bool:
+    """Nested lists of ints and floats only (numpy would read true as 1 and "1.0" as 1.0)."""
+    if isinstance(v, list):
+        return all(_numbers_only(x) for x in v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _array(v: Any, shape: tuple, where: str) -> np.ndarray:
+    if not _numbers_only(v):
+        raise WeightsError(f"{where}: must be a nested list of numbers of shape {shape} (no true/false, no text)")
     try:
         a = np.array(v, dtype=float)
     except (TypeError, ValueError):
@@ -158,15 +167,19 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
         # (phase 1 from the scene's own start, D12; one sub-actor rate at every speed, D13)
         vd = {**{k: v for k, v in LATER_FIELDS.items() if k not in vd}, **vd}
     names = {f.name for f in fields(Variant)}
-    if not isinstance(vd, dict) or set(vd) - names:
-        raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names) if isinstance(vd, dict) else vd!r}")
+    if not isinstance(vd, dict):
+        raise WeightsError(f"{source}: variant: must be a mapping of Variant fields, got {type(vd).__name__}")
+    if set(vd) - names:
+        raise WeightsError(f"{source}: variant: unknown keys {sorted(set(vd) - names)}")
     try:
         variant = Variant.from_mapping(vd)
     except ValueError as exc:
         raise WeightsError(f"{source}: variant: {exc}") from None
     W = w.get("weights")
-    if not isinstance(W, dict):
+    if W is None:
         raise WeightsError(f"{source}: weights: missing")
+    if not isinstance(W, dict):
+        raise WeightsError(f"{source}: weights: must be a mapping of W_a, W_c, eta, rho, got {type(W).__name__}")
     n = len(sc.obstacles)
     shapes = {"W_a": (5, 2), "W_c": (5, 5), "eta": (n, 2, 2), "rho": (n, 5, 2)}
     arrays = {}

@@ -175,6 +175,12 @@ def _good_weights_text():
     return weights_to_json(make_weights(sc, "pdhp", 0, L.weights(0)))
 
 
+def _with_W_a(text: str, i: int, v) -> str:
+    d = json.loads(text)
+    d["weights"]["W_a"][i][0] = v
+    return json.dumps(d)
+
+
 @pytest.mark.parametrize("mutate, needle", [
     (lambda t: t[: len(t) // 2], "not valid JSON"),
     (lambda t: "hello", "not valid JSON"),
@@ -186,6 +192,12 @@ def _good_weights_text():
     (lambda t: " " * 10_000_001, "too large"),
     (lambda t: json.dumps({**json.loads(t), "method": "magic"}), "method"),
     (lambda t: json.dumps({**json.loads(t), "scenario": {"robot": {"radius": -1}}}), "robot.radius"),
+    # (these were "variant: unknown keys []", "weights: missing", and true / "1.0" read as numbers)
+    (lambda t: json.dumps({**json.loads(t), "variant": []}), "variant: must be a mapping of Variant fields, got list"),
+    (lambda t: json.dumps({**json.loads(t), "weights": []}), "weights: must be a mapping of W_a, W_c, eta, rho, got list"),
+    (lambda t: json.dumps({k: v for k, v in json.loads(t).items() if k != "weights"}), "weights: missing"),
+    (lambda t: _with_W_a(t, 0, True), "weights.W_a: must be a nested list of numbers of shape (5, 2) (no true/false"),
+    (lambda t: _with_W_a(t, 0, "1.0"), "weights.W_a: must be a nested list of numbers"),
 ])
 def test_bad_weights_files_give_clear_errors(mutate, needle):
     with pytest.raises(WeightsError) as ei:
