@@ -99,7 +99,8 @@ def _bounded(name: str, v: float, where: str) -> float:
 
 def _mapping(d: Any, where: str) -> dict:
     if not isinstance(d, dict):
-        raise ScenarioError(f"{where}: must be a mapping (key: value), got {type(d).__name__}")
+        got = "nothing (leave the key out for its defaults)" if d is None else type(d).__name__
+        raise ScenarioError(f"{where}: must be a mapping (key: value), got {got}")
     for k in d:
         if not isinstance(k, str):
             raise ScenarioError(f"{where}: keys must be text, got {k!r}")

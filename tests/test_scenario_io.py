@@ -271,6 +271,7 @@ BAD_TEXTS = {
     "two_documents": ("dh: 0.05\n---\ndh: 0.1\n", "line"),
     "alias_bomb": ("a: &a [1, 2]\nb: &b [*a, *a]\nobstacles: [*b, *b, *b]\n", "unknown key"),
     # a key given twice: PyYAML alone keeps the last one without a word
+    "null_section": ("params:\n", "params: must be a mapping (key: value), got nothing (leave the key out"),
     "duplicate_top_key": ("v_r: 1\nv_r: 2\n", "line 2, column 1: duplicate key 'v_r'"),
     "duplicate_nested_key": ("obstacles:\n  - {x: 25, y: 0, radius: 1, radius: 3}\n",
                              "line 2, column 30: duplicate key 'radius'"),
