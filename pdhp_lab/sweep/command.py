@@ -23,11 +23,15 @@ def sweep_command(args) -> int:
     runs = sum(len(spec.seed_list(m)) for m in spec.methods) * (n // len(spec.methods))
     print(f"sweep {spec.name}: {n} cells ({runs} runs) on {spec.base_name}, engine "
           f"{'ray' if args.ray is not None else 'local'} -> {args.out}", file=sys.stderr)
+    resume = f"pdhp-lab sweep {args.spec} --out {args.out} --resume"
     try:
         run = run_sweep(spec, Path(args.out), workers=args.workers, resume=args.resume, ray=args.ray,
                         progress=Progress(quiet=args.quiet))
     except (SweepError, SpecError) as exc:
         raise CliError(str(exc)) from None
+    except KeyboardInterrupt:        # (while the summary and figures were written: results.csv is whole)
+        print(f"pdhp-lab sweep: interrupted; continue with: {resume}", file=sys.stderr)
+        return 130
     out = Path(args.out)
     done = f"{run.cells_done}/{run.cells_total} cells"
     if run.resumed:
@@ -37,7 +41,6 @@ def sweep_command(args) -> int:
     print(f"{spec.name}: {done} in {run.elapsed_s:.1f} s; wrote {out / 'results.csv'}, {out / 'summary.csv'}, "
           f"{out / 'figures'}/")
     if run.interrupted:
-        print(f"pdhp-lab sweep: interrupted; continue with: pdhp-lab sweep {args.spec} --out {args.out} --resume",
-              file=sys.stderr)
+        print(f"pdhp-lab sweep: interrupted; continue with: {resume}", file=sys.stderr)
         return 130
     return 0
