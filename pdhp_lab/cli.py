@@ -213,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/eval", metavar="DIR",
                    help="output folder (default runs/eval, which each run replaces; another folder that "
                         "holds a run is refused without --force)")
-    p.add_argument("--force", action="store_true", help="replace the run an --out folder holds")
+    p.add_argument("--force", action="store_true",
+                   help="replace the metrics.json an --out folder holds (its weights files stay)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="speed benchmarks (prints one JSON object)",

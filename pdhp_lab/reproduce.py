@@ -135,8 +135,9 @@ def reproduce(out: Path, quick: bool = False, progress=None, workers: int | None
     three = resolve_scenario("three-obstacles")
     jobs = [(v, kind, replace(three, v_r=v)) for v in SPEEDS for kind in ("dc", "lc")]
     workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else int(workers)
-    pool, mpc = _mpc_pool(jobs, workers)
+    pool = None
     try:
+        pool, mpc = _mpc_pool(jobs, workers)
         return _reproduce(out, R_base={"quick": quick, "n_tests": n_tests, "n_seeds_table2": n_t2,
                                               "mpc_workers": workers,
                                               "detect_half_angle_deg": three.params.detect_half_angle_deg},

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -127,10 +128,12 @@ def train(sc: Scenario, method: str = "pdhp", n_seeds: int = 1, seed: int | None
 DEFAULT_OUT = {"train": "runs/latest", "eval": "runs/eval"}
 
 
-def _earlier_run(out: Path) -> list[Path]:
-    """The files of a run that ``out`` holds already (metrics.json, weights/seed-<k>.json)."""
+def _earlier_run(out: Path, weights: bool) -> list[Path]:
+    """The files of a run that ``out`` holds already and this run replaces: metrics.json, and
+    for a training weights/seed-<k>.json (an evaluation leaves a folder's weights alone: they
+    may be the very file it evaluates)."""
     files = [out / "metrics.json"] if (out / "metrics.json").is_file() else []
-    if (out / "weights").is_dir():
+    if weights and (out / "weights").is_dir():
         files += sorted((out / "weights").glob("seed-*.json"))
     return files
 
@@ -145,8 +148,9 @@ def _out_dir(args, weights: bool) -> tuple[Path, list[Path]]:
         if p.exists() and not p.is_dir():
             raise CliError(f"{p} is a file: --out needs a folder there (the weights go into {out / 'weights'}/)"
                            if p.name == "weights" and p != out else f"--out {out}: is a file, not a folder")
-    earlier = _earlier_run(out)
-    if earlier and not (getattr(args, "force", False) or args.out == DEFAULT_OUT[args.command]):
+    earlier = _earlier_run(out, weights)
+    default = os.path.normpath(args.out) == os.path.normpath(DEFAULT_OUT[args.command])    # (runs/latest/ too)
+    if earlier and not (getattr(args, "force", False) or default):
         raise CliError(f"{out} holds an earlier run ({len(earlier)} file(s): {', '.join(str(p.relative_to(out)) for p in earlier[:3])}"
                        f"{', …' if len(earlier) > 3 else ''}): choose another --out, or add --force to replace it")
     try:

@@ -312,6 +312,29 @@ def test_loading_a_preset_after_a_run_starts_afresh(lab):
     assert lab.snapshot()["history"].it_all == [] and "No results yet" in lab.gui.gui_metrics.content
 
 
+def test_a_train_started_while_a_preset_loads_is_not_orphaned(lab, monkeypatch):
+    """Loading a scenario clears the run in the locked step that checks no run is busy: a Train
+    from another callback just after it (a second tab, a quick click) stays the lab's run, and
+    Stop stops it (it used to be detached and marked idle while its trainer ran on)."""
+    orig = lab._after_edit
+
+    def and_train(kind):
+        orig(kind)
+        if kind == "scene" and lab.state == "idle":
+            lab.set_pace("1 iteration/s")
+            lab.train()
+    monkeypatch.setattr(lab, "_after_edit", and_train)
+    lab.load_preset("single-obstacle")
+    assert lab.state == "training"
+    assert lab.stop() == "stopped"
+
+
+def test_a_new_obstacle_radius_must_be_finite_and_positive(lab):
+    for bad in (math.inf, math.nan, 0.0, -1.0):
+        with pytest.raises(ValueError, match="new obstacle r_o: must be a finite number > 0"):
+            lab.set_new_obstacle_radius(bad)
+
+
 # ----------------------------------------------------------------- several seeds
 def test_several_seeds_bundle_and_success_count(lab):
     lab.train(n_seeds=3)

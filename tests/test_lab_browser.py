@@ -162,7 +162,8 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
             box.type(text, delay=40)                # key by key: '1', '1e', '1e4'
             wait_until(lambda: now(lab.scenario.params), timeout=10, what=f"{label} = {text} in the lab")
             assert box.input_value() == text        # the box keeps what was typed
-        assert lab.message == ""                    # no half-typed text was refused
+        time.sleep(PanelBase.refusal_pause + 0.3)   # a refusal of γ's first key, 0, would have come by now
+        assert lab.message == "", lab.message       # no half-typed text was refused
         assert lab.scenario.params.Q2[0] == p.Q2[0]
         shot(page, "24-typed-exactly", settle=0.5)
         page.get_by_role("tab", name="Scenario").click()

@@ -303,11 +303,12 @@ def test_retrain_on_change_turns_off_after_two_slow_trainings_in_a_row(session, 
     monkeypatch.setattr(live, "RETRAIN_MAX_S", 0.0)         # every training counts as slow,
     monkeypatch.setattr(live, "SEED_STEP_S", 0.0)           # and none is estimated to be
     session.set_retrain_on_change(True)
-    wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="retrain 1")
+    # (_live_last is written in the same locked step as the decision to turn it off)
+    first = wait_for(lambda: session.retrain_runs == 1 and session._live_last, what="retrain 1 decided")
     assert session.retrain_on_change and "is off" not in session.message
     session.set_params(mu=0.6)
-    wait_for(lambda: session.retrain_runs == 2 and not session.snapshot()["live"]["running"], what="retrain 2")
-    wait_for(lambda: not session.retrain_on_change, what="turned off")
+    wait_for(lambda: session.retrain_runs == 2 and session._live_last is not first, what="retrain 2 decided")
+    assert not session.retrain_on_change
     assert re.search(r"Retrain on change is off: the last two trainings took \d+\.\d and \d+\.\d s",
                      session.message), session.message
 

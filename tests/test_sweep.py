@@ -277,6 +277,16 @@ def test_a_relative_base_file_is_found_next_to_the_spec(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)                               # not the spec's folder
     s = load_spec(str(d / "spec.yaml"))
     assert s.base == str(d / "base.yaml") and s.base_scenario() == load_scenario(d / "base.yaml")
+    # resumed from the spec's own folder: the base's path reads differently, the spec is the same
+    out = tmp_path / "out"
+    stop = threading.Event()
+    part = run_sweep(s, out, stop=stop, on_cell=lambda cell, rows: stop.set(), figures=False, workers=1)
+    assert part.interrupted and 0 < part.cells_done < part.cells_total
+    monkeypatch.chdir(d)
+    s2 = load_spec("spec.yaml")
+    assert s2.base != s.base
+    rest = run_sweep(s2, out, resume=True, figures=False, workers=1)
+    assert rest.resumed == part.cells_done and rest.cells_done == rest.cells_total
 
 
 def test_a_sweep_whose_variant_has_tuple_fields_resumes(base, tmp_path):

@@ -267,9 +267,14 @@ def test_train_and_eval_do_not_mix_or_lose_runs_in_their_output_folder(tmp_path,
     assert f"{out} holds an earlier run (3 file(s): metrics.json, weights/seed-0.json, weights/seed-1.json)" in err
     assert "--force" in err and "Traceback" not in err
     assert {p.name: p.read_bytes() for p in (out / "metrics.json", out / "weights" / "seed-1.json")} == before
-    # eval into a training's folder: refused the same way (it would replace the training's metrics)
+    # eval into a training's folder: refused the same way (it would replace the training's metrics);
+    # with --force it replaces metrics.json only: the weights, the file it evaluates among them, stay
     assert cli.main(["eval", str(f), "--weights", str(out / "weights" / "seed-0.json"), "--out", str(out)]) == 2
-    assert "holds an earlier run" in capsys.readouterr().err
+    assert "holds an earlier run (1 file(s): metrics.json)" in capsys.readouterr().err
+    assert cli.main(["eval", str(f), "--weights", str(out / "weights" / "seed-0.json"), "--out", str(out),
+                     "--force"]) == 0
+    assert sorted(p.name for p in (out / "weights").iterdir()) == ["seed-0.json", "seed-1.json"]
+    assert json.loads((out / "metrics.json").read_text())["summary"]["seeds"] == 1
     assert cli.main(["train", str(f), "--seeds", "1", "--out", str(out), "--quiet", "--force"]) == 0
     assert sorted(p.name for p in (out / "weights").iterdir()) == ["seed-0.json"]
     assert json.loads((out / "metrics.json").read_text())["summary"]["seeds"] == 1
@@ -282,8 +287,8 @@ def test_train_and_eval_do_not_mix_or_lose_runs_in_their_output_folder(tmp_path,
     monkeypatch.undo()
     # the default folder: each run replaces it; eval writes no weights folder
     monkeypatch.chdir(tmp_path)
-    for n in (2, 1):
-        assert cli.main(["train", str(f), "--seeds", str(n), "--quiet"]) == 0
+    for n, out_arg in ((2, []), (1, ["--out", "./runs/latest/"])):      # the default, however spelled
+        assert cli.main(["train", str(f), "--seeds", str(n), "--quiet", *out_arg]) == 0
     assert sorted(p.name for p in (tmp_path / "runs" / "latest" / "weights").iterdir()) == ["seed-0.json"]
     assert cli.main(["eval", str(f), "--weights", "runs/latest/weights/seed-0.json"]) == 0
     assert sorted(p.name for p in (tmp_path / "runs" / "eval").iterdir()) == ["metrics.json"]

@@ -30,9 +30,11 @@ class EditsMixin:
     """Scenario edits, parameters and run options (state lives in ``Session``)."""
 
     def _edit(self, fn: Callable[[Scenario], Scenario], what: str = "edit",
-              origin: Optional[Callable[[tuple], tuple]] = None) -> Scenario:
+              origin: Optional[Callable[[tuple], tuple]] = None, clear_run: bool = False) -> Scenario:
         """Apply fn(scenario) -> scenario if allowed; validates; marks results stale.
-        ``origin`` maps the obstacles' origins along (added: None; deleted: dropped)."""
+        ``origin`` maps the obstacles' origins along (added: None; deleted: dropped).
+        ``clear_run``: a new scenario; the shown run goes, in the same locked step as the check
+        that no run is busy (a Train from another callback cannot start in between)."""
         with self._lock:
             if self._state in BUSY:
                 raise LabBusy(f"{what} refused: training is running — press Stop (or wait for it to end) "
@@ -40,6 +42,12 @@ class EditsMixin:
             new = validated(fn(self._scenario))
             if new == self._scenario and origin is None:
                 return new                  # nothing changed (a value sent twice: typed, then Enter)
+            if clear_run:
+                self._run_id += 1                  # (detach the run: its events are ignored)
+                self._clear_run()
+                self._run_scenario = None
+                self._state = "idle"
+                self._stale = False
             self._scenario = new
             if origin is not None:
                 self._origin = tuple(origin(self._origin))
@@ -61,16 +69,12 @@ class EditsMixin:
         """Replace the scenario: a new experiment. The shown run goes (its passes were drawn on
         the old path and round the old obstacles), and kept results of other scenarios are
         dropped; a policy is deployed on another scene by uploading its weights."""
-        new = self._edit(lambda _: sc, "loading a scenario", origin=lambda o: (None,) * len(sc.obstacles))
+        new = self._edit(lambda _: sc, "loading a scenario", origin=lambda o: (None,) * len(sc.obstacles),
+                         clear_run=True)
         with self._lock:
             self._selected = None
             self._draft = []
             self._kept = {m: k for m, k in self._kept.items() if k.scenario == new}
-            self._run_id += 1                      # (detach the run: its events are ignored)
-            self._clear_run()
-            self._run_scenario = None
-            self._stale = False
-            self._state = "idle"                   # (_edit refused it while a run is busy)
         self.mark(Part.TRAJ, Part.BUNDLE, Part.REPLAY, Part.GUI, Part.PLOTS, Part.OBSTACLES, Part.METRICS,
                   Part.WHATIF)
         if frame:
@@ -136,7 +140,10 @@ class EditsMixin:
         self.mark(Part.OBSTACLES, Part.GUI)
 
     def set_new_obstacle_radius(self, r: float) -> None:
-        self._new_radius = float(r)
+        r = float(r)
+        if not (math.isfinite(r) and r > 0):
+            raise ValueError(f"new obstacle r_o: must be a finite number > 0, got {r:g}")
+        self._new_radius = r
 
     # robot, speed, path ------------------------------------------------------------
     def set_robot(self, **kw) -> None:

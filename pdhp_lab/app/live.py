@@ -69,6 +69,7 @@ class LiveMixin:
         self.retrain_on_change = bool(on)
         if on:
             with self._lock:
+                self._slow_retrains = 0            # (a slow training before it was ticked again: forgotten)
                 msg = self._retrain_too_slow()
             if msg:
                 self.retrain_on_change = False

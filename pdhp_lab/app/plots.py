@@ -146,7 +146,7 @@ class Plots:
                 (_E0, _E0, _E0),
                 ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
                  {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
-                title="min clearance ||q - q_o|| - r - r_o per pass (phase 2)",
+                title="min clearance ||q - q_o|| - r - r_o per pass (that sees the obstacles)",
                 scales=_SCALES, axes=axes, height=150)
         self._note.visible = False
 

@@ -344,7 +344,11 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
             raise SweepError(f"{spec_file}: not the spec a sweep wrote; choose another --out")
         old.pop("pdhp_lab_version", None)
         old_base = old.pop("base_scenario", None)       # (spec.yaml of earlier versions: none)
-        if old != spec.to_dict():
+        now = spec.to_dict()
+        if old_base is not None:         # the scenario itself is compared below: not the path to its file,
+            old.pop("base", None)        # which depends on the folder the command runs in
+            now.pop("base", None)
+        if old != now:
             raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
                              "only; choose another --out for a new one")
         if old_base is not None and old_base != yaml.safe_load(yaml.safe_dump(doc["base_scenario"])):
@@ -359,10 +363,13 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
 # Ctrl-C in a terminal reaches every process of the group. The parent stops the sweep and says
 # so; a worker should neither print a traceback nor keep the parent waiting for its cell.
 def quiet_worker() -> None:
-    """A pool worker's initializer: Ctrl-C ends the worker at once, without a traceback."""
+    """A pool worker's initializer: Ctrl-C ends the worker at once, without a traceback. (It
+    started with SIGINT blocked, ``submit_quietly``: a Ctrl-C while it imported is pending, and
+    ends it here.)"""
     import signal
 
     signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def start_pool(workers: int):
@@ -374,18 +381,19 @@ def start_pool(workers: int):
 
 
 def submit_quietly(pool, fn, *args):
-    """``pool.submit``, with Ctrl-C ignored while it may start a worker (main thread only): an
-    ignored signal stays ignored in the new process until ``quiet_worker`` runs, so a Ctrl-C
-    while the worker imports numpy and numba does not print its traceback."""
+    """``pool.submit``, with SIGINT blocked while it may start a worker (main thread only). A
+    new process inherits the mask, so a Ctrl-C while the worker imports numpy and numba waits
+    for ``quiet_worker`` instead of printing a traceback; here it is delivered once the mask
+    is restored, so no Ctrl-C is lost."""
     import signal
 
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         return pool.submit(fn, *args)
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         return pool.submit(fn, *args)
     finally:
-        signal.signal(signal.SIGINT, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def kill_pool(pool) -> None:

@@ -110,7 +110,9 @@ class NumberBox:
     text and reads it in Python (``parse_number``). The value is applied ``pause`` seconds
     after the last keystroke, so a half-typed ``1e`` or ``0.`` is neither applied nor refused;
     a text that is not a number then is refused, and the box put back, like any refusal.
-    While the user types, the lab's refresh leaves the box alone (``show``)."""
+    The lab's refresh (``show``) rewrites the box only when the lab's value changed since it
+    last did, or to put a refused text back: never while the user types, nor in the moment
+    between a keystroke reaching the handle and its callback."""
 
     pause = 0.5        # s after the last keystroke
 
@@ -119,6 +121,8 @@ class NumberBox:
         self._lock = threading.Lock()
         self._timer: threading.Timer | None = None
         self.typing = False
+        self._shown: Any = None          # the lab value the box was last made to show ("" blank)
+        self._force = False              # put the box back at the next show (a refusal)
         handle.on_update(self._typed)
 
     def _typed(self, ev) -> None:
@@ -129,38 +133,53 @@ class NumberBox:
             if self._timer is not None:
                 self._timer.cancel()
             self.typing = True
-            self._timer = threading.Timer(self.pause, self._commit, (ev, text))
-            self._timer.daemon = True
-            self._timer.start()
+            timer = threading.Timer(self.pause, lambda: self._commit(ev, text, timer))
+            timer.daemon = True
+            self._timer = timer
+            timer.start()
 
-    def _commit(self, ev, text: str) -> None:
+    def _commit(self, ev, text: str, timer) -> None:
         with self._lock:
-            if self.h.value != text:          # typed on since: that keystroke's timer commits
+            if self._timer is not timer:      # a newer keystroke's timer commits instead
                 return
-            self.typing = False
             self._timer = None
+            self.typing = False
         try:
             v = read_number(text, self.what)
         except ValueError as exc:
             self.panel.refuse(getattr(ev, "client", None), str(exc))
-            self.panel.lab.mark("sync")
+            self._put_back()
             return
-        self.panel._input(ev, lambda: self.apply(v), revert=True)
+        self.panel._input(ev, lambda: self.apply(v), revert=True, put_back=self._put_back)
+
+    def _put_back(self) -> None:
+        with self._lock:
+            self._force = True
+        self.panel.lab.mark("sync")
 
     def show(self, v: float) -> None:
-        """Show the lab's value ``v`` (view thread), unless the box already reads as it (the
-        user's own spelling is kept: ``1e4`` stays) or the user is still typing."""
-        if self.typing:
-            return
-        cur = parse_number(self.h.value)
-        if cur is not None and (cur == v or (math.isnan(cur) and math.isnan(v))):
-            return
+        """Show the lab's value ``v`` (view thread), unless the user is typing, the box already
+        reads as it (the user's own spelling is kept: ``1e4`` stays), or ``v`` is the value
+        shown last (the box then holds text the user is about to commit: leave it)."""
+        with self._lock:
+            if self.typing:
+                return
+            cur = parse_number(self.h.value)
+            if cur is not None and (cur == v or (math.isnan(cur) and math.isnan(v))):
+                self._shown, self._force = v, False
+                return
+            if not self._force and self._shown is not None and self._shown == v:
+                return
+            self._shown, self._force = v, False
         self.panel._set(self.h, "value", exact_text(v))
 
     def blank(self) -> None:
         """Show no value (s of s·I when the diagonal's entries differ), unless the user types."""
-        if not self.typing:
-            self.panel._set(self.h, "value", "")
+        with self._lock:
+            if self.typing or (self._shown == "" and not self._force):
+                return
+            self._shown, self._force = "", False
+        self.panel._set(self.h, "value", "")
 
 
 class PanelBase:
