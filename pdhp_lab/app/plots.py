@@ -144,9 +144,9 @@ class Plots:
                 title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170)
             self._clr = gui.add_uplot(
                 (_E0, _E0, _E0),
-                ({"label": "iteration"}, {"label": "clearance [m]", "stroke": "#2ca02c", "width": 2},
+                ({"label": "iteration"}, {"label": "clearance [m] (passes that see the obstacles)", "stroke": "#2ca02c", "width": 2},
                  {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
-                title="min clearance ||q - q_o|| - r - r_o per pass (that sees the obstacles)",
+                title="min clearance ||q - q_o|| - r - r_o per pass",
                 scales=_SCALES, axes=axes, height=150)
         self._note.visible = False
 
@@ -171,6 +171,13 @@ class Plots:
             self._eta.data = (e,) * 5
         if any(math.isfinite(c) for c in h.clearance):
             x = np.asarray(h.it_all, float)
+            c = np.asarray([v for v in h.clearance if math.isfinite(v)])
+            # a y range with room above the data: uPlot's own put the top tick's label on the edge, clipped
+            lo, hi = min(0.0, float(c.min())), max(0.0, float(c.max()))
+            pad = 0.3 * max(hi - lo, 0.1)
+            scales = {**_SCALES, "y": {"auto": False, "range": (lo - pad / 3, hi + pad)}}
+            if self._clr.scales != scales:
+                self._clr.scales = scales
             self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)
