@@ -179,6 +179,15 @@ def mpc_in_lab(lab, sc, n_steps: int) -> dict:
             "ok": bool(rtt) and max(rtt) < 0.5 and stop_s < 1.0}
 
 
+def _box(page, label: str):
+    """The input of the lab's text box labelled ``label`` (viser's text input has no ``for``
+    link from its label, so ``get_by_label`` does not find it)."""
+    import re
+
+    el = page.locator("label", has_text=re.compile("^" + re.escape(label) + "$")).first
+    return el.locator("xpath=ancestor::div[.//input][1]").locator("input:not([type=hidden])").first
+
+
 def _open(browser, lab):
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
     page = ctx.new_page()
@@ -370,7 +379,7 @@ def whatif_latency(browser, reps: int, gap_s: float = 0.2) -> dict:
         page.evaluate(WHATIF_JS)
         page.get_by_role("tab", name="Scenario").click()
         lab.select_obstacle(0)
-        box = page.get_by_label("y [m]", exact=True)
+        box = _box(page, "y [m]")
         _wait(box.is_enabled)
         y0 = lab.scenario.obstacles[0].y
         ms = []
@@ -449,7 +458,7 @@ def sweep_in_lab(browser, smoke: bool) -> dict:
         page.get_by_role("tab", name="Sweep").click()
         if smoke:
             for label, v in (("Axis 1 cells", "2"), ("Axis 2 cells", "2"), ("Seeds per cell", "2")):
-                b = page.get_by_label(label, exact=True)
+                b = _box(page, label)
                 b.fill(v)
                 b.press("Enter")
             time.sleep(0.3)

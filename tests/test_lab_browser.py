@@ -124,7 +124,7 @@ def test_out_of_range_typed_into_a_number_box_is_refused(browser, mpc_lab):  # n
         page.get_by_text("Robot", exact=True).first.scroll_into_view_if_needed()
         # an obstacle on the robot's start, typed into the selected obstacle's x, y
         lab.select_obstacle(0)
-        xb = page.get_by_label("x [m]", exact=True)
+        xb = text_box(page, "x [m]")
         wait_until(lambda: xb.is_enabled(), what="obstacle fields enabled")
         xb.fill(str(before.robot.x))          # (x = 0, y = 0.3): within r + r_o of the start
         xb.press("Enter")
@@ -190,6 +190,55 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
         wait_until(lambda: "params.mu: 'ten' is not a number" in lab.message, timeout=10, what="refusal")
         wait_until(lambda: box.input_value() == "10000", timeout=10, what="the box put back")
         assert lab.scenario.params.mu == 1e4
+    finally:
+        ctx.close()
+
+
+def test_numbers_typed_as_people_type_them_in_the_scenario_tab(browser, mpc_lab):  # noqa: F811
+    """What viser's number boxes did with real typing (a tester found each): 100 typed into
+    Length (minimum 2) became 200 (the 1 was clamped to 2 in the box, then 0, 0 appended);
+    x typed 4, a pause, .5 became 254.5 (the 4 was refused and put back, then .5 appended);
+    -0.5 became 0.5 (the box shows -0 as 0); 2.5 iterations became 25."""
+    lab = mpc_lab
+    ctx, page = open_lab(browser, lab)
+    try:
+        page.get_by_role("tab", name="Scenario").click()
+        choose(page, "Selected", "1")
+        wait_until(lambda: lab.selected == 0, what="obstacle selected")
+
+        def typed(label, *parts, pause=0.0):
+            box = text_box(page, label)
+            box.scroll_into_view_if_needed()
+            wait_until(lambda: box.is_enabled(), what=f"{label} enabled")
+            box.fill("")
+            for k, part in enumerate(parts):
+                if k:
+                    time.sleep(pause)
+                box.type(part, delay=60)
+            return box
+        b = typed("Length [m]", "100")
+        wait_until(lambda: lab.scenario.path.length == 100.0, timeout=10, what="length 100")
+        b = typed("x [m]", "4", ".5", pause=1.0)            # a slow typist: 1 s between the keys
+        wait_until(lambda: lab.scenario.obstacles[0].x == 4.5, timeout=10, what="x 4.5")
+        b2 = typed("Start y [m]", "-0.5")
+        wait_until(lambda: lab.scenario.robot.y == -0.5, timeout=10, what="robot y -0.5")
+        b3 = typed("y [m]", "1e0")
+        wait_until(lambda: lab.scenario.obstacles[0].y == 1.0, timeout=10, what="obstacle y 1e0")
+        time.sleep(PanelBase.refusal_pause + 0.5)           # no refusal comes after the typing
+        assert (b.input_value(), b2.input_value(), b3.input_value()) == ("4.5", "-0.5", "1e0")
+        assert lab.scenario.path.length == 100.0 and lab.scenario.obstacles[0].x == 4.5
+        assert lab.scenario.robot.y == -0.5 and lab.message == "", lab.message
+        # a value the box does not take: refused by name once the typing pauses, and put back
+        page.get_by_role("tab", name="Parameters").click()
+        page.get_by_text("Iterations", exact=True).click()
+        it0 = lab.scenario.params.max_iter_phase1
+        b = typed("iterations, phase 1", "2.5")
+        wait_until(lambda: "params.max_iter_phase1: '2.5' is not a whole number" in lab.message, timeout=10,
+                   what="the refusal")
+        wait_until(lambda: b.input_value() == str(it0), timeout=10, what="the box put back")
+        b = typed("iterations, phase 1", "1e1")
+        wait_until(lambda: lab.scenario.params.max_iter_phase1 == 10, timeout=10, what="10 iterations")
+        shot(page, "25-typed-as-people-type", settle=0.5)
     finally:
         ctx.close()
 

@@ -205,17 +205,25 @@ def test_a_text_that_is_no_number_is_refused_and_the_box_put_back(lab, client, t
     assert_alive(lab)
 
 
-def test_diagonal_and_vector_inputs_refuse_bad_values(lab, client):
+def test_diagonal_and_vector_inputs_refuse_bad_values(lab, client, monkeypatch):
     before = lab.scenario
+    messages = []
+    show = lab.show_message
+    monkeypatch.setattr(lab, "show_message", lambda text, level="info": (messages.append(text), show(text, level)))
     scal, entries = lab.gui._diag_widgets["Q1"]
     client.set_value(entries[0].h, "-1")
-    client.set_value(lab.gui.gui_rpos, (math.nan, 0.0))
-    client.set_value(lab.gui.gui_nseeds, 0)
-    wait_until(lambda: lab.message != "", what="refusal")
+    client.set_value(lab.gui.gui_rx, "nan")
+    client.set_value(lab.gui.gui_nseeds, "0")
+    client.set_value(lab.gui.gui_seed, "2.5")
+    for says in ("params.Q1[0]: must be > 0", "robot.x: must be finite", "number of seeds: 0 is outside 1–100",
+                 "params.seed: '2.5' is not a whole number"):
+        wait_until(lambda: says in " | ".join(messages), what=f"the refusal {says!r} (got {messages})")
     lab.flush()
     lab.flush()
     assert lab.scenario == before
-    assert lab.n_seeds == 1 and lab.gui.gui_nseeds.value == 1
+    wait_until(lambda: lab.gui.gui_nseeds.value == "1" and lab.gui.gui_rx.value == exact_text(before.robot.x),
+               what="the boxes put back")
+    assert lab.n_seeds == 1
     assert_alive(lab)
 
 
@@ -250,31 +258,32 @@ def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):
     assert "overlaps the robot's start" in lab.message
     lab.flush()
     assert "overlaps the robot's start" in lab.gui.gui_message.content
-    # typed into the selected obstacle's x / y
+    # typed into the selected obstacle's x / y (text boxes: the text a page sends)
     lab.select_obstacle(0)
-    lab.flush()                                    # the boxes show obstacle 0 (else x = 0 was no change)
+    lab.flush()
     o0 = before.obstacles[0]
-    assert lab.gui.gui_ox.value == round(o0.x, 3) != before.robot.x
+    ex = exact_text
+    assert lab.gui.gui_ox.value == ex(o0.x) != ex(before.robot.x)
     lab.show_message("")                           # (the click's refusal said the same)
-    lab.gui.gui_ox.value = before.robot.x          # (robot.x, o0.y): on the robot's start -> refused
+    lab.gui.gui_ox.value = ex(before.robot.x)      # (robot.x, o0.y): on the robot's start -> refused
     # a typed value is refused once typing pauses (the next key may make it one the lab takes)
-    assert lab.gui.gui_ox.value == before.robot.x and lab.message == ""
+    assert lab.gui.gui_ox.value == ex(before.robot.x) and lab.message == ""
     wait_until(lambda: "overlaps the robot's start" in lab.message, what="the refusal")
     lab.flush()
     lab.flush()                                    # (the refusal puts the box back)
-    assert lab.scenario.obstacles == before.obstacles and lab.gui.gui_ox.value == round(o0.x, 3)
-    lab.gui.gui_oy.value = before.robot.y          # (o0.x, robot.y): far from the start -> accepted
+    assert lab.scenario.obstacles == before.obstacles and lab.gui.gui_ox.value == ex(o0.x)
+    lab.gui.gui_oy.value = ex(before.robot.y)      # (o0.x, robot.y): far from the start -> accepted
     lab.flush()
     assert lab.scenario.obstacles[0] == dataclasses.replace(o0, y=before.robot.y)
     assert math.hypot(o0.x - before.robot.x, 0.0) > o0.radius + before.robot.radius
     # and the robot moved onto an obstacle
     lab.show_message("")
-    lab.gui.gui_rpos.value = (before.obstacles[0].x, before.obstacles[0].y)
+    lab.gui.gui_rx.value = ex(before.obstacles[0].x)
     wait_until(lambda: "overlap" in lab.message, what=f"the refusal (got {lab.message!r})")
     lab.flush()
     lab.flush()
     assert (lab.scenario.robot.x, lab.scenario.robot.y) == (before.robot.x, before.robot.y)
-    assert lab.gui.gui_rpos.value == (round(before.robot.x, 3), round(before.robot.y, 3))
+    assert lab.gui.gui_rx.value == ex(before.robot.x)
     assert_alive(lab)
 
 

@@ -44,7 +44,7 @@ def box(value="1"):
     panel = Panel()
     h = Handle(value)
     nb = NumberBox(panel, h, panel.applied.append, "params.mu")
-    nb.pause = 0.05
+    nb.pause, nb.quiet = 0.05, 0.1
     nb.show(float(value))
     return panel, h, nb
 
@@ -56,7 +56,7 @@ def key(h, nb, text):
 
 
 def settle(nb):
-    time.sleep(nb.pause * 4)
+    time.sleep(max(nb.pause, nb.quiet) * 3)
 
 
 def test_a_refresh_between_a_keystroke_and_its_callback_keeps_the_text():

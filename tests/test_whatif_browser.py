@@ -51,7 +51,7 @@ def test_the_deployed_rollout_follows_a_typed_position_and_a_drag(browser, lab):
         page.get_by_role("tab", name="Scenario").click()
         choose(page, "Selected", "1")
         wait_until(lambda: lab.selected == 0, what="obstacle selected")
-        yb = page.get_by_label("y [m]", exact=True)
+        yb = text_box(page, "y [m]")
         wait_until(lambda: yb.is_enabled(), what="obstacle fields enabled")
         yb.fill(str(o.y + 1.5))
         yb.press("Enter")
@@ -163,7 +163,7 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
         for label, value, held in (("Axis 1 cells", 3, lambda: lab.gui._axis_widgets[0][3].value),
                                    ("Axis 2 cells", 3, lambda: lab.gui._axis_widgets[1][3].value),
                                    ("Seeds per cell", 4, lambda: lab.gui.gui_sw_seeds.value)):
-            box = page.get_by_label(label, exact=True)
+            box = text_box(page, label)
             box.fill(str(value))
             box.press("Enter")
             wait_until(lambda: int(held()) == value, what=f"{label} = {value} in the lab")

@@ -255,6 +255,8 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 s = (f"{head} · trained in {len(h.it1)} + {len(h.it2)} passes (phase 1 + 2)"
                      if h.it1 or h.it2 else f"{head} · no training record in the file")
             else:
+                if st == "idle":        # (the cap as it is now: set since the last run, or loaded)
+                    mx = self._scenario.params.max_iter_phase1 if ph == 1 else self._scenario.params.max_iter_phase2
                 s = f"{head} · Phase {ph} · iteration {it}/{mx}"
             if st != "idle" and el:
                 s += f" · {el:.1f} s"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -13,7 +14,7 @@ from ...scenario_io import ScenarioError, data_dir
 from ...sweep.spec import SpecError
 from ..files import WeightsFileError
 
-__all__ = ["PanelBase", "NumberBox", "parse_number", "read_number", "exact_text", "typed_decimals", "fmt", "fmt_us", "could_not_load",
+__all__ = ["PanelBase", "NumberBox", "TYPING_QUIET_S", "parse_number", "read_number", "read_whole", "exact_text", "typed_decimals", "fmt", "fmt_us", "could_not_load",
            "logo_data_uri", "help_text", "REFUSALS"]
 
 # what a command may raise for the user to read (anything else is a bug and is printed)
@@ -96,61 +97,122 @@ def typed_decimals(*handles, digits: int = 4) -> None:
         h.precision = max(int(h.precision), digits)
 
 
+def read_whole(text, what: str, lo: int, hi: int) -> int:
+    """A whole number lo..hi typed into a box (``read_number``), refused by name otherwise."""
+    v = read_number(text, what)
+    if not (math.isfinite(v) and float(v).is_integer() and lo <= v <= hi):
+        raise ValueError(f"{what}: must be a whole number {lo}-{hi}, got {str(text).strip()!r}")
+    return int(v)
+
+
 def exact_text(v: float) -> str:
     """The shortest text that reads back as exactly ``v`` (``100``, ``0.0037``, ``1e-06``)."""
     t = repr(float(v))
     return t[:-2] if t.endswith(".0") else t
 
 
+TYPING_QUIET_S = 1.5     # s without a keystroke before a typed value is refused or its box rewritten
+
+
 class NumberBox:
     """A text box for a number typed exactly as it is meant.
 
     viser's number box is Mantine's NumberInput: it drops the ``e`` of ``1e4`` (the lab got
-    14) and every digit past its step's decimals (``0.000001`` became 0). This box keeps the
-    text and reads it in Python (``parse_number``). The value is applied ``pause`` seconds
-    after the last keystroke, so a half-typed ``1e`` or ``0.`` is neither applied nor refused;
-    a text that is not a number then is refused, and the box put back, like any refusal.
-    The lab's refresh (``show``) rewrites the box only when the lab's value changed since it
-    last did, or to put a refused text back: never while the user types, nor in the moment
-    between a keystroke reaching the handle and its callback."""
+    14), every digit past its step's decimals (``0.000001`` became 0) and the sign of ``-0.5``
+    (it shows ``-0`` as 0); and each keystroke reaches the lab, whose refusal or clamping put
+    the box back while the user typed on, so that the next keys were appended (100 typed into a
+    box of minimum 2 became 200). This box keeps the text and reads it in Python
+    (``parse_number``):
 
-    pause = 0.5        # s after the last keystroke
+    * ``live``: every keystroke that reads as an allowed number is applied at once (an obstacle
+      follows the typed x); otherwise the value is applied ``pause`` s after the last keystroke.
+    * A text that is no number, outside ``lo``..``hi``, not whole for an ``integer`` box, or
+      that the lab refuses, is refused only once typing has paused for ``TYPING_QUIET_S``, and
+      the box is put back then. Until then the box is the user's.
+    * The lab's refresh (``show``) rewrites the box only when the lab's value changed since it
+      last did, or to put a refused text back; never while the user types."""
 
-    def __init__(self, panel: "PanelBase", handle, apply: Callable[[float], Any], what: str):
+    pause = 0.5        # s after the last keystroke: a value applied (not live)
+    quiet = TYPING_QUIET_S
+
+    def __init__(self, panel: "PanelBase", handle, apply: Callable[[float], Any], what: str, *,
+                 live: bool = False, integer: bool = False, lo: float | None = None, hi: float | None = None):
         self.panel, self.h, self.apply, self.what = panel, handle, apply, what
+        self.live, self.integer, self.lo, self.hi = live, integer, lo, hi
         self._lock = threading.Lock()
-        self._timer: threading.Timer | None = None
+        self._timers: tuple = ()
+        self._seq = 0                    # bumped by every keystroke
+        self._refused: dict[int, str] = {}      # keystroke number -> the lab's refusal of its value
         self.typing = False
         self._shown: Any = None          # the lab value the box was last made to show ("" blank)
         self._force = False              # put the box back at the next show (a refusal)
         handle.on_update(self._typed)
+
+    def check(self, text) -> float:
+        """The box's number, or ValueError naming the box: no number, outside its range, not whole."""
+        v = read_number(text, self.what)
+        if self.integer and not (math.isfinite(v) and float(v).is_integer()):
+            raise ValueError(f"{self.what}: {str(text).strip()!r} is not a whole number")
+        if math.isfinite(v) and ((self.lo is not None and v < self.lo) or (self.hi is not None and v > self.hi)):
+            raise ValueError(f"{self.what}: {v:g} is outside {self.lo:g}–{self.hi:g}, the range this box takes "
+                             "(a scenario file may set any value the field allows)")
+        return int(v) if self.integer else v
 
     def _typed(self, ev) -> None:
         if self.panel._syncing:
             return
         text = self.h.value
         with self._lock:
-            if self._timer is not None:
-                self._timer.cancel()
+            for t in self._timers:
+                t.cancel()
+            self._seq += 1
+            seq = self._seq
             self.typing = True
-            timer = threading.Timer(self.pause, lambda: self._commit(ev, text, timer))
-            timer.daemon = True
-            self._timer = timer
-            timer.start()
+            t_quiet = threading.Timer(self.quiet, lambda: self._settle(ev, text, seq))
+            timers = [t_quiet]
+            if not self.live:
+                timers.append(threading.Timer(self.pause, lambda: self._try(ev, text, seq)))
+            for t in timers:
+                t.daemon = True
+            self._timers = tuple(timers)
+        if self.live:
+            self._try(ev, text, seq)
+        for t in timers:
+            t.start()
 
-    def _commit(self, ev, text: str, timer) -> None:
-        with self._lock:
-            if self._timer is not timer:      # a newer keystroke's timer commits instead
-                return
-            self._timer = None
-            self.typing = False
+    def _try(self, ev, text: str, seq: int) -> None:
+        """Apply the text's value if it is one this box takes; a refusal waits for ``_settle``."""
         try:
-            v = read_number(text, self.what)
-        except ValueError as exc:
-            self.panel.refuse(getattr(ev, "client", None), str(exc))
-            self._put_back()
+            v = self.check(text)
+        except ValueError:
             return
-        self.panel._input(ev, lambda: self.apply(v), revert=True, put_back=self._put_back)
+        try:
+            self.apply(v)
+        except (*REFUSALS, TypeError) as exc:
+            with self._lock:
+                self._refused[seq] = str(exc)
+            return
+        with self._lock:
+            if seq == self._seq:         # the lab has the box's value: the box follows the lab again
+                self.typing = False
+
+    def _settle(self, ev, text: str, seq: int) -> None:
+        """Typing has paused: refuse what is still not a value the lab took, and put the box back."""
+        with self._lock:
+            if seq != self._seq:             # a newer keystroke settles instead
+                return
+            self.typing = False
+            self._timers = ()
+            why = self._refused.pop(seq, None)
+            self._refused.clear()
+        if why is None:
+            try:
+                self.check(text)
+            except ValueError as exc:
+                why = str(exc)
+        if why is not None:
+            self._put_back()
+            self.panel.refuse(getattr(ev, "client", None), why)
 
     def _put_back(self) -> None:
         with self._lock:
@@ -188,12 +250,14 @@ class PanelBase:
     lab: Any
     gui: Any
 
-    refusal_pause = 0.5                 # s: a refused typed value waits this long for the next key
+    refusal_pause = TYPING_QUIET_S      # s: a refused typed value waits this long for the next key
 
     def _init_base(self) -> None:
         self._local = threading.local()     # .syncing: setting values from Python
         self._pending: dict[int, threading.Timer] = {}     # id(handle) -> its deferred refusal
         self._pending_lock = threading.Lock()
+        self._typed_at: dict[int, float] = {}               # id(handle) -> its last keystroke (monotonic)
+        self._resync: threading.Timer | None = None
 
     @property
     def _syncing(self) -> bool:
@@ -232,10 +296,16 @@ class PanelBase:
         typed = revert and h is not None and hasattr(h, "step")        # number, slider, vector boxes
         if typed:
             self._cancel_pending(h)
+            if getattr(ev, "client", None) is not None:      # (a page's keystroke, not Python's)
+                self._typed_at[id(h)] = time.monotonic()
         try:
             fn()
         except (*REFUSALS, TypeError) as exc:
-            back = put_back or (lambda: self.lab.mark("sync"))
+            base = put_back or (lambda: self.lab.mark("sync"))
+
+            def back():
+                self._typed_at.pop(id(h), None)             # a deliberate put-back: write the box
+                base()
             if typed and not isinstance(exc, LabBusy):     # (busy: no next key can make it pass)
                 self._refuse_later(ev, h, str(exc), back)
                 return
@@ -266,6 +336,15 @@ class PanelBase:
             old.cancel()
         timer.start()
 
+    def _resync_later(self) -> None:
+        with self._pending_lock:
+            if self._resync is not None and self._resync.is_alive():
+                return
+            t = threading.Timer(TYPING_QUIET_S + 0.05, lambda: self.lab.mark("sync"))
+            t.daemon = True
+            self._resync = t
+        t.start()
+
     @staticmethod
     def _in_range(h, what: str) -> float:
         """A slider's value, refused when typed into its box outside the slider's range: the
@@ -281,6 +360,11 @@ class PanelBase:
         (which follows the browser), so unchanged values cost no traffic. Numbers
         are clamped to the widget's range (a YAML file may hold any value)."""
         if attr == "value" and id(h) in self._pending:      # the user is typing a refused value
+            return
+        if attr == "value" and time.monotonic() - self._typed_at.get(id(h), -math.inf) < TYPING_QUIET_S:
+            # the user is typing in this box: writing it now (a clamped value, a refresh) would put
+            # the next keystrokes after the written text; it is written once the typing pauses
+            self._resync_later()
             return
         if attr == "value" and isinstance(value, (int, float)) and not isinstance(value, bool):
             lo, hi = getattr(h, "min", None), getattr(h, "max", None)

@@ -99,13 +99,13 @@ class ParametersPanel:
         with gui.add_folder("Run"):
             gui.add_markdown("The method is chosen above **Train**. The MPCs use Q₁, R₁ as their "
                              "stage cost and ignore the seeds (one deterministic run).")
-            self.gui_nseeds = gui.add_number("Number of seeds", lab.n_seeds, min=1, max=100, step=1,
-                                             hint="Random initialisations trained at once (Fig. 8)")
-            self.gui_seed = gui.add_number("Seed", int(p.seed), min=0, max=2**31 - 1, step=1)
-            self.gui_nseeds.on_update(lambda ev: self._input(
-                ev, lambda: lab.set_run_options(n_seeds=int(self.gui_nseeds.value)), revert=True))
-            self.gui_seed.on_update(lambda ev: self._input(
-                ev, lambda: lab.set_params(seed=int(self.gui_seed.value)), revert=True))
+            self.gui_nseeds = gui.add_text("Number of seeds", str(lab.n_seeds),
+                                           hint="Random initialisations trained at once (Fig. 8), 1-100")
+            self.gui_seed = gui.add_text("Seed", str(int(p.seed)), hint="the first seed, 0 to 2³² - 1")
+            self._nseeds_box = NumberBox(self, self.gui_nseeds, lambda v: lab.set_run_options(n_seeds=v),
+                                         "number of seeds", integer=True, lo=1, hi=100)
+            self._seed_box = NumberBox(self, self.gui_seed, lambda v: lab.set_params(seed=v), "params.seed",
+                                       integer=True)
         for group, specs in PARAM_SPECS.items():
             with gui.add_folder(group, expand_by_default=group.startswith("Phase")):
                 for name, label, kind, lo, hi, step, hint in specs:
@@ -130,14 +130,13 @@ class ParametersPanel:
             self._param_widgets[name] = NumberBox(self, h, lambda x, name=name: lab.set_params(
                 **{name: x}), f"params.{name}")
             return
-        else:
-            v = min(max(v, lo), hi)      # a YAML file may hold any value (shown clamped)
-            h = gui.add_number(label, int(v) if kind == "int" else float(v), min=lo, max=hi, step=step, hint=hint)
-        h.on_update(lambda ev, name=name, h=h, kind=kind: self._input(
-            ev, lambda: lab.set_params(**{name: int(h.value) if kind == "int" else
-                                          self._in_range(h, f"params.{name}") if kind == "slider" else
-                                          float(h.value)}),
-            revert=True))
+        else:                            # an iteration count: a whole number, typed exactly
+            h = gui.add_text(label, exact_text(v), hint=f"{hint}; a whole number {lo}-{hi}")
+            self._param_widgets[name] = NumberBox(self, h, lambda x, name=name: lab.set_params(**{name: x}),
+                                                  f"params.{name}", integer=True, lo=lo, hi=hi)
+            return
+        h.on_update(lambda ev, name=name, h=h: self._input(                     # a linear slider
+            ev, lambda: lab.set_params(**{name: self._in_range(h, f"params.{name}")}), revert=True))
         self._param_widgets[name] = h
 
     def _diag_widget(self, name, label, n, step, rng, vals) -> None:
@@ -188,6 +187,6 @@ class ParametersPanel:
             v = getattr(p, name)
             v = v[0] if isinstance(v, tuple) else v
             self._set(s, "value", round(log_position(float(v), lo, hi), 2))
-        self._set(self.gui_nseeds, "value", int(snap["n_seeds"]))
-        self._set(self.gui_seed, "value", int(p.seed))
+        self._nseeds_box.show(float(snap["n_seeds"]))
+        self._seed_box.show(float(p.seed))
 

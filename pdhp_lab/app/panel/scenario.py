@@ -5,7 +5,9 @@ import math
 
 from ...scenario_io import preset_names, scenario_warnings
 from ..state import MODES, Mode
-from .base import typed_decimals
+from .base import NumberBox, exact_text, typed_decimals
+
+_TYPED = "typed exactly (e.g. -0.5, 12.25 or 1e1), applied as you type"
 
 __all__ = ["ScenarioPanel", "MODE_HINTS"]
 
@@ -36,11 +38,14 @@ class ScenarioPanel:
             self.gui_new_radius.on_update(self._on_new_radius)
             self.gui_sel = gui.add_dropdown("Selected", ("none",), initial_value="none")
             self.gui_sel.on_update(self._on_select)
-            self.gui_ox = gui.add_number("x [m]", 0.0, step=0.1, disabled=True)
-            self.gui_oy = gui.add_number("y [m]", 0.0, step=0.1, disabled=True)
+            # the numbers typed here are text boxes read in Python (NumberBox: viser's number box
+            # lost the sign of -0.5 and the e of 1e1, and appended keys to a value it put back)
+            self.gui_ox = gui.add_text("x [m]", "0", disabled=True, hint=_TYPED)
+            self.gui_oy = gui.add_text("y [m]", "0", disabled=True, hint=_TYPED)
             self.gui_or = gui.add_slider("r_o [m]", 0.3, 5.0, 0.05, 1.0, disabled=True)
-            for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"), (self.gui_or, "r")):
-                h.on_update(lambda ev, key=key: self._on_obstacle_field(ev, key))
+            self._boxes = {key: NumberBox(self, h, lambda v, key=key: self._move_selected(key, v), f"obstacle {key}",
+                                          live=True) for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"))}
+            self.gui_or.on_update(lambda ev: self._on_obstacle_field(ev, "r"))
             self.gui_del = gui.add_button("Delete selected", disabled=True)
             self.gui_del_all = gui.add_button("Delete all obstacles")
             self.gui_del.on_click(lambda ev: self._call(ev, lab.delete_obstacle))
@@ -51,22 +56,23 @@ class ScenarioPanel:
                                               initial_value=sc.path.type)
             self.gui_ptype.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_path_type(self.gui_ptype.value), revert=True))
-            self.gui_pstart = gui.add_vector2("Start x, y [m]", (0.0, 0.0), step=0.1)
-            self.gui_pheading = gui.add_number("Heading [°]", 0.0, min=-360, max=360, step=1.0)
-            self.gui_plength = gui.add_number("Length [m]", 50.0, min=2.0, max=1000.0, step=1.0)
-            self.gui_pradius = gui.add_number("Radius [m]", 15.0, min=1.0, max=500.0, step=0.5)
-            self.gui_pangle = gui.add_number("Turn [°] (+ left)", 180.0, min=-720, max=720, step=5.0)
-            self.gui_pamp = gui.add_number("Amplitude [m]", 3.0, min=-50, max=50, step=0.1)
-            self.gui_pwave = gui.add_number("Wavelength [m]", 40.0, min=1.0, max=1000, step=1.0)
+            self._path_fields = {}          # path field (start_x, start_y: the start's) -> its text box
+            for key, label, v, lo, hi in (("start_x", "Path start x [m]", 0.0, None, None),
+                                          ("start_y", "Path start y [m]", 0.0, None, None),
+                                          ("heading_deg", "Heading [°]", 0.0, -360, 360),
+                                          ("length_m", "Length [m]", 50.0, 2.0, 1000.0),
+                                          ("radius", "Radius [m]", 15.0, 1.0, 500.0),
+                                          ("angle_deg", "Turn [°] (+ left)", 180.0, -720, 720),
+                                          ("amplitude", "Amplitude [m]", 3.0, -50, 50),
+                                          ("wavelength", "Wavelength [m]", 40.0, 1.0, 1000)):
+                h = gui.add_text(label, exact_text(v), hint=_TYPED)
+                self._path_fields[key] = h
+                self._boxes[key] = NumberBox(self, h, lambda x, key=key: self._set_path_field(key, x),
+                                             "path " + label.split(" [")[0].lower().removeprefix("path "),
+                                             live=True, lo=lo, hi=hi)
+            self.gui_pstart_x, self.gui_pstart_y = self._path_fields["start_x"], self._path_fields["start_y"]
+            self.gui_plength = self._path_fields["length_m"]
             self.gui_pwp = gui.add_markdown("")
-            self._path_fields = {
-                "start": self.gui_pstart, "heading_deg": self.gui_pheading, "length_m": self.gui_plength,
-                "radius": self.gui_pradius, "angle_deg": self.gui_pangle, "amplitude": self.gui_pamp,
-                "wavelength": self.gui_pwave,
-            }
-            for key, h in self._path_fields.items():
-                h.on_update(lambda ev, key=key, h=h: self._input(
-                    ev, lambda: lab.set_path_params(**{key: h.value}), revert=True))
             self.gui_draw_finish = gui.add_button("Finish path", visible=False,
                                                   hint="Make the waypoints a smooth spline path")
             self.gui_draw_undo = gui.add_button("Undo last waypoint", visible=False)
@@ -76,25 +82,28 @@ class ScenarioPanel:
             self.gui_draw_clear.on_click(lambda ev: self._call(ev, lab.draw_clear))
             self._scenario_widgets += [self.gui_ptype, *self._path_fields.values()]
         with gui.add_folder("Robot"):
-            self.gui_rpos = gui.add_vector2("Start x, y [m]", (sc.robot.x, sc.robot.y), step=0.1)
-            self.gui_rheading = gui.add_number("Start heading [°]", math.degrees(sc.robot.theta),
-                                               min=-360, max=360, step=1.0)
+            self.gui_rx = gui.add_text("Start x [m]", exact_text(sc.robot.x), hint=_TYPED)
+            self.gui_ry = gui.add_text("Start y [m]", exact_text(sc.robot.y), hint=_TYPED)
+            self.gui_rheading = gui.add_text("Start heading [°]", exact_text(round(math.degrees(sc.robot.theta), 6)),
+                                             hint=_TYPED)
+            self._boxes["robot_x"] = NumberBox(self, self.gui_rx, lambda v: lab.set_robot(x=v), "robot start x",
+                                               live=True)
+            self._boxes["robot_y"] = NumberBox(self, self.gui_ry, lambda v: lab.set_robot(y=v), "robot start y",
+                                               live=True)
+            self._boxes["robot_heading"] = NumberBox(self, self.gui_rheading,
+                                                     lambda v: lab.set_robot(theta=math.radians(v)),
+                                                     "robot start heading", live=True, lo=-360, hi=360)
             self.gui_rradius = gui.add_slider("Radius r [m]", 0.3, 3.0, 0.05, sc.robot.radius)
             self.gui_vr = gui.add_slider("Speed v_r [m/s]", 0.2, 3.0, 0.1, sc.v_r)
             self.gui_rstart = gui.add_button("Robot to path start")
-            self.gui_rpos.on_update(lambda ev: self._input(
-                ev, lambda: lab.set_robot(x=self.gui_rpos.value[0], y=self.gui_rpos.value[1]), revert=True))
-            self.gui_rheading.on_update(lambda ev: self._input(
-                ev, lambda: lab.set_robot(theta=math.radians(self.gui_rheading.value)), revert=True))
             self.gui_rradius.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_robot(radius=self._in_range(self.gui_rradius, "robot radius r")), revert=True))
             self.gui_vr.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_v_r(self.gui_vr.value), revert=True))
             self.gui_rstart.on_click(lambda ev: self._call(ev, lab.robot_to_path_start))
-            self._scenario_widgets += [self.gui_rpos, self.gui_rheading, self.gui_rradius,
+            self._scenario_widgets += [self.gui_rx, self.gui_ry, self.gui_rheading, self.gui_rradius,
                                        self.gui_vr, self.gui_rstart]
-        typed_decimals(self.gui_new_radius, self.gui_ox, self.gui_oy, self.gui_or, *self._path_fields.values(),
-                       self.gui_rpos, self.gui_rheading, self.gui_rradius, self.gui_vr)
+        typed_decimals(self.gui_new_radius, self.gui_or, self.gui_rradius, self.gui_vr)
 
     # ------------------------------------------------------------ callbacks
     def _on_preset(self, ev) -> None:
@@ -118,14 +127,23 @@ class ScenarioPanel:
         i = self.lab.selected
         if i is None:
             return
-        if key == "r":
-            fn = lambda: self.lab.set_obstacle_radius(i, self._in_range(self.gui_or, "r_o"))  # noqa: E731
+        self._input(ev, lambda: self.lab.set_obstacle_radius(i, self._in_range(self.gui_or, "r_o")), revert=True)
+
+    def _move_selected(self, key: str, v: float) -> None:
+        """The selected obstacle's x or y typed (NumberBox)."""
+        i = self.lab.selected
+        if i is None:
+            raise ValueError("no obstacle is selected")
+        o = self.lab.scenario.obstacles[i]
+        self.lab.move_obstacle(i, v if key == "x" else o.x, v if key == "y" else o.y)
+
+    def _set_path_field(self, key: str, v: float) -> None:
+        """A path parameter typed (NumberBox); the start is typed as its x and its y."""
+        if key in ("start_x", "start_y"):
+            x, y = self.lab.scenario.path.start
+            self.lab.set_path_params(start=(v, y) if key == "start_x" else (x, v))
         else:
-            o = self.lab.scenario.obstacles[i]
-            x = self.gui_ox.value if key == "x" else o.x
-            y = self.gui_oy.value if key == "y" else o.y
-            fn = lambda: self.lab.move_obstacle(i, x, y)  # noqa: E731
-        self._input(ev, fn, revert=True)
+            self.lab.set_path_params(**{key: v})
 
     # ------------------------------------------------------------ refresh (view thread)
     def _refresh_scenario(self, snap) -> None:
@@ -149,18 +167,19 @@ class ScenarioPanel:
             self._set(h, "disabled", busy or not has)
         if has:
             o = sc.obstacles[sel]
-            self._set(self.gui_ox, "value", round(o.x, 3))
-            self._set(self.gui_oy, "value", round(o.y, 3))
+            self._boxes["x"].show(float(o.x))
+            self._boxes["y"].show(float(o.y))
             self._set(self.gui_or, "value", float(min(max(o.radius, 0.3), 5.0)))
         # path
         path = sc.path
         self._set(self.gui_ptype, "value", path.type)
-        present = {f for f in self._path_fields if hasattr(path, f)}
         for key, h in self._path_fields.items():
-            self._set(h, "visible", key in present)
-            if key in present:
-                v = getattr(path, key)
-                self._set(h, "value", tuple(float(c) for c in v) if key == "start" else float(v))
+            field = "start" if key.startswith("start_") else key
+            there = hasattr(path, field)
+            self._set(h, "visible", there)
+            if there:
+                v = getattr(path, field)
+                self._boxes[key].show(float(v[0] if key == "start_x" else v[1] if key == "start_y" else v))
         drawing = mode == Mode.DRAW
         for h in (self.gui_draw_finish, self.gui_draw_undo, self.gui_draw_clear):
             self._set(h, "visible", drawing)
@@ -179,7 +198,8 @@ class ScenarioPanel:
         self._set(self.gui_pwp, "content", info)
         # robot
         rb = sc.robot
-        self._set(self.gui_rpos, "value", (round(rb.x, 3), round(rb.y, 3)))
-        self._set(self.gui_rheading, "value", round(math.degrees(rb.theta), 2))
+        self._boxes["robot_x"].show(float(rb.x))
+        self._boxes["robot_y"].show(float(rb.y))
+        self._boxes["robot_heading"].show(round(math.degrees(rb.theta), 6))
         self._set(self.gui_rradius, "value", float(rb.radius))
         self._set(self.gui_vr, "value", float(sc.v_r))

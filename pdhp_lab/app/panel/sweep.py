@@ -9,7 +9,7 @@ import numpy as np
 
 from ...methods import METHOD_LABELS
 from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES, axis_symbol
-from .base import REFUSALS, exact_text, fmt, read_number
+from .base import REFUSALS, exact_text, fmt, read_number, read_whole
 
 __all__ = ["SweepPanel", "heatmap_html", "SWEEP_METRICS", "cell_labels"]
 
@@ -131,10 +131,10 @@ class SweepPanel:
                                       hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
                      gui.add_text(f"{a} from", exact_text(lo), hint="typed exactly (e.g. 0.001 or 1e-3)"),
                      gui.add_text(f"{a} to", exact_text(hi), hint="typed exactly (e.g. 0.001 or 1e-3)"),
-                     gui.add_number(f"{a} cells", n, min=1, max=40, step=1),
+                     gui.add_text(f"{a} cells", str(n), hint="a whole number 1-40"),
                      gui.add_checkbox(f"{a} log spacing", initial_value=True))
                 self._axis_widgets.append(w)
-            self.gui_sw_seeds = gui.add_number("Seeds per cell", 20, min=1, max=LAB_MAX_SEEDS, step=1)
+            self.gui_sw_seeds = gui.add_text("Seeds per cell", "20", hint=f"a whole number 1-{LAB_MAX_SEEDS}")
         self.gui_sw_metric = gui.add_dropdown("Show", tuple(SWEEP_METRICS), initial_value="success rate")
         self.gui_sw_metric.on_update(lambda ev: self.lab.mark("sweep"))
         self.gui_sw_run = gui.add_button("Run sweep", color="green")
@@ -167,7 +167,7 @@ class SweepPanel:
         if q.value == _NONE:
             return None
         name = SWEEP_AXES[q.value]
-        n = int(n.value)
+        n = read_whole(n.value, f"Axis {k + 1} cells", 1, 40)
         start = read_number(lo.value, f"Axis {k + 1} from")
         if n == 1:
             return {"name": name, "values": [start]}
@@ -177,7 +177,8 @@ class SweepPanel:
     def _start_sweep(self) -> None:
         axes = [a for a in (self._axis_spec(0), self._axis_spec(1)) if a is not None]
         method = self._method_of.get(self.gui_sw_method.value, "pdhp")
-        self.lab.start_sweep(axes, seeds=int(self.gui_sw_seeds.value), method=method)
+        self.lab.start_sweep(axes, seeds=read_whole(self.gui_sw_seeds.value, "Seeds per cell", 1, LAB_MAX_SEEDS),
+                             method=method)
 
     def _on_cell(self, ev, r: int) -> None:
         if r >= len(self._cell_rows):
