@@ -14,8 +14,8 @@ from ...scenario_io import ScenarioError, data_dir
 from ...sweep.spec import SpecError
 from ..files import WeightsFileError
 
-__all__ = ["PanelBase", "NumberBox", "TYPING_QUIET_S", "parse_number", "read_number", "read_whole", "exact_text", "typed_decimals", "fmt", "fmt_us", "could_not_load",
-           "logo_data_uri", "help_text", "REFUSALS"]
+__all__ = ["PanelBase", "NumberBox", "TYPING_QUIET_S", "parse_number", "read_number", "read_whole", "exact_text",
+           "typed_decimals", "fmt", "fmt_us", "could_not_load", "logo_data_uri", "help_text", "REFUSALS"]
 
 # what a command may raise for the user to read (anything else is a bug and is printed)
 REFUSALS = (LabBusy, ScenarioError, WeightsFileError, SpecError, ValueError)
@@ -154,7 +154,9 @@ class NumberBox:
         if self.integer and not (math.isfinite(v) and float(v).is_integer()):
             raise ValueError(f"{self.what}: {str(text).strip()!r} is not a whole number")
         if math.isfinite(v) and ((self.lo is not None and v < self.lo) or (self.hi is not None and v > self.hi)):
-            raise ValueError(f"{self.what}: {v:g} is outside {self.lo:g}–{self.hi:g}, the range this box takes "
+            lo = "-∞" if self.lo is None else f"{self.lo:g}"
+            hi = "∞" if self.hi is None else f"{self.hi:g}"
+            raise ValueError(f"{self.what}: {v:g} is outside {lo}–{hi}, the range this box takes "
                              "(a scenario file may set any value the field allows)")
         return int(v) if self.integer else v
 
