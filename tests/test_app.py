@@ -295,6 +295,14 @@ def test_presets_load_and_frame(lab):
         lab.load_preset("nope")
 
 
+def test_an_upload_that_is_neither_weights_nor_a_scenario_says_so(lab):
+    with pytest.raises(ScenarioError, match=r"^notes\.txt: neither a weights file \(\.json, from Export weights\) "
+                                            r"nor a scenario \(\.yaml\) the lab can read \(as a scenario: "):
+        lab.load_file("notes.txt", b"just some notes")
+    with pytest.raises(ScenarioError, match=r"^bad\.yaml: must be a mapping"):     # a .yaml: the scenario's own error
+        lab.load_file("bad.yaml", b"just some notes")
+
+
 def test_loading_a_preset_after_a_run_starts_afresh(lab):
     """The old run's passes were drawn on the old path and round the old obstacles: loading
     another scenario clears them (they stayed, stale, with a bump where no obstacle was)."""

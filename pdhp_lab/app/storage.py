@@ -15,7 +15,7 @@ from typing import Optional
 from ..deploy import Trained, paired, what_if
 from ..errors import LabBusy
 from ..methods import METHOD_LABELS
-from ..scenario_io import dumps_scenario, loads_scenario
+from ..scenario_io import ScenarioError, dumps_scenario, loads_scenario
 from . import files
 from .plots import history_from_metrics
 from .state import AUTOSAVE_DEBOUNCE_S, BUSY, Evaluation, Part, RestoreOffer
@@ -80,7 +80,14 @@ class StorageMixin:
             with self._lock:
                 if self._state in BUSY:
                     raise LabBusy("loading a scenario refused: training is running — press Stop first")
-            sc = loads_scenario(content, name)
+            try:
+                sc = loads_scenario(content, name)
+            except ScenarioError as exc:
+                if name.lower().endswith((".yaml", ".yml")):
+                    raise
+                why = str(exc)[len(name) + 2:] if str(exc).startswith(name + ": ") else str(exc)
+                raise ScenarioError(f"{name}: neither a weights file (.json, from Export weights) nor a scenario "
+                                    f"(.yaml) the lab can read (as a scenario: {why})") from None
             self.load_scenario(sc)
             with self._lock:
                 self._preset = ""
