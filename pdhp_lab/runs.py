@@ -62,7 +62,7 @@ def parse_variant(text: str | None, literal: bool = False):
     import yaml
 
     from .learn import Variant
-    from .scenario_io import safe_load
+    from .scenario_io import safe_load, yaml_problem
 
     base = Variant.literal() if literal else Variant()
     if text is None:
@@ -70,7 +70,7 @@ def parse_variant(text: str | None, literal: bool = False):
     try:
         d = safe_load(text)
     except yaml.YAMLError as exc:
-        raise CliError(f"--variant: not a YAML/JSON mapping ({str(exc).splitlines()[0]})") from None
+        raise CliError(f"--variant: not a YAML/JSON mapping ({yaml_problem(exc)})") from None
     if not isinstance(d, dict):
         raise CliError(f"--variant: must be a mapping of Variant fields, e.g. '{{critic_margin: 1.0}}', got {text!r}")
     try:

@@ -14,7 +14,7 @@ from ...scenario_io import ScenarioError, data_dir
 from ...sweep.spec import SpecError
 from ..files import WeightsFileError
 
-__all__ = ["PanelBase", "NumberBox", "TYPING_QUIET_S", "parse_number", "read_number", "read_whole", "exact_text",
+__all__ = ["PanelBase", "NumberBox", "TYPING_QUIET_S", "parse_number", "read_number", "checked_number", "read_whole", "exact_text",
            "typed_decimals", "fmt", "fmt_us", "could_not_load", "logo_data_uri", "help_text", "REFUSALS"]
 
 # what a command may raise for the user to read (anything else is a bug and is printed)
@@ -97,12 +97,24 @@ def typed_decimals(*handles, digits: int = 4) -> None:
         h.precision = max(int(h.precision), digits)
 
 
-def read_whole(text, what: str, lo: int, hi: int) -> int:
-    """A whole number lo..hi typed into a box (``read_number``), refused by name otherwise."""
+def checked_number(text, what: str, integer: bool = False, lo: float | None = None, hi: float | None = None,
+                   note: str = "") -> float:
+    """``read_number``, refused by name when it is not whole (``integer``; nan and inf are not) or
+    outside lo..hi (``note``: said after the range). Otherwise non-finite values pass, for the
+    field's own check to name."""
     v = read_number(text, what)
-    if not (math.isfinite(v) and float(v).is_integer() and lo <= v <= hi):
-        raise ValueError(f"{what}: must be a whole number {lo}-{hi}, got {str(text).strip()!r}")
-    return int(v)
+    if integer and not (math.isfinite(v) and float(v).is_integer()):
+        raise ValueError(f"{what}: {str(text).strip()!r} is not a whole number")
+    if math.isfinite(v) and ((lo is not None and v < lo) or (hi is not None and v > hi)):
+        a = "-∞" if lo is None else f"{lo:g}"
+        b = "∞" if hi is None else f"{hi:g}"
+        raise ValueError(f"{what}: {v:g} is outside {a}–{b}, the range this box takes{note}")
+    return int(v) if integer else v
+
+
+def read_whole(text, what: str, lo: int, hi: int) -> int:
+    """A whole number lo..hi typed into a box, refused by name otherwise (nan, inf: not whole)."""
+    return checked_number(text, what, integer=True, lo=lo, hi=hi)
 
 
 def exact_text(v: float) -> str:
@@ -150,15 +162,8 @@ class NumberBox:
 
     def check(self, text) -> float:
         """The box's number, or ValueError naming the box: no number, outside its range, not whole."""
-        v = read_number(text, self.what)
-        if self.integer and not (math.isfinite(v) and float(v).is_integer()):
-            raise ValueError(f"{self.what}: {str(text).strip()!r} is not a whole number")
-        if math.isfinite(v) and ((self.lo is not None and v < self.lo) or (self.hi is not None and v > self.hi)):
-            lo = "-∞" if self.lo is None else f"{self.lo:g}"
-            hi = "∞" if self.hi is None else f"{self.hi:g}"
-            raise ValueError(f"{self.what}: {v:g} is outside {lo}–{hi}, the range this box takes "
-                             "(a scenario file may set any value the field allows)")
-        return int(v) if self.integer else v
+        return checked_number(text, self.what, self.integer, self.lo, self.hi,
+                              " (a scenario file may set any value the field allows)")
 
     def _typed(self, ev) -> None:
         if self.panel._syncing:

@@ -18,7 +18,8 @@ from .base import NumberBox, exact_text, typed_decimals
 __all__ = ["ParametersPanel", "PARAM_SPECS", "DIAG_SPECS", "PARAM_NOTE", "log_position", "log_value"]
 
 # (field, label, widget, min, max, step, hint); widget "log": min/max are the slider's value range,
-# its text box takes any value the parameter allows (step unused)
+# its text box takes any value the parameter allows; "int": a text box of whole numbers min..max.
+# The step is the linear sliders' (unused by the text boxes)
 PARAM_SPECS = {
     "Phase 1 · path following": [
         ("gamma", "γ (discount)", "slider", 0.5, 0.999, 0.001, "discount factor γ"),
@@ -48,12 +49,12 @@ PARAM_SPECS = {
         ("init_scale", "initial weights ±", "log", 1e-3, 10.0, 0.01, "weights ~ U(−s, s)"),
     ],
 }
-# diagonal matrices: (field, label, n, step (unused: text boxes), group, slider range of s)
+# diagonal matrices: (field, label, n, group, slider range of s)
 DIAG_SPECS = [
-    ("Q1", "Q₁", 5, 0.01, "Phase 1 · path following", (1e-4, 1e2)),
-    ("R1", "R₁", 2, 0.001, "Phase 1 · path following", (1e-5, 1e1)),
-    ("Q2", "Q₂", 5, 0.0001, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
-    ("R2", "R₂", 2, 0.0001, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
+    ("Q1", "Q₁", 5, "Phase 1 · path following", (1e-4, 1e2)),
+    ("R1", "R₁", 2, "Phase 1 · path following", (1e-5, 1e1)),
+    ("Q2", "Q₂", 5, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
+    ("R2", "R₂", 2, "Phase 2 · obstacle avoidance", (1e-6, 1e1)),
 ]
 _E = ("e_x", "e_y", "e_θ", "e_v", "e_ω")
 _U = ("a_v", "a_ω")
@@ -110,36 +111,35 @@ class ParametersPanel:
             with gui.add_folder(group, expand_by_default=group.startswith("Phase")):
                 for name, label, kind, lo, hi, step, hint in specs:
                     self._param_widget(name, label, kind, lo, hi, step, hint, getattr(p, name))
-                for name, label, n, step, g, rng in DIAG_SPECS:
+                for name, label, n, g, rng in DIAG_SPECS:
                     if g == group:
-                        self._diag_widget(name, label, n, step, rng, getattr(p, name))
+                        self._diag_widget(name, label, n, rng, getattr(p, name))
 
     def _param_widget(self, name, label, kind, lo, hi, step, hint, v) -> None:
         gui, lab = self.gui, self.lab
         if kind == "slider":
             h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
             typed_decimals(h, digits=6)          # 0.125 typed stays 0.125 (the drag keeps the step)
-        elif kind == "log":
+            h.on_update(lambda ev: self._input(
+                ev, lambda: lab.set_params(**{name: self._in_range(h, f"params.{name}")}), revert=True))
+            self._param_widgets[name] = h
+            return
+        if kind == "log":
             s = gui.add_slider(f"log₁₀ {label.split(' (')[0]}", math.log10(lo), math.log10(hi), 0.01,
                                log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
-            h = gui.add_text(label, exact_text(v), hint=f"{hint}; typed exactly (e.g. 0.001 or 1e-3), "
-                             "applied when you stop typing")
-            s.on_update(lambda ev, name=name, s=s: self._input(
+            s.on_update(lambda ev: self._input(
                 ev, lambda: lab.set_params(**{name: log_value(s.value)}), revert=True))
             self._log_sliders[name] = (s, lo, hi)
-            self._param_widgets[name] = NumberBox(self, h, lambda x, name=name: lab.set_params(
-                **{name: x}), f"params.{name}")
-            return
+            h = gui.add_text(label, exact_text(v), hint=f"{hint}; typed exactly (e.g. 0.001 or 1e-3), "
+                             "applied when you stop typing")
+            whole = {}
         else:                            # an iteration count: a whole number, typed exactly
             h = gui.add_text(label, exact_text(v), hint=f"{hint}; a whole number {lo}-{hi}")
-            self._param_widgets[name] = NumberBox(self, h, lambda x, name=name: lab.set_params(**{name: x}),
-                                                  f"params.{name}", integer=True, lo=lo, hi=hi)
-            return
-        h.on_update(lambda ev, name=name, h=h: self._input(                     # a linear slider
-            ev, lambda: lab.set_params(**{name: self._in_range(h, f"params.{name}")}), revert=True))
-        self._param_widgets[name] = h
+            whole = {"integer": True, "lo": lo, "hi": hi}
+        self._param_widgets[name] = NumberBox(self, h, lambda x: lab.set_params(**{name: x}), f"params.{name}",
+                                              **whole)
 
-    def _diag_widget(self, name, label, n, step, rng, vals) -> None:
+    def _diag_widget(self, name, label, n, rng, vals) -> None:
         gui, lab = self.gui, self.lab
         names = _E if n == 5 else _U
         lo, hi = rng
@@ -173,8 +173,8 @@ class ParametersPanel:
             v = getattr(p, name)
             if isinstance(h, NumberBox):
                 h.show(float(v))
-            else:
-                self._set(h, "value", int(v) if isinstance(v, int) and not isinstance(v, bool) else float(v))
+            else:                        # a linear slider (a float parameter)
+                self._set(h, "value", float(v))
         for name, (scal, entries) in self._diag_widgets.items():
             vals = getattr(p, name)
             if len(set(vals)) == 1:

@@ -45,7 +45,7 @@ class ScenarioPanel:
             self.gui_or = gui.add_slider("r_o [m]", 0.3, 5.0, 0.05, 1.0, disabled=True)
             self._boxes = {key: NumberBox(self, h, lambda v, key=key: self._move_selected(key, v), f"obstacle {key}",
                                           live=True) for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"))}
-            self.gui_or.on_update(lambda ev: self._on_obstacle_field(ev, "r"))
+            self.gui_or.on_update(self._on_obstacle_radius)
             self.gui_del = gui.add_button("Delete selected", disabled=True)
             self.gui_del_all = gui.add_button("Delete all obstacles")
             self.gui_del.on_click(lambda ev: self._call(ev, lab.delete_obstacle))
@@ -70,8 +70,6 @@ class ScenarioPanel:
                 self._boxes[key] = NumberBox(self, h, lambda x, key=key: self._set_path_field(key, x),
                                              "path " + label.split(" [")[0].lower().removeprefix("path "),
                                              live=True, lo=lo, hi=hi)
-            self.gui_pstart_x, self.gui_pstart_y = self._path_fields["start_x"], self._path_fields["start_y"]
-            self.gui_plength = self._path_fields["length_m"]
             self.gui_pwp = gui.add_markdown("")
             self.gui_draw_finish = gui.add_button("Finish path", visible=False,
                                                   hint="Make the waypoints a smooth spline path")
@@ -121,7 +119,7 @@ class ScenarioPanel:
         self._input(ev, lambda: self.lab.set_new_obstacle_radius(self._in_range(self.gui_new_radius, "new obstacle r_o")),
                     revert=True, put_back=lambda: self._set(self.gui_new_radius, "value", float(self.lab.new_radius)))
 
-    def _on_obstacle_field(self, ev, key: str) -> None:
+    def _on_obstacle_radius(self, ev) -> None:
         if self._syncing:
             return
         i = self.lab.selected
