@@ -24,7 +24,7 @@ from .paths import PATH_TYPES
 __all__ = [
     "ScenarioError", "read_bounded", "load_scenario", "loads_scenario", "parse_scenario",
     "scenario_to_dict", "dumps_scenario", "save_scenario", "preset_names",
-    "preset_path", "resolve_scenario", "scenario_warnings", "default_scenario",
+    "preset_path", "resolve_scenario", "scenario_warnings", "check_scenario", "default_scenario",
     "MAX_FILE_BYTES",
 ]
 
@@ -284,6 +284,20 @@ def scenario_warnings(sc: Scenario) -> list[str]:
             if sc.path.length - si < sc.params.r_d and di < sc.params.r_d:
                 out.append(f"obstacles[{i}]: less than r_d before the end of the path; the robot may not get back on the path")
     return out
+
+
+def check_scenario(sc: Scenario) -> list[str]:
+    """Validate a scenario built in Python as a scenario file is validated (``pdhp-lab check``):
+    raises ScenarioError naming the field (``my-scene: obstacles[0].radius: must be > 0, got
+    -1``); returns the warnings."""
+    if not isinstance(sc, Scenario):
+        raise ScenarioError(f"expected a Scenario, got {type(sc).__name__}")
+    try:
+        d = scenario_to_dict(sc)
+    except (AttributeError, TypeError, ValueError) as exc:     # a field of the wrong type
+        raise ScenarioError(f"{sc.name}: cannot be read as a scenario ({exc})") from None
+    parse_scenario(d, source=str(sc.name))
+    return scenario_warnings(sc)
 
 
 def scenario_to_dict(sc: Scenario) -> dict:

@@ -209,7 +209,7 @@ class RunMixin:
             elif isinstance(ev, DoneEvent):
                 r = ev.result
                 sc = self._run_scenario or self._scenario
-                docs = self._install_training(r, sc)
+                self._install_training(r, sc)
                 self._state = "stopped" if r.status == "stopped" else "done"
                 if r.rollout is None:
                     self._message = "The run ended without a deployed-policy rollout."

@@ -108,7 +108,7 @@ class Learner:
         for phase in L.phases():
             for iteration, pass_result in L.iterate(phase):
                 ...
-        result = L.result()
+        result = L.result()          # or, without the loop: result = L.train()
 
     ``keep``: how many seeds' trajectories each pass and the final rollout store (the first
     ``keep`` seeds; None = all). Metrics, J and clearance always cover every seed.
@@ -223,6 +223,14 @@ class Learner:
                 live &= ~done
             active = live
             yield it, pr
+
+    def train(self) -> TrainResult:
+        """Every phase to its end (convergence, the pass cap or divergence), then ``result()``:
+        the plain loop of the class docstring, for a script."""
+        for phase in self.phases():
+            for _ in self.iterate(phase):
+                pass
+        return self.result()
 
     def _phase2_cv(self, it: int) -> np.ndarray:
         """Phase 2's constants for pass ``it``: its rates scaled by D21's schedule."""

@@ -227,6 +227,8 @@ def _complete_cells(spec: SweepSpec, rows: list[dict]) -> dict[int, list[dict]]:
 
 
 WORKER_DIED = "worker failed"     # a cell's error when its worker process died (retried by --resume)
+GUARD_HINT = (" (before any cell came back: if a script of yours runs the sweep, keep its work under "
+              "`if __name__ == \"__main__\":`, as each worker imports the script again; docs/python-api.md)")
 
 
 # -- the run ------------------------------------------------------------------------------------
@@ -419,6 +421,7 @@ def _run_local(spec, todo, workers, record, stop) -> None:
     here = [d for d, p in zip(docs, in_pool) if not p]
     pool = start_pool(workers) if pooled else None
     futures = {}
+    pool_cells_done = [0]
     try:
         it = iter(pooled)
         # keep the pool busy without queuing every cell at once (a stop is then quick)
@@ -438,9 +441,11 @@ def _run_local(spec, todo, workers, record, stop) -> None:
                 d = futures.pop(f)
                 try:
                     rows = f.result()
+                    pool_cells_done[0] += 1
                 except Exception as exc:       # the worker process died
                     rows = [{"cell": d["cell"], "method": d["method"], **dict(d["values"]), "seed": None,
-                             "error": f"{WORKER_DIED}: {type(exc).__name__}: {exc}"[:500]}]
+                             "error": f"{WORKER_DIED}: {type(exc).__name__}: {exc}"[:300] +
+                             (GUARD_HINT if not pool_cells_done[0] else "")}]
                 record(by_index[d["cell"]], rows)
 
         if pool is not None:
