@@ -1,7 +1,8 @@
 """Atomic file writes: a reader sees the old file or the new one, never half of one.
 
 Every file pdhp-lab writes (scenarios, weights, metrics, the autosave, a sweep's spec and
-tables) goes through ``write_atomic``. This module imports the standard library only.
+tables, the reproduction report) goes through ``write_atomic``; figures through
+``save_figure``, which renders into memory first. This module imports the standard library only.
 """
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import os
 import threading
 from pathlib import Path
 
-__all__ = ["write_atomic"]
+__all__ = ["write_atomic", "save_figure"]
 
 
 def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
@@ -31,3 +32,14 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
             tmp.unlink()
         raise
     return path
+
+
+def save_figure(fig, path: str | os.PathLike, **savefig_kw) -> Path:
+    """A matplotlib figure written as ``write_atomic`` writes: rendered into memory in the
+    format of the path's suffix, then written and renamed."""
+    import io
+
+    path = Path(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **savefig_kw)
+    return write_atomic(path, buf.getvalue())

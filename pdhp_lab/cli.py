@@ -164,20 +164,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
                    help="also accept this name in the Host header (repeatable; a DNS name of this machine)")
     p.add_argument("--token", default=None, metavar="T",
-                   help="require this token on every connection (default: a random one when --host is not "
-                        "loopback, none on loopback)")
+                   help="require this token (at least 8 characters) on every connection (default: a random "
+                        "one when --host is not loopback, none on loopback)")
     p.add_argument("--no-token", action="store_true",
                    help="no token even when exposed (warns: anyone reaching the lab can use it)")
     p.add_argument("--no-autosave", action="store_true",
                    help="do not save the scenario and weights to the per-user data folder "
-                        "($PDHP_LAB_DATA, else ~/.local/share/pdhp-lab) nor offer to restore them")
+                        "($PDHP_LAB_DATA, else $XDG_DATA_HOME/pdhp-lab, else ~/.local/share/pdhp-lab) nor offer to restore them")
     p.add_argument("--no-retrain-on-change", action="store_true",
                    help="start with 'Retrain on change' off (edits then only re-run the trained policy; "
                         "the checkbox turns it on)")
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("presets", help="list the preset scenarios",
-                       description="List the preset scenarios with a one-line description each.")
+    p = sub.add_parser("presets", help="list the preset scenarios and sweep specs",
+                       description="List the preset scenarios, then the preset sweep specs, with a one-line "
+                                   "description each.")
     p.set_defaults(func=cmd_presets)
 
     p = sub.add_parser("check", help="validate a scenario and summarise it",

@@ -71,6 +71,16 @@ class Params:
     init_scale: float = 0.1                               # weights ~ U(-init_scale, init_scale)
     seed: int = 0                                         # seed of the first random initialisation
 
+    def __post_init__(self):
+        # Q1 ... R2 given as one number mean that number times the identity (as in a scenario
+        # file); a list or an array becomes a tuple (the dataclass stays hashable and comparable)
+        for name, n in (("Q1", 5), ("R1", 2), ("Q2", 5), ("R2", 2)):
+            v = getattr(self, name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                object.__setattr__(self, name, (float(v),) * n)
+            elif isinstance(v, list) or hasattr(v, "tolist"):        # a list or a numpy array
+                object.__setattr__(self, name, tuple(v.tolist() if hasattr(v, "tolist") else v))
+
     def matrices(self):
         """Q1, R1, Q2, R2 as diagonal numpy matrices."""
         import numpy as np

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import save_figure, write_atomic
 from .config import Scenario
 from .evaluate import J_E_READINGS, j_e_by_reading, obstacle_arrays, rollout_metrics, simulate
 from .learn import Learner, PDHPPolicy
@@ -372,7 +373,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     for a in ax:
         a.set_xlabel("iteration i")
     fig.tight_layout()
-    fig.savefig(out / "fig4_costs.png", dpi=90)
+    save_figure(fig, out / "fig4_costs.png", dpi=90)
     names.append("fig4_costs.png")
     plt.close(fig)
 
@@ -387,7 +388,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     ax.set_title("Phase-2 trajectory per iteration (early = dark, late = yellow)")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "fig5_trajectories.png", dpi=90)
+    save_figure(fig, out / "fig5_trajectories.png", dpi=90)
     names.append("fig5_trajectories.png")
     plt.close(fig)
 
@@ -401,7 +402,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     ax.legend(fontsize=8)
     ax.set_title("Actor-2 weights per iteration")
     fig.tight_layout()
-    fig.savefig(out / "fig6_eta.png", dpi=90)
+    save_figure(fig, out / "fig6_eta.png", dpi=90)
     names.append("fig6_eta.png")
     plt.close(fig)
 
@@ -412,7 +413,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     ax.set_ylabel("closest distance - (r + r_o) [m]")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "fig8_clearance.png", dpi=90)
+    save_figure(fig, out / "fig8_clearance.png", dpi=90)
     names.append("fig8_clearance.png")
     plt.close(fig)
 
@@ -424,7 +425,7 @@ def _figures(out: Path, base, traj, L0, clear, three, fig9) -> list[str]:
     ax.legend(fontsize=8)
     ax.set_title(f"three-obstacles at v_r = {SPEEDS[-1]} m/s")
     fig.tight_layout()
-    fig.savefig(out / "fig9_three_obstacles.png", dpi=90)
+    save_figure(fig, out / "fig9_three_obstacles.png", dpi=90)
     names.append("fig9_three_obstacles.png")
     plt.close(fig)
     return names
@@ -437,7 +438,7 @@ def _f(x, nd=3):
 def _write(out: Path, R: dict) -> None:
     from .weights import _clean
 
-    (out / "report.json").write_text(json.dumps(_clean(_jsonable(R)), indent=1), encoding="utf-8")
+    write_atomic(out / "report.json", json.dumps(_clean(_jsonable(R)), indent=1))
     n = R["n_tests"]
     L = [f"# pdhp-lab reproduction report{' (quick)' if R['quick'] else ''}", "",
          f"Measured by `pdhp-lab reproduce{' --quick' if R['quick'] else ''}` in {R['elapsed_s']:.0f} s. "
@@ -533,7 +534,7 @@ def _write(out: Path, R: dict) -> None:
           f"scene seed {rs['scene_seed']}; `python benchmarks/random_scenes.py --categories "
           f"{rs['per_category']} {rs['seeds']}` prints the same tables):", "", rs["table"], "",
           "The same runs by the scene's speed:", "", rs["speed_table"], ""]
-    (out / "report.md").write_text("\n".join(L) + "\n", encoding="utf-8")
+    write_atomic(out / "report.md", "\n".join(L) + "\n")
 
 
 def _jsonable(o):

@@ -350,6 +350,13 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+# Numbers as YAML 1.2 and Python write them: PyYAML's float needs a dot and a signed exponent
+# ("1.0e-3"), so "1e-3", "5E+2" or "2.5e4" would be read as text wherever they stand (a scalar
+# Q1, a sweep's logspace, a --variant mapping). ``_SCI`` is such a number.
+_UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"),
+                                       list("-+0123456789."))
+
+
 def yaml_problem(exc: Exception) -> str:
     """A YAML error in one line: "invalid YAML at line 4, column 1: duplicate key 'v_r'"."""
     mark = getattr(exc, "problem_mark", None)

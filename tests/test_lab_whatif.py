@@ -361,6 +361,14 @@ def test_stopping_a_sweep_keeps_the_finished_cells(session):
     v = session.sweep
     assert not v.running and v.stopped and 1 <= v.cells_done < 12
     assert len(v.rows[0]) == 2 * v.cells_done
+    # the heatmap no longer promises the cells that will not run ("…" is "waiting")
+    from pdhp_lab.app.panel.sweep import heatmap_html
+    from pdhp_lab.sweep import summarise_cells
+    html = heatmap_html(v.specs[0], summarise_cells(v.specs[0], v.rows[0]), "success rate", waiting=v.running)
+    assert "…" not in html and html.count("not run: the sweep was stopped") == 12 - v.cells_done
+    assert "not run (stopped)." in html and html.count(">2/2<") + html.count(">1/2<") + html.count(">0/2<") == v.cells_done
+    running = heatmap_html(v.specs[0], summarise_cells(v.specs[0], v.rows[0]), "success rate")
+    assert running.count(">…<") == 12 - v.cells_done and "not run" not in running
 
 
 def test_a_snapshot_holds_the_sweep_as_it_was(session):
@@ -394,9 +402,52 @@ def test_table_one_runs_both_halves(session):
     assert [s.methods for s in v.specs] == [("pdhp",), ("cs-rl",)]
     assert {r["beta_a"] for r in v.rows[0]} == {0.05, 0.1, 0.2, 0.4}
     assert {r["alpha_a"] for r in v.rows[1]} == {0.05, 0.1, 0.2, 0.4}
+    from dataclasses import replace
+
+    from pdhp_lab.app.panel.sweep import table1_html
+    html = table1_html(v)
+    assert "…" not in html and "not run" not in html and html.count(">2/2<") + html.count(">1/2<") + \
+        html.count(">0/2<") == 8
+    # stopped after the P-DHP half's first rate: what ran, and no "…" that promises more
+    part = replace(v, rows=[[r for r in v.rows[0] if r["beta_a"] == 0.05][:1], []], running=False, stopped=True)
+    html = table1_html(part)
+    assert "…" not in html and html.count("not run") == 7 and html.count("/1 seeds<") == 1
+    assert "…" in table1_html(replace(part, running=True, stopped=False))
 
 
 # ----------------------------------------------------------------- the panel's helpers
+def _summaries(spec, key="success_rate"):
+    out = []
+    for c in spec.cells_list():
+        d = dict(c.values)
+        out.append({"cell": c.index, "method": c.method, **d, "runs": 2, "successes": c.index % 3 // 2 * 2,
+                    key: float(c.index % 3 // 2)})
+    return out
+
+
+def test_a_wide_heatmap_colours_its_cells_and_gives_values_on_hover():
+    from pdhp_lab.app.panel.sweep import WIDE_COLUMNS, heatmap_html
+    from pdhp_lab.sweep import parse_spec
+
+    def spec(n):
+        return parse_spec({"base": "single-obstacle", "seeds": 2, "axes": [
+            {"name": "mu", "logspace": {"start": 0.01, "stop": 100, "num": n}}, {"name": "beta_a", "values": [0.1, 0.4]}]})
+    narrow = spec(WIDE_COLUMNS)
+    html = heatmap_html(narrow, _summaries(narrow), "success rate")
+    assert html.count(">2/2<") + html.count(">0/2<") == 2 * WIDE_COLUMNS and "hover" not in html
+    assert 'title="μ = 0.01, β_a = 0.1: 0/2"' in html
+    wide = spec(30)
+    html = heatmap_html(wide, _summaries(wide), "success rate")
+    assert ">2/2<" not in html and ">0/2<" not in html and html.count(">&nbsp;</td>") == 60
+    assert 'title="μ = 100, β_a = 0.4: 2/2"' in html and "hover a cell for its value" in html
+    assert html.count('<th style="padding:1px 3px;font-weight:500">') == 6       # every fifth column labelled
+    # an error's text cannot break the table: quotes and angle brackets are escaped
+    rows = _summaries(wide)
+    rows[0] = {**rows[0], "success_rate": math.nan, "error": 'bad "cell" <b>'}
+    html = heatmap_html(wide, rows, "success rate")
+    assert 'bad &quot;cell&quot; &lt;b&gt;' in html and "<b>" not in html
+
+
 def test_log_slider_positions_and_values():
     from pdhp_lab.app.panel.parameters import log_position, log_value
     assert log_position(0.01, 1e-3, 1e3) == -2.0

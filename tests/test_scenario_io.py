@@ -135,6 +135,30 @@ def test_scientific_notation_without_dot_is_a_number():
     """PyYAML reads 1e-3 as text (YAML 1.1); people write it anyway."""
     sc = loads_scenario("params: {eps1: 1e-3, eps2: 2E-4}\n", "f.yaml")
     assert sc.params.eps1 == 0.001 and sc.params.eps2 == 0.0002
+    # everywhere a number stands: a scalar diagonal (it was tested as a number before it was
+    # read, so "1e-3" was refused there), a list's entries, a robot's pose
+    sc = loads_scenario("params: {R2: 1e-3, Q1: 2E0, Q2: [1e-3, 1e-3, 1e-3, 1e-3, 1e-2]}\n"
+                        "robot: {x: -1e0, y: -1e0}\n", "f.yaml")
+    assert sc.params.R2 == (0.001, 0.001) and sc.params.Q1 == (2.0,) * 5 and sc.params.Q2[4] == 0.01
+    assert sc.robot.x == -1.0
+    # text that merely looks like it stays text
+    from pdhp_lab.scenario_io import safe_load
+    assert safe_load("a: '1e3'\nb: 1e3x\nc: e3\nd: 1e3") == {"a": "1e3", "b": "1e3x", "c": "e3", "d": 1000.0}
+
+
+def test_params_given_one_number_for_a_diagonal_in_python():
+    """``with_params(R2=1e-3)`` means 1e-3 I, as in a file: it trained with a 0-d array before
+    (check_scenario passed it: it checks the file the scenario would be written as)."""
+    import numpy as np
+
+    from pdhp_lab.config import Params
+    from pdhp_lab.scenario_io import check_scenario
+
+    assert Params(R2=1e-3).R2 == (0.001, 0.001) and Params(Q1=3).Q1 == (3.0,) * 5
+    assert Params(R1=[1, 2]).R1 == (1, 2) and Params(Q2=np.full(5, 0.5)).Q2 == (0.5,) * 5
+    assert hash(Params(R1=[1, 2])) == hash(Params(R1=(1, 2)))
+    sc = resolve_scenario("single-obstacle").with_params(R2=1e-3)
+    assert check_scenario(sc) == [] and sc.params.matrices()[3].shape == (2, 2)
 
 
 def test_seed_accepts_the_full_32_bit_range():

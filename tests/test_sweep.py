@@ -97,6 +97,21 @@ def test_the_preset_specs_parse_and_a_name_finds_them():
         load_spec("not-a-sweep")
 
 
+def test_a_spec_file_and_a_variant_take_numbers_written_1e_2(tmp_path):
+    """PyYAML reads 1e-2 as text (YAML 1.1); a spec's logspace and values, its variant, and
+    ``--variant`` are read by the same loader as a scenario, which takes it as a number."""
+    from pdhp_lab.runs import parse_variant
+
+    f = tmp_path / "s.yaml"
+    f.write_text("base: single-obstacle\nseeds: 2\nvariant: {critic_margin: 15e-1}\naxes:\n"
+                 "  - {name: mu, logspace: {start: 1e-2, stop: 1E2, num: 3}}\n"
+                 "  - {name: eps2, values: [1e-4, 1e-3]}\n", encoding="utf-8")
+    spec = load_spec(str(f))
+    np.testing.assert_allclose(spec.axes[0].values, (0.01, 1.0, 100.0))
+    assert spec.axes[1].values == (1e-4, 1e-3) and spec.variant_obj().critic_margin == 1.5
+    assert parse_variant("{critic_margin: 1e-1, phase1_gamma: 97e-2}").critic_margin == 0.1
+
+
 def test_grid_and_random_cells(base):
     s = parse_spec(spec_of(base, methods=["pdhp", "cs-rl"]))
     cells = s.cells_list()

@@ -319,6 +319,7 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
     import yaml
 
     from .. import __version__
+    from ..scenario_io import safe_load
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -338,7 +339,7 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
             raise SweepError(f"{out} has results but no spec.yaml, so it cannot tell which sweep they are of: "
                              "--resume continues a sweep only with its spec.yaml; choose another --out")
         try:
-            old = yaml.safe_load(spec_file.read_text(encoding="utf-8"))
+            old = safe_load(spec_file.read_text(encoding="utf-8"))
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
             raise SweepError(f"{spec_file}: not the spec a sweep wrote ({str(exc).splitlines()[0]}); "
                              "choose another --out") from None
@@ -353,7 +354,7 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
         if old != now:
             raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
                              "only; choose another --out for a new one")
-        if old_base is not None and old_base != yaml.safe_load(yaml.safe_dump(doc["base_scenario"])):
+        if old_base is not None and old_base != safe_load(yaml.safe_dump(doc["base_scenario"])):
             raise SweepError(f"the base scenario {spec.base_name} has changed since {out} was started (its "
                              f"spec.yaml keeps the scenario it ran): --resume would mix two scenarios' "
                              "results; choose another --out")

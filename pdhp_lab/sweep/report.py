@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_atomic
+from ..atomic import save_figure, write_atomic
 
 __all__ = ["wilson", "summarise_cells", "write_summary_and_figures", "SUMMARY_METRICS", "FIGURE_METRICS"]
 
@@ -119,7 +119,7 @@ def draw_figures(folder: Path, spec, summary: list[dict]) -> list[str]:
                 continue
             name = f"{method}_{key}.png"
             fig.tight_layout()
-            fig.savefig(folder / name, dpi=90)
+            save_figure(fig, folder / name, dpi=90)
             plt.close(fig)
             names.append(name)
     return names

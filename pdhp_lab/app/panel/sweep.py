@@ -4,6 +4,7 @@ YAML export, and the paper's Table I in one click. The engine side is ``app.swee
 from __future__ import annotations
 
 import math
+from html import escape
 
 import numpy as np
 
@@ -42,9 +43,14 @@ def cell_labels(values) -> tuple[str, ...]:
     return tuple(labels)
 
 
-def heatmap_html(spec, summary: list, metric: str) -> str:
+WIDE_COLUMNS = 12      # a heatmap with more columns prints no values in its cells (they would not fit)
+NOT_RUN = '<td style="background:#f4f4f4;color:#aaa;text-align:center" title="not run: the sweep was stopped">·</td>'
+
+
+def heatmap_html(spec, summary: list, metric: str, waiting: bool = True) -> str:
     """An HTML table of the grid: the first axis across, the second down (one row for one
-    axis), each finished cell coloured by ``metric`` and printed; the others wait ("…")."""
+    axis), each finished cell coloured by ``metric`` and printed; the others wait ("…"), or,
+    once the sweep has ended (``waiting`` False: stopped), were not run ("·")."""
     key, _, rng, good_high = SWEEP_METRICS[metric]
     axes = spec.axes
     a1 = axes[0]
@@ -55,31 +61,44 @@ def heatmap_html(spec, summary: list, metric: str) -> str:
     vals = [s[key] for s in summary if isinstance(s.get(key), float) and math.isfinite(s[key])]
     lo, hi = rng if rng else ((min(vals), max(vals)) if vals else (0.0, 1.0))
     span = hi - lo if hi > lo else 1.0
-    head = "".join(f'<th style="padding:1px 3px;font-weight:500">{v:.3g}</th>' for v in a1.values)
+    wide = len(a1.values) > WIDE_COLUMNS          # too narrow to print: colour only, value on hover
+    step = math.ceil(len(a1.values) / 6) if wide else 1
+    head = "".join(f'<th style="padding:1px 3px;font-weight:500">{v:.3g}</th>' if k % step == 0 else "<th></th>"
+                   for k, v in enumerate(a1.values))
     rows = []
     for v2 in (a2.values if a2 else (None,)):
         tds = []
         for v1 in a1.values:
+            at = f"{axis_symbol(a1.name)} = {v1:.3g}" + (f", {axis_symbol(a2.name)} = {v2:.3g}" if a2 else "")
             s = by.get((v1, v2))
             if s is None:
-                tds.append('<td style="background:#eee;color:#888;text-align:center">…</td>')
+                tds.append(f'<td style="background:#eee;color:#888;text-align:center" title="{escape(at)}: waiting">…</td>'
+                           if waiting else NOT_RUN)
                 continue
             v = s.get(key)
             if not (isinstance(v, float) and math.isfinite(v)):
-                tds.append(f'<td style="background:#ddd;text-align:center" title="{s.get("error", "")[:80]}">–</td>')
+                why = s.get("error", "")[:120] or "no finite value"
+                tds.append(f'<td style="background:#ddd;text-align:center" title="{escape(at + ": " + why)}">–</td>')
                 continue
             c = _colour((v - lo) / span, good_high)
             ink = "#000" if sum(c) > 380 else "#fff"
             text = f"{s['successes']}/{s['runs']}" if key == "success_rate" else fmt(v, digits=3)
-            tds.append(f'<td style="background:rgb{c};color:{ink};text-align:center;padding:2px 1px">{text}</td>')
+            tds.append(f'<td style="background:rgb{c};color:{ink};text-align:center;padding:2px 1px" '
+                       f'title="{escape(at + ": " + text)}">{"&nbsp;" if wide else text}</td>')
         label = f"{v2:.3g}" if a2 else ""
         rows.append(f'<tr><th style="padding:1px 4px;font-weight:500;text-align:right">{label}</th>{"".join(tds)}</tr>')
-    corner = f"{axis_symbol(a2.name)} ↓ · {axis_symbol(a1.name)} →" if a2 else f"{axis_symbol(a1.name)} →"
-    return ('<table style="font-size:0.72em;border-collapse:collapse;width:100%;table-layout:fixed">'
-            f'<tr><th style="padding:1px 4px;font-weight:600;text-align:right">{corner}</th>{head}</tr>'
+    # the axes named above the table: in its first column (as narrow as the others) they wrapped
+    # letter by letter
+    axes_line = f"{axis_symbol(a1.name)} across →" + (f" · {axis_symbol(a2.name)} down ↓" if a2 else "")
+    return (f'<div style="font-size:0.75em;font-weight:600;padding:0 4px 2px">{axes_line}</div>'
+            '<table style="font-size:0.72em;border-collapse:collapse;width:100%;table-layout:fixed">'
+            '<colgroup><col style="width:3.4em"></colgroup>'
+            f'<tr><th></th>{head}</tr>'
             f'{"".join(rows)}</table>'
             f'<div style="font-size:0.75em;opacity:0.75;padding:2px 4px">{metric}: colour from {fmt(lo)} to '
-            f'{fmt(hi)} ({"brighter is better" if good_high else "brighter is lower"}).</div>')
+            f'{fmt(hi)} ({"brighter is better" if good_high else "brighter is lower"}).'
+            f'{"" if waiting or len(by) == len(spec.cells_list()) else " · not run (stopped)."}'
+            f'{" · too many columns to print: hover a cell for its value." if wide else ""}</div>')
 
 
 def table1_html(view) -> str:
@@ -101,7 +120,12 @@ def table1_html(view) -> str:
         for m in ("pdhp", "cs-rl"):
             k, done = got.get((m, lr), (0, 0))
             paper = PAPER["table1"][m][lr]
-            ours = f"{k}/{done}" if done == n else (f"{k}/{done} …" if done else "…")
+            if done == n:
+                ours = f"{k}/{done}"
+            elif view.running:
+                ours = f"{k}/{done} …" if done else "…"
+            else:                                  # stopped: what ran, and no promise of more
+                ours = f"{k}/{done} seeds" if done else "not run"
             cells.append(f'<td style="text-align:center">{ours}</td><td style="text-align:center;opacity:0.6">{paper}</td>')
         tr.append(f'<tr><th style="font-weight:500">{lr}</th>{"".join(cells)}</tr>')
     return ('<table style="font-size:0.8em;border-collapse:collapse;width:100%">'
@@ -230,7 +254,7 @@ class SweepPanel:
 
             spec = view.specs[0]
             summary = summarise_cells(spec, view.rows[0])
-            self._set(self.gui_sw_map, "content", heatmap_html(spec, summary, metric))
+            self._set(self.gui_sw_map, "content", heatmap_html(spec, summary, metric, waiting=view.running))
             one = len(spec.axes) == 1
             if one and self.gui_sw_line is None:
                 self._line_chart()
