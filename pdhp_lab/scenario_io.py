@@ -191,6 +191,9 @@ def parse_scenario(d: Any, source: str | None = None) -> Scenario:
     d = _mapping(d, top)
     allowed = {f.name for f in fields(Scenario)}
     unknown = sorted(set(d) - allowed)
+    if {"base", "axes"} <= set(d):           # (the lab's own "Export spec" among them)
+        raise ScenarioError(f"{top}: a sweep spec, not a scenario (it has 'base' and 'axes'): run it with "
+                            f"`pdhp-lab sweep FILE --out DIR` (docs/sweeps.md)")
     if unknown:
         raise ScenarioError(f"{_where(source, unknown[0])}: unknown key (allowed: {', '.join(sorted(allowed))})")
     base = {k: v for k, v in d.items() if k in ("name", "description", "dh", "v_r")}

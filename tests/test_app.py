@@ -126,6 +126,17 @@ def test_reset_clears_the_run(lab):
     nodes = scene_nodes(lab)
     assert "/train/trajectories" not in nodes and "/replay/robot" not in nodes
     assert lab.status_text() == "Ready · Phase 1 · iteration 0/4"
+    # the panel forgets it too: no input chart with a dot at 0 and a replay slider of the last
+    # run's length, and the charts' line is the first one, not an MPC's
+    lab.flush()
+    g = lab.gui
+    assert not g.gui_av.visible and not g.gui_aw.visible
+    assert g.gui_time.max == 1.0 and g.gui_time.value == 0.0 and g.gui_time.disabled
+    assert not g.plots._J1.visible and "appear with the first run" in g.plots._note.content
+    lab.train()                                   # and a run shows them again
+    assert lab.wait(timeout=60) == "done"
+    lab.flush()
+    assert g.gui_av.visible and g.plots._J1.visible and g.gui_time.max > 1.0
 
 
 def test_concurrent_train_clicks_start_one_run(lab):
@@ -178,6 +189,14 @@ def test_edits_refused_while_training_and_results_marked_stale(lab):
     for fn in refused:
         with pytest.raises(LabBusy, match="training is running"):
             fn()
+    # paused, the refusal says what the status line says ("training is running" read as a bug)
+    lab.pause()
+    for fn in refused[:3]:
+        with pytest.raises(LabBusy, match="refused: training is paused — press Stop"):
+            fn()
+    with pytest.raises(LabBusy, match="^already training, paused: Resume, Stop or Reset first$"):
+        lab.train()
+    lab.resume()
     assert lab.scenario == before
     # a slider's number box typed into while training (the GUI handle fires
     # on_update even though the slider is disabled): refused and put back
@@ -360,6 +379,10 @@ def test_several_seeds_bundle_and_success_count(lab):
     assert f"success {ok}/3" in lab.status_text()
     assert "/train/bundle" in scene_nodes(lab)
     assert f"success **{ok}/3**" in lab.gui.gui_metrics.content
+    # the Compare row is one seed's: the table says which, and what its step time covers
+    j = next(k for k, m in enumerate(res.metrics) if m["success"]) if ok else 0
+    assert (f"P-DHP: seed {j}, the first successful of its 3 seeds (the bundle shows all); its step is one "
+            "step of all 3 robots together.") in lab.gui.gui_compare.content
     # the bundle colours each seed by success: the run's own kept line is not drawn over it ...
     assert "pdhp" in lab.overlay and "/compare/pdhp" not in scene_nodes(lab)
     # ... until an edit makes it a result of another scene, drawn stale for comparison
@@ -381,6 +404,8 @@ def test_weights_export_import_round_trip(lab):
     assert msg.startswith(f"Evaluated {name} (P-DHP) on 'short', the scene it was trained on: ")
     ev = lab.result
     assert ev.kind == "upload" and ev.source == name and ev.trained_on == ""
+    lab.flush()
+    assert "P-DHP <i>uploaded</i>" in lab.gui.gui_compare.content and "what-if" not in lab.gui.gui_compare.content
     # the passes the file records are the metrics table's iterations (they showed "–, –")
     assert (ev.metrics[0]["phase1_iterations"], ev.metrics[0]["phase2_iterations"]) == \
         (trained["phase1_iterations"], trained["phase2_iterations"])
@@ -409,6 +434,10 @@ def test_weights_export_import_round_trip(lab):
     assert lab.status_text().startswith("Uploaded policy (trained on short) deployed on this scene · trained in ")
     lab.flush()
     assert f"**Uploaded {name}** (trained on short: a what-if on this scene) · P-DHP" in lab.gui.gui_metrics.content
+    # ... and so does its Compare row, which is now this scene's P-DHP row: a foreign policy is not
+    # passed off as a P-DHP trained here
+    assert "P-DHP <i>what-if: trained on 'short'</i>" in lab.gui.gui_compare.content
+    assert lab.kept["pdhp"].trained_on == "short"
     lab.move_obstacle(0, o.x, o.y)
     # a file without the record: said so, no charts
     lab.load_file("bare.json", json.dumps({**doc, "metrics": {}}).encode())

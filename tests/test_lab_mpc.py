@@ -104,6 +104,7 @@ def test_stop_aborts_an_mpc_run_promptly(lab):
 
 def test_pause_and_resume_an_mpc_run(lab):
     long_line(lab, 20.0)
+    lab_started = time.perf_counter()
     lab.train(method="mpc-lc")
     t_end = time.monotonic() + 30
     while lab._mpc_steps[0] < 50 and time.monotonic() < t_end:
@@ -116,6 +117,19 @@ def test_pause_and_resume_an_mpc_run(lab):
     assert lab._mpc_steps[0] == k, "steps advanced while paused"
     lab.resume()
     assert lab.wait(timeout=90) == "done"
+    # the elapsed time leaves the time paused out (it counted it: "8.6 s" 2 s after a Resume at
+    # 3.6 s); paused for sure: the last 1.0 s before the Resume, when no step advanced
+    wall = time.perf_counter() - lab_started
+    assert lab._mpc_steps[2] < wall - 1.0 + 0.3, (lab._mpc_steps[2], wall)
+    # the replay's note and input charts are an MPC's: no ū or ηφ arrows to explain, its own
+    # constraints as the bounds (they were its largest input), and a y range with round ticks
+    # inside it (±1.6 × 3 m/s² had its ticks at ±5, outside: only "0" showed)
+    lab.flush()
+    assert lab.gui.gui_replay_note.content.startswith("The arrow on the robot: the applied input u (black")
+    t, a_v, hi_v, lo_v = lab.gui.gui_av.data
+    assert np.all(hi_v == 3.0) and np.all(lo_v == -3.0) and np.abs(a_v).max() <= 3.0 + 1e-6
+    assert lab.gui.gui_av.scales["y"]["range"] == (-6.0, 6.0)        # 1.2 × 5
+    assert np.all(lab.gui.gui_aw.data[2] == 6.0) and lab.gui.gui_aw.scales["y"]["range"] == (-12.0, 12.0)
     assert lab.result.metrics[0]["solves"] == lab.scenario.steps
 
 

@@ -103,7 +103,7 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     class FakeGui:
         def add_uplot(self, data, series, **kw):
             made.append(kw["title"])
-            return SimpleNamespace(data=data, visible=True)
+            return SimpleNamespace(data=data, visible=True, title=kw["title"])
 
         def add_markdown(self, content, **kw):
             return SimpleNamespace(content=content, visible=True)
@@ -120,11 +120,24 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     plots._J1.data = None
     plots.update(b)                      # unchanged: nothing re-sent
     assert plots._J1.data is None
-    plots.update(RunHistory())           # a Reset, an MPC's run: the charts hide, the line says why
+    # a history with phase 1 only (stopped in phase 1): the phase-2 charts are hidden, not one dot
+    # at 0 on a 0-100 axis, and the line says when they come
+    assert [c.visible for c in (plots._J1, plots._J2, plots._eta, plots._clr)] == [True, False, False, False]
+    plots.update(RunHistory(it1=[1], J1=[3.0], phase1_blind=True, method="pdhp", version=1))
+    assert [c.visible for c in (plots._J1, plots._J2, plots._eta, plots._clr)] == [True, False, False, False]
+    assert plots._note.visible and plots._note.content == "J_r2, η and the clearance of phase 2 appear with phase 2."
+    plots.update(RunHistory())           # a Reset: the charts hide, and the line is the first one again
     assert len(made) == 4 and plots._J1.data[1].tolist() == [0.0]
-    assert not plots._J1.visible and plots._note.visible and "No learning curves" in plots._note.content
+    assert not plots._J1.visible and plots._note.visible and "appear with the first run" in plots._note.content
+    plots.update(RunHistory(method="mpc-lc", empty_note="No learning curves to show (a run of an MPC has none)."))
+    assert not plots._J1.visible and plots._note.content.startswith("No learning curves to show (a run of an MPC")
     plots.update(a)                      # a run again: shown again
     assert plots._J1.visible and not plots._note.visible and plots._J1.data[1].tolist() == [5.0, 4.0]
+    # CS-based RL's shaped phase has another cost than P-DHP's J_r2: its chart says so
+    plots.update(RunHistory(it1=[1], J1=[3.0], it2=[1], J2=[1.2e5], method="cs-rl", version=1))
+    assert plots._J2.visible and plots._J2.title.startswith("J_r per iteration of CS-based RL's shaped phase")
+    plots.update(a)
+    assert plots._J2.title == "J_r2 per iteration (phase 2, Fig. 4)"
 
 
 @pytest.mark.parametrize("metrics, n1, n2", [

@@ -371,6 +371,33 @@ def test_stopping_a_sweep_keeps_the_finished_cells(session):
     assert running.count(">…<") == 12 - v.cells_done and "not run" not in running
 
 
+def test_a_sweep_and_a_training_do_not_share_the_cores(session):
+    """Both ways: a sweep refuses to start while training runs (before), and Train, or an edit's
+    retrain, waits while a sweep runs (it ran beside it, and the sweep's cells took 2.5 times as
+    long). An edit's retrain is done once the sweep has ended; a cell the user loads trains at once."""
+    session.set_retrain_on_change(True)
+    wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
+    session.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}},
+                         {"name": "beta_a", "linspace": {"start": 0.1, "stop": 0.4, "num": 20}}], seeds=2)
+    with pytest.raises(LabBusy, match=r"^a sweep is running: Stop it before training \(both would share the cores\)$"):
+        session.train()
+    session.set_params(mu=2.0)                          # an edit during the sweep: its retrain is held
+    time.sleep(0.5)
+    assert session.retrain_runs == 1 and not session.snapshot()["live"]["running"]
+    assert "retrain on change waits for the sweep" in session.status_text()
+    wait_for(lambda: session.sweep.cells_done >= 1, what="a first cell")
+    msg = session.load_sweep_cell(0)                   # the user asked for this one: it trains now
+    assert msg.endswith("training its 2 seeds beside the running sweep (which it slows).")
+    wait_for(lambda: session.retrain_runs == 2 and not session.snapshot()["live"]["running"], what="the cell's seeds")
+    session.set_params(mu=3.0)
+    time.sleep(0.3)
+    assert session.retrain_runs == 2
+    assert session.sweep.running
+    session.stop_sweep()
+    wait_for(lambda: session.retrain_runs == 3 and not session.snapshot()["live"]["running"], what="the held retrain")
+    assert session.result.scenario.params.mu == 3.0 and "waits for the sweep" not in session.status_text()
+
+
 def test_a_snapshot_holds_the_sweep_as_it_was(session):
     # The panel renders the sweep from a snapshot. Were that the live view, a refresh could read
     # `running` before the sweep ends and `version` after it, and show "running" for good (seen
@@ -636,3 +663,30 @@ def test_the_clearance_chart_leaves_out_phase_1_of_p_dhp(lab):
     assert n1 > 0 and len(h.it2) > 0 and h.phase1_blind
     assert all(math.isnan(c) for c in h.clearance[:n1])
     assert all(math.isfinite(c) for c in h.clearance[n1:])
+
+
+def test_an_export_keeps_the_sweeps_status_line(lab):
+    """'Downloaded lab-sweep.yaml.' replaced 'Sweep done · 3/3 cells' for good."""
+    class Client:
+        def __init__(self):
+            self.files = []
+
+        def send_file_download(self, name, data, **kw):
+            self.files.append((name, data))
+
+    class Ev:
+        client = Client()
+
+    lab.start_sweep([{"name": "mu", "values": [0.5, 1.0, 2.0]}], seeds=1)
+    assert lab.wait_sweep(120)
+    lab.flush()
+    assert lab.gui.gui_sw_status.content.startswith("**Sweep done** · 3/3 cells")
+    lab.gui._export(Ev, lab.sweep_yaml)
+    lab.flush()
+    text = lab.gui.gui_sw_status.content
+    assert text.startswith("**Sweep done** · 3/3 cells") and text.endswith("Downloaded `lab-sweep.yaml`.")
+    assert [n for n, _ in Ev.client.files] == ["lab-sweep.yaml"]
+    lab.start_sweep([{"name": "mu", "values": [0.5]}], seeds=1)      # a new sweep: the line is its own
+    assert lab.wait_sweep(120)
+    lab.flush()
+    assert "Downloaded" not in lab.gui.gui_sw_status.content

@@ -146,6 +146,15 @@ def test_scientific_notation_without_dot_is_a_number():
     assert safe_load("a: '1e3'\nb: 1e3x\nc: e3\nd: 1e3") == {"a": "1e3", "b": "1e3x", "c": "e3", "d": 1000.0}
 
 
+def test_a_sweep_spec_read_as_a_scenario_says_what_it_is():
+    """The lab's own "Export spec (YAML)" uploaded back got "axes: unknown key (allowed: …)"."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "presets" / "sweeps" / "mu-beta_a.yaml").read_text(encoding="utf-8")
+    with pytest.raises(ScenarioError, match=r"^spec\.yaml: a sweep spec, not a scenario \(it has 'base' and "
+                                            r"'axes'\): run it with `pdhp-lab sweep FILE --out DIR`"):
+        loads_scenario(text, "spec.yaml")
+
+
 def test_params_given_one_number_for_a_diagonal_in_python():
     """``with_params(R2=1e-3)`` means 1e-3 I, as in a file: it trained with a 0-d array before
     (check_scenario passed it: it checks the file the scenario would be written as)."""

@@ -63,10 +63,14 @@ def test_pause_resume_stop_from_another_thread():
     n = len(events)
     time.sleep(0.3)
     assert len(events) == n, "no iteration may finish while paused"
+    t_resume = time.perf_counter()
     tr.resume()
     assert tr.status == "training"
     while len(events) < n + 2:
         time.sleep(0.01)
+    # the 0.6 s paused are not in elapsed_s (the status line showed 15.7 s for a run of 8.5 s)
+    gap = events[n].elapsed_s - events[n - 1].elapsed_s
+    assert gap < 0.35 and gap < time.perf_counter() - t_resume + 0.05, gap
     t0 = time.perf_counter()
     tr.stop()
     th.join(5.0)

@@ -91,6 +91,7 @@ class MpcRun:
         self._stop = threading.Event()
         self._q: list[tuple[float, float]] = []
         self._t0 = 0.0
+        self._paused_s = 0.0                    # time spent paused, left out of the elapsed time [s]
         self._k = 0
 
     def pause(self) -> None:
@@ -114,10 +115,18 @@ class MpcRun:
         q = np.asarray(self._q, float).reshape(-1, 2)
         if len(q) > LIVE_POINTS:
             q = q[np.linspace(0, len(q) - 1, LIVE_POINTS).round().astype(int)]
-        self._emit(StepEvent(k, self.scenario.steps, time.perf_counter() - self._t0, q.copy()))
-        while not self._run_flag.wait(0.05):
-            self._check_stop()
+        self._emit(StepEvent(k, self.scenario.steps, self._elapsed(), q.copy()))
+        t = time.perf_counter()
+        try:
+            while not self._run_flag.wait(0.05):
+                self._check_stop()
+        finally:
+            self._paused_s += time.perf_counter() - t
         self._check_stop()
+
+    def _elapsed(self) -> float:
+        """Seconds since the run started, without the time paused."""
+        return time.perf_counter() - self._t0 - self._paused_s
 
     def _emit(self, ev) -> None:
         try:
@@ -142,9 +151,9 @@ class MpcRun:
                 m["solves"] = int(len(t))
                 m["solve_time_ms_median"] = float(np.median(t) * 1e3) if len(t) else None
                 m["solve_time_ms_max"] = float(t.max() * 1e3) if len(t) else None
-            self._emit(MpcDoneEvent("done", self.method, K, K, time.perf_counter() - self._t0, ro, tuple(ms)))
+            self._emit(MpcDoneEvent("done", self.method, K, K, self._elapsed(), ro, tuple(ms)))
         except _Stopped:
-            self._emit(MpcDoneEvent("stopped", self.method, self._k, K, time.perf_counter() - self._t0))
+            self._emit(MpcDoneEvent("stopped", self.method, self._k, K, self._elapsed()))
         except Exception as exc:  # nothing raises out of the run thread
             self._emit(ErrorEvent(f"{self.method} evaluation failed: {type(exc).__name__}: {exc}",
                                   traceback.format_exc()))

@@ -21,7 +21,7 @@ from ..errors import LabBusy
 from ..methods import METHOD_LABELS
 from ..paths import ArcPath, LinePath, SinePath, SplinePath
 from ..scenario_io import ScenarioError, preset_names, resolve_scenario
-from .state import BUSY, MODES, PACES, Mode, Part, validated
+from .state import BUSY, MODES, PACES, Mode, Part, busy_reason, validated
 
 __all__ = ["EditsMixin"]
 
@@ -37,7 +37,7 @@ class EditsMixin:
         that no run is busy (a Train from another callback cannot start in between)."""
         with self._lock:
             if self._state in BUSY:
-                raise LabBusy(f"{what} refused: training is running — press Stop (or wait for it to end) "
+                raise LabBusy(f"{what} refused: {busy_reason(self._state)} — press Stop (or wait for it to end) "
                               "to edit the scenario")
             new = validated(fn(self._scenario))
             if new == self._scenario and origin is None:
@@ -217,7 +217,7 @@ class EditsMixin:
     def draw_add(self, x: float, y: float) -> None:
         with self._lock:
             if self._state in BUSY:
-                raise LabBusy("drawing a path refused: training is running — press Stop first")
+                raise LabBusy(f"drawing a path refused: {busy_reason(self._state)} — press Stop first")
             if self._draft and math.hypot(x - self._draft[-1][0], y - self._draft[-1][1]) < 0.2:
                 return
             self._draft.append((float(x), float(y)))

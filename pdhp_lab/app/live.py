@@ -55,6 +55,7 @@ class LiveMixin:
         self._retraining = False
         self._retrain_forced = False
         self._retrain_source = ""
+        self._retrain_held = False                    # an edit's retrain waits for the running sweep
         self._live_trainer: Optional[Trainer] = None
         self._live_last: dict = {}                    # what the last retrain did (panel, tests)
         self._live_thread: Optional[threading.Thread] = None
@@ -99,7 +100,11 @@ class LiveMixin:
                 return
             if kind == "scene" and self._trained is not None:
                 job = (self._scenario, self._origin, time.perf_counter(), True)
-            if self.retrain_on_change and self.method in LEARNERS:
+            if self.retrain_on_change and self.method in LEARNERS and self._sweep is not None and \
+                    self._sweep.running:
+                self._retrain_held = True       # a sweep has the cores: retrained when it ends
+                self.mark(Part.GUI)
+            elif self.retrain_on_change and self.method in LEARNERS:
                 msg = self._retrain_too_slow()
                 if msg:
                     self.retrain_on_change = False
@@ -150,6 +155,7 @@ class LiveMixin:
 
     def _cancel_live(self) -> None:
         """Drop pending requests and stop a running retrain (Train, Reset, an upload, close)."""
+        self._retrain_held = False
         with self._live_cv:
             self._whatif_req = None
             self._retrain_due = None
@@ -175,6 +181,8 @@ class LiveMixin:
         """(under _lock) The live part of the status line ("" when there is none)."""
         if self._retraining or self._retrain_due is not None:
             return "retraining on the edit…"
+        if self._retrain_held:
+            return "retrain on change waits for the sweep"
         w = self._whatif
         if w is not None and self._state not in BUSY:
             verdict = "success" if w.metrics.get("success") else (

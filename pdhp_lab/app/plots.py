@@ -34,6 +34,8 @@ class RunHistory:
     clearance: list = field(default_factory=list)  # min over the seeds [m] (nan: not plotted)
     version: int = 0
     phase1_blind: bool = False     # phase 1 learns the path without the obstacles (P-DHP, warm CS-RL)
+    method: str = ""               # the run's method ("": none, or a file's record)
+    empty_note: str = ""           # why there are no curves, when there are none ("": no run yet)
 
     @classmethod
     def for_run(cls, method: str, sc) -> "RunHistory":
@@ -41,7 +43,8 @@ class RunHistory:
         obstacles when it learns the path alone, so their clearance is not plotted."""
         from ..learn import Variant, phases
 
-        return cls(phase1_blind=phases(method, len(sc.obstacles), Variant()) == [1, 2])
+        return cls(phase1_blind=phases(method, len(sc.obstacles), Variant()) == [1, 2], method=method,
+                   empty_note=MPC_NOTE if method.startswith("mpc") else "")
 
     def add(self, ev) -> None:
         """One pass; every curve is over the seeds that have not diverged."""
@@ -68,7 +71,7 @@ def history_from_metrics(m: dict) -> RunHistory:
     """The curves of the training recorded in a weights file's ``metrics`` (``J_r1``, ``J_r2``,
     ``eta_per_iteration``, ``clearance_per_iteration``: one seed, as the learner wrote them);
     an empty history when the file holds none. Malformed entries are skipped, never raised."""
-    h = RunHistory()
+    h = RunHistory(method=str(m.get("method", "")) if isinstance(m, dict) else "")
 
     def floats(key):
         v = m.get(key) if isinstance(m, dict) else None
@@ -80,6 +83,7 @@ def history_from_metrics(m: dict) -> RunHistory:
 
     J1, J2, C = floats("J_r1"), floats("J_r2"), floats("clearance_per_iteration")
     E = floats("eta_per_iteration")
+    h.empty_note = NO_RECORD_NOTE
     if J1.ndim != 1 or J2.ndim != 1:
         return h
     h.it1 = list(range(1, len(J1) + 1))
@@ -111,6 +115,13 @@ def _clean(y):
     return y
 
 
+FIRST_RUN_NOTE = "The charts (J_r1 and J_r2 of Fig. 4, η of Fig. 6, the clearance) appear with the first run."
+MPC_NOTE = "No learning curves to show (a run of an MPC has none)."
+NO_RECORD_NOTE = "No learning curves to show: the uploaded file holds no training record."
+J2_TITLE = "J_r2 per iteration (phase 2, Fig. 4)"
+CS_J2_TITLE = "J_r per iteration of CS-based RL's shaped phase (its cost includes μ B_o; phase 2)"
+
+
 class Plots:
     """The four charts in a GUI folder. They are made with the first run that has something to
     show (each uPlot chart costs the page a canvas at load); until then a line says so."""
@@ -118,10 +129,9 @@ class Plots:
     def __init__(self, gui, folder):
         self._gui, self._folder = gui, folder
         with folder:
-            self._note = gui.add_markdown("The charts (J_r1 and J_r2 of Fig. 4, η of Fig. 6, the "
-                                          "clearance) appear with the first run.")
+            self._note = gui.add_markdown(FIRST_RUN_NOTE)
         self._J1 = self._J2 = self._eta = self._clr = None
-        self._hidden = False                 # the charts are made visible
+        self._hidden = (True, True, True, True)     # which charts are visible
         self._shown = (None, -1)
 
     def _make(self) -> None:
@@ -134,7 +144,7 @@ class Plots:
                 height=150)
             self._J2 = gui.add_uplot(
                 (_E0, _E0), ({"label": "iteration"}, {"label": "J_r2", "stroke": "#d62728", "width": 2}),
-                title="J_r2 per iteration (phase 2, Fig. 4)", scales=_SCALES, axes=axes,
+                title=J2_TITLE, scales=_SCALES, axes=axes,
                 height=150)
             eta_series = ({"label": "iteration"},) + tuple(
                 {"label": f"eta({i},{j})", "stroke": c, "width": 2}
@@ -156,8 +166,11 @@ class Plots:
         if self._shown[0] is h and self._shown[1] == h.version:
             return
         if self._J1 is None:
-            if not (h.it1 or h.it2):
-                return                       # nothing to show yet: no charts
+            if not (h.it1 or h.it2):        # nothing to show yet: no charts, the line says why
+                note = h.empty_note or FIRST_RUN_NOTE
+                if self._note.content != note:
+                    self._note.content = note
+                return
             self._make()
         self._shown = (h, h.version)
         e = _E0
@@ -181,11 +194,22 @@ class Plots:
             self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)
-        # a run without learning curves (an MPC's, a Reset): the charts go, the line says why
-        empty = not (h.it1 or h.it2)
-        if empty != self._hidden:
-            self._hidden = empty
-            for c in (self._J1, self._J2, self._eta, self._clr):
-                c.visible = not empty
-            self._note.content = "No learning curves to show (a run of an MPC has none)."
-            self._note.visible = empty
+        # a chart without data is hidden (one point at 0 on a 0-100 axis read as a value), and
+        # the line says why: before any run, an MPC's run, a file without a record, or phase 2 to come
+        J2_title = (CS_J2_TITLE if h.method == "cs-rl" else J2_TITLE)
+        if self._J2.title != J2_title:
+            self._J2.title = J2_title
+        shown = (bool(h.it1), bool(h.it2), bool(h.eta), any(math.isfinite(c) for c in h.clearance))
+        if shown != self._hidden:
+            self._hidden = shown
+            for c, on in zip((self._J1, self._J2, self._eta, self._clr), shown):
+                c.visible = on
+        if not (h.it1 or h.it2):
+            note = h.empty_note or FIRST_RUN_NOTE
+        elif not h.it2 and h.phase1_blind:
+            note = "J_r2, η and the clearance of phase 2 appear with phase 2."
+        else:
+            note = ""
+        if self._note.content != note and note:
+            self._note.content = note
+        self._note.visible = bool(note)

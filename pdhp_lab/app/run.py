@@ -58,7 +58,10 @@ class RunMixin:
         self._cancel_live()
         with self._lock:
             if self._state in BUSY:
-                raise LabBusy("already training: Pause, Stop or Reset first")
+                raise LabBusy("already training: Pause, Stop or Reset first" if self._state == "training" else
+                              "already training, paused: Resume, Stop or Reset first")
+            if self._sweep is not None and self._sweep.running:
+                raise LabBusy("a sweep is running: Stop it before training (both would share the cores)")
             if method is not None or n_seeds is not None:
                 self.set_run_options(method=method, n_seeds=n_seeds)
             sc = validated(self._scenario)
@@ -226,14 +229,17 @@ class RunMixin:
         if isinstance(ev, IterationEvent):
             self._keep_pace(stop_flag)
 
-    def _keep_result(self, method: str, rollout, metrics: list, sc: Scenario, source: str) -> None:
-        """(under _lock) Keep this as the last result of ``method`` (first successful seed)."""
+    def _keep_result(self, method: str, rollout, metrics: list, sc: Scenario, source: str,
+                     trained_on: str = "") -> None:
+        """(under _lock) Keep this as the last result of ``method`` (first successful seed).
+        ``trained_on``: an uploaded policy trained on another scene (the Compare row says so)."""
         if rollout is None or not metrics:
             return
         ok = [j for j, m in enumerate(metrics) if m.get("success")]
         j = ok[0] if ok else 0
         q = draw.downsample(np.asarray(rollout.p)[:, j, :2], 400)
-        self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source, self._run_id)
+        self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source, self._run_id, trained_on=trained_on,
+                                  seeds=len(metrics), seed=metrics[j].get("seed"))
 
     def set_overlay(self, method: str, shown: bool) -> None:
         """Overlay (or hide) the kept result of ``method`` in the scene."""
@@ -350,6 +356,7 @@ class RunMixin:
         self._replay_sides = None
         if rollout is None:
             self._replay_p = None
+            self._replay_U = None               # (its input charts go with it)
             return
         p = np.asarray(rollout.p)
         self._replay_p = p[:, 0, :3].copy()

@@ -296,6 +296,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 "result": self._result, "history": self._hist, "playing": self._playing,
                 "replay_t": self._replay_t,
                 "replay_T": 0.0 if self._replay_p is None else (len(self._replay_p) - 1) * self._replay_dt,
+                "replay_parts": self._replay_u is not None,
                 "scenario": self._scenario, "selected": self._selected, "mode": self._mode,
                 "draft": list(self._draft), "diverged": self._diverged_note,
                 "pct": self._progress_pct(), "kept": dict(self._kept), "overlay": set(self._overlay),
@@ -309,7 +310,14 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
             }
 
     def _input_bounds(self):
-        """(under _lock) The bounds (|a_v|, |a_omega|) of the replayed run's input (D7), or None."""
+        """(under _lock) The bounds (|a_v|, |a_omega|) of the replayed run's input (D7; an MPC's
+        constraints), or None."""
+        res = self._result
+        if res is not None and res.method in MPCS and self._replay_p is not None:
+            from ..mpc import MPCConfig          # (casadi is imported by the MPC itself, not here)
+
+            cfg = MPCConfig()
+            return (float(cfg.a_v_max), float(cfg.a_omega_max))
         t = self._trained
         if (t is None or not learn.uses_field(t.method, t.variant) or t.variant.u_max is None
                 or t.variant.u_max_mode != "total"):

@@ -24,6 +24,11 @@ State = Status                 # the lab's run states are the trainer's
 BUSY: tuple[str, ...] = ("training", "paused")
 
 
+def busy_reason(state: str) -> str:
+    """Why an action is refused in a BUSY state, as the status line shows it."""
+    return "training is paused" if state == "paused" else "training is running"
+
+
 class Mode(StrEnum):
     """What a click on the ground does."""
 
@@ -98,6 +103,9 @@ class Kept:
     scenario: Scenario     # what it ran on: stale once the lab's scenario differs
     source: str            # "run" or the uploaded file's name
     run: int = 0           # the lab's run number of the result it was kept from
+    trained_on: str = ""   # an upload trained on another scene: that scene's name ("": this one)
+    seeds: int = 1         # seeds of the run; the row is the first successful one's (``seed``)
+    seed: Optional[int] = None
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from ..methods import METHOD_LABELS
 from ..scenario_io import ScenarioError, dumps_scenario, loads_scenario
 from . import files
 from .plots import history_from_metrics
-from .state import AUTOSAVE_DEBOUNCE_S, BUSY, Evaluation, Part, RestoreOffer
+from .state import AUTOSAVE_DEBOUNCE_S, BUSY, Evaluation, Part, RestoreOffer, busy_reason
 
 __all__ = ["StorageMixin"]
 
@@ -79,7 +79,7 @@ class StorageMixin:
         if kind == "scenario":
             with self._lock:
                 if self._state in BUSY:
-                    raise LabBusy("loading a scenario refused: training is running — press Stop first")
+                    raise LabBusy(f"loading a scenario refused: {busy_reason(self._state)} — press Stop first")
             try:
                 sc = loads_scenario(content, name)
             except ScenarioError as exc:
@@ -94,7 +94,7 @@ class StorageMixin:
             return f"Loaded scenario '{sc.name}' from {name}."
         with self._lock:
             if self._state in BUSY:
-                raise LabBusy("loading weights refused: training is running — press Stop first")
+                raise LabBusy(f"loading weights refused: {busy_reason(self._state)} — press Stop first")
         doc = files.parse_weights(content, name)
         return self._evaluate_weights(doc, name)
 
@@ -117,7 +117,7 @@ class StorageMixin:
         seed = doc.get("seed", 0) if isinstance(doc, dict) else 0
         with self._lock:
             if self._state in BUSY:
-                raise LabBusy("loading weights refused: training is running — press Stop first")
+                raise LabBusy(f"loading weights refused: {busy_reason(self._state)} — press Stop first")
             self._run_id += 1      # detach any finished run
             self._clear_run()
             self._result = Evaluation("upload", "evaluated", method, (seed,), ms, [files.exportable(doc)],
@@ -138,7 +138,7 @@ class StorageMixin:
                              + ("success" if ms[0]["success"] else "no success") + note)
             self._message_level = "info"
             self._playing = True
-            self._keep_result(method, run.rollout, ms, sc, name)
+            self._keep_result(method, run.rollout, ms, sc, name, trained_on=t.name if other else "")
         self.mark(Part.TRAJ, Part.BUNDLE, Part.REPLAY, Part.GUI, Part.PLOTS, Part.METRICS, Part.COMPARE,
                   Part.WHATIF)
         return self._message
@@ -170,7 +170,7 @@ class StorageMixin:
             if offer is None:
                 raise LabBusy("no autosaved session to restore")
             if self._state in BUSY:
-                raise LabBusy("restoring refused: training is running — press Stop first")
+                raise LabBusy(f"restoring refused: {busy_reason(self._state)} — press Stop first")
         done = []
         if offer.scenario is not None:
             self.load_scenario(offer.scenario)

@@ -23,7 +23,7 @@ import yaml
 from ..errors import LabBusy
 from ..methods import METHOD_LABELS
 from ..scenario_io import scenario_to_dict
-from .state import BUSY, Part
+from .state import BUSY, Part, busy_reason
 
 __all__ = ["SweepMixin", "SweepView", "SWEEP_AXES", "LAB_MAX_SEEDS", "axis_symbol"]
 
@@ -121,7 +121,7 @@ class SweepMixin:
             if self._sweep is not None and self._sweep.running:
                 raise LabBusy("a sweep is running: Stop it first")
             if self._state in BUSY:
-                raise LabBusy("training is running: Stop it before a sweep (both would share the cores)")
+                raise LabBusy(f"{busy_reason(self._state)}: Stop it before a sweep (both would share the cores)")
             n = sum(len(s.cells_list()) for s in specs)
             view = SweepView(kind, specs, [[] for _ in specs], cells_total=n)
             self._sweep = view
@@ -175,7 +175,11 @@ class SweepMixin:
                 view.stopped = stop.is_set() and view.cells_done < view.cells_total
                 view.elapsed_s = time.perf_counter() - view.started
                 view.version += 1
+                held, self._retrain_held = self._retrain_held, False
+                retrain = held and self.retrain_on_change and self._state not in BUSY
             self.mark(Part.SWEEP, Part.GUI)
+            if retrain:                      # the edits made while the sweep had the cores
+                self._after_edit("params")
 
     def load_sweep_cell(self, index: int, part: int = 0) -> str:
         """Load cell ``index`` of the sweep (part ``part`` for Table I): its scenario, method and
@@ -193,7 +197,7 @@ class SweepMixin:
             if not 0 <= index < len(cells):
                 raise ValueError(f"no cell {index} (the sweep has {len(cells)})")
             if self._state in BUSY:
-                raise LabBusy("loading a cell refused: training is running — press Stop first")
+                raise LabBusy(f"loading a cell refused: {busy_reason(self._state)} — press Stop first")
         cell = cells[index]
         sc = cell_scenario(spec, cell.values, where=f"cell {index}")
         self.load_scenario(sc, frame=False)
@@ -203,8 +207,10 @@ class SweepMixin:
         if cell.method in METHOD_LABELS and not cell.method.startswith("mpc"):
             self._schedule_retrain(force=True, source=label)
             what = f"training its {min(spec.seeds, LAB_MAX_SEEDS)} seeds"
+            if view.running:
+                what += " beside the running sweep (which it slows)"
         else:
-            what = "press Train to run it"
+            what = "press Train to run it" + (" once the sweep has ended" if view.running else "")
         msg = f"Loaded {label}: {what}."
         self.show_message(msg)
         return msg

@@ -48,7 +48,7 @@ class IterationEvent:
     eta: Optional[np.ndarray]         # (N, n_obs, 2, 2) after this pass (phase 2), else None
     clearance: np.ndarray             # (N,) min ||q - q_o|| - r - r_o in this pass [m] (inf: no obstacles)
     diverged: np.ndarray              # (N,) bool
-    elapsed_s: float                  # since run() started
+    elapsed_s: float                  # since run() started, without the time paused [s]
     seeds: tuple[int, ...] = ()
 
     def mean_J(self) -> float:
@@ -101,6 +101,7 @@ class Trainer:
         self._run_flag.set()
         self._stop = threading.Event()
         self._status: Status = "idle"
+        self._paused_s = 0.0                 # time spent paused, left out of elapsed_s [s]
         self.result: Optional[TrainResult] = None
 
     # -- commands (any thread) ----------------------------------------------
@@ -136,9 +137,13 @@ class Trainer:
         if self._stop.is_set():
             raise _Stopped
         if not self._run_flag.is_set():
-            while not self._run_flag.wait(0.05):
-                if self._stop.is_set():
-                    raise _Stopped
+            t = time.perf_counter()
+            try:
+                while not self._run_flag.wait(0.05):
+                    if self._stop.is_set():
+                        raise _Stopped
+            finally:
+                self._paused_s += time.perf_counter() - t
             if self._stop.is_set():
                 raise _Stopped
 
@@ -167,7 +172,7 @@ class Trainer:
                             phase=phase, iteration=it, max_iterations=learner.max_iterations(phase),
                             J=pr.J, q=pr.q, q_nominal=pr.q_nominal, eta=pr.eta,
                             clearance=pr.clearance, diverged=pr.diverged,
-                            elapsed_s=time.perf_counter() - t0, seeds=self.seeds))
+                            elapsed_s=time.perf_counter() - t0 - self._paused_s, seeds=self.seeds))
             except _Stopped:
                 status = "stopped"
             result = replace(learner.result(status), variant=getattr(learner, "variant", None))

@@ -3,6 +3,9 @@ pace) and the Run tab: plots, the replay with its input chart, the metrics with 
 the cost breakdown, the comparison of methods and the legend."""
 from __future__ import annotations
 
+import math
+from html import escape
+
 import numpy as np
 
 from ...evaluate import failure_reasons
@@ -16,6 +19,19 @@ __all__ = ["RunPanel"]
 
 _E0 = np.zeros(1)   # uPlot needs a placeholder point (a chart created empty never draws later data)
 
+
+
+def nice_ceil(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= x > 0 (a tick uPlot labels)."""
+    k = 10.0 ** math.floor(math.log10(x))
+    return next(m * k for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * k >= x * (1 - 1e-12))
+
+
+REPLAY_NOTE_PARTS = ("Arrows on the robot: actor-1's input ū (blue), the field term ηφ (orange) and the applied "
+                     "u (black); forward = a_v, sideways = a_ω·r. The grey arcs mark the side it passes each "
+                     "obstacle on.")
+REPLAY_NOTE_U = ("The arrow on the robot: the applied input u (black; an MPC's has no parts); forward = a_v, "
+                 "sideways = a_ω·r. The grey arcs mark the side it passes each obstacle on.")
 
 class RunPanel:
     """Widgets ``gui_status`` … ``gui_compare`` (see ``LabGui``)."""
@@ -78,9 +94,7 @@ class RunPanel:
             self.gui_time = gui.add_slider("Replay time [s]", 0.0, 1.0, 0.05, 0.0, disabled=True)
             self.gui_play.on_click(lambda ev: self._call(ev, lab.replay_play))
             self.gui_time.on_update(self._on_time)
-            gui.add_markdown("Arrows on the robot: actor-1's input ū (blue), the field term ηφ (orange) "
-                             "and the applied u (black); forward = a_v, sideways = a_ω·r. The grey arcs "
-                             "mark the side it passes each obstacle on.")
+            self.gui_replay_note = gui.add_markdown(REPLAY_NOTE_PARTS)
         self.gui_av = self.gui_aw = None      # the input charts: made with the first replay (page load)
         self._inputs_shown = None
         with gui.add_folder("Metrics"):
@@ -153,6 +167,11 @@ class RunPanel:
         if has_replay:
             self._set(self.gui_time, "max", float(round(snap["replay_T"], 2)))
             self._set(self.gui_time, "value", float(round(min(snap["replay_t"], snap["replay_T"]), 2)))
+        else:                                    # (Reset: not the last run's 0-72 s)
+            self._set(self.gui_time, "value", 0.0)
+            self._set(self.gui_time, "max", 1.0)
+        self._set(self.gui_replay_note, "content", REPLAY_NOTE_PARTS if snap["replay_parts"] or not has_replay
+                  else REPLAY_NOTE_U)
         if dirty & {"replay", "whatif", "metrics", "plots"}:
             self._update_inputs(snap)
         if dirty & {"metrics", "scenario", "whatif"}:
@@ -198,9 +217,10 @@ class RunPanel:
             if U is None:
                 return
             self._input_charts()
-        if U is None or not len(U):
-            self.gui_av.data = (_E0,) * 4
-            self.gui_aw.data = (_E0,) * 4
+        shown = U is not None and len(U) > 0
+        self._set(self.gui_av, "visible", shown)       # (no run: no chart, not a dot at 0)
+        self._set(self.gui_aw, "visible", shown)
+        if not shown:
             return
         sc = snap["scenario"]
         t = np.arange(len(U)) * sc.dh
@@ -213,9 +233,11 @@ class RunPanel:
                 lim = np.full(len(t), float(np.abs(u).max()) if len(u) else 0.0)
             else:
                 lim = np.full(len(t), b[j])
-            # a fixed y range well beyond the bound: uPlot's own (and a range just past the bound) put a
-            # tick label on the top edge, where it was clipped
-            top = 1.6 * max(float(np.abs(u).max()) if len(u) else 0.0, float(lim[0]) if len(lim) else 0.0, 1e-6)
+            # a fixed y range a fifth beyond a round number above the bound and the data: uPlot's own
+            # range (and one just past the bound) put a tick label on the top edge, where it was
+            # clipped; ±1.6 × the bound (±4.8 for a_v) had its ticks at ±5, outside, so only "0" showed
+            top = 1.2 * nice_ceil(max(float(np.abs(u).max()) if len(u) else 0.0,
+                                      float(lim[0]) if len(lim) else 0.0, 1e-6))
             self._set(h, "scales", {"x": {"time": False}, "y": {"auto": False, "range": (-top, top)}})
             h.data = (t, u, lim, -lim)
 
@@ -267,7 +289,7 @@ class RunPanel:
         th = "".join(f'<th style="text-align:{a};padding:2px 4px;font-weight:600">{h}</th>' for h, a in (
             ("method", "left"), ("success", "center"), ("clearance", "right"), ("length", "right"),
             ("J_e", "right"), ("step", "right")))
-        rows = []
+        rows, notes = [], []
         for m, label in METHOD_LABELS.items():
             k = kept.get(m)
             if k is None:
@@ -281,15 +303,21 @@ class RunPanel:
             style = "border-top:3px dashed" if stale else "border-top:3px solid"
             sw = (f'<span style="display:inline-block;width:16px;{style} rgb{tuple(col)};'
                   f'margin-right:5px;vertical-align:middle"></span>')
-            name = label + (" <i>stale</i>" if stale else "") + ("" if m in overlay else " <i>hidden</i>")
+            origin = (f" <i>what-if: trained on '{escape(k.trained_on)}'</i>" if k.trained_on else
+                      " <i>uploaded</i>" if k.source != "run" else "")
+            name = label + origin + (" <i>stale</i>" if stale else "") + ("" if m in overlay else " <i>hidden</i>")
+            if k.seeds > 1:
+                notes.append(f"{label}: seed {k.seed}, the first successful of its {k.seeds} seeds (the bundle "
+                             f"shows all); its step is one step of all {k.seeds} robots together.")
             cells = [sw + name, "✔" if mt.get("success") else "✘", fmt(mt.get("min_clearance_m"), " m"),
                      fmt(mt.get("path_length_m"), " m", 4), fmt(mt.get("J_e")), step]
             tds = "".join(f'<td style="padding:2px 4px;text-align:{a};white-space:{w}">{c}</td>'
                           for c, a, w in zip(cells, ("left", "center", "right", "right", "right", "right"),
                                              ("normal",) + ("nowrap",) * 5))
             rows.append(f'<tr style="{"opacity:0.6" if stale else ""}">{tds}</tr>')
+        foot = "".join(f'<div style="font-size:0.75em;opacity:0.75;padding:2px 4px">{n}</div>' for n in notes)
         return ('<table style="font-size:0.8em;border-collapse:collapse;width:100%">'
-                f'<tr style="border-bottom:1px solid #ccc">{th}</tr>{"".join(rows)}</table>')
+                f'<tr style="border-bottom:1px solid #ccc">{th}</tr>{"".join(rows)}</table>{foot}')
 
     @staticmethod
     def _seeds_note(seeds) -> str:

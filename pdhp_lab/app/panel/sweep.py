@@ -220,7 +220,11 @@ class SweepPanel:
             self.refuse(getattr(ev, "client", None), str(exc))
             return
         if self._download(ev, name, text.encode("utf-8")):
-            self._set(self.gui_sw_status, "content", f"Downloaded `{name}`.")
+            view = self.lab.snapshot()["sweep"]
+            # under the sweep's status line, which stays (it was replaced: "Sweep done" was lost)
+            self._sw_downloaded = (view.started if view is not None else None, name)
+            self._sweep_shown = None
+            self.lab.mark("sweep")
 
     # ------------------------------------------------------------ refresh (view thread)
     def _refresh_sweep(self, snap, dirty) -> None:
@@ -231,6 +235,7 @@ class SweepPanel:
         self._set(self.gui_sw_stop, "disabled", not running)
         if view is None or not dirty & {"sweep", "gui"}:
             return
+        self._set(self.gui_sw_metric, "disabled", view.kind == "table1")     # Table I shows successes only
         metric = self.gui_sw_metric.value
         if self._sweep_shown == (view.started, view.version, metric):
             return
@@ -242,6 +247,9 @@ class SweepPanel:
         status = f"**Sweep {state}** · {done}/{total} cells · {view.elapsed_s:.1f} s{rate}"
         if view.error:
             status += f"  \n✗ {view.error}"
+        got = getattr(self, "_sw_downloaded", None)
+        if got is not None and got[0] == view.started:        # (this sweep's; a new one clears it)
+            status += f"  \nDownloaded `{got[1]}`."
         self._set(self.gui_sw_status, "content", status)
         self._set(self.gui_sw_csv, "disabled", done == 0)
         self._set(self.gui_sw_yaml, "disabled", False)
