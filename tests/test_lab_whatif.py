@@ -690,3 +690,13 @@ def test_an_export_keeps_the_sweeps_status_line(lab):
     assert lab.wait_sweep(120)
     lab.flush()
     assert "Downloaded" not in lab.gui.gui_sw_status.content
+
+
+def test_train_is_disabled_while_a_sweep_runs(lab):
+    lab.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}},
+                     {"name": "beta_a", "linspace": {"start": 0.1, "stop": 0.4, "num": 20}}], seeds=2)
+    lab.flush()
+    assert lab.sweep.running and lab.gui.gui_train.disabled
+    lab.stop_sweep()
+    lab.flush()
+    assert not lab.gui.gui_train.disabled
