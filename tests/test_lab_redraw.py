@@ -103,7 +103,7 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     class FakeGui:
         def add_uplot(self, data, series, **kw):
             made.append(kw["title"])
-            return SimpleNamespace(data=data, visible=True, title=kw["title"])
+            return SimpleNamespace(data=data, visible=True, title=kw["title"], scales=kw.get("scales"))
 
         def add_markdown(self, content, **kw):
             return SimpleNamespace(content=content, visible=True)
@@ -115,6 +115,9 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     plots.update(a)
     assert len(made) == 4 and not plots._note.visible
     assert plots._J1.data[1].tolist() == [5.0, 4.0]
+    # a y range with room above the data (uPlot's own clipped the top tick's label)
+    lo, hi = plots._J1.scales["y"]["range"]
+    assert lo == pytest.approx(3.9) and hi == pytest.approx(5.3) and plots._J1.scales["y"]["auto"] is False
     plots.update(b)
     assert plots._J1.data[1].tolist() == [9.0, 7.0]
     plots._J1.data = None

@@ -17,6 +17,8 @@ import numpy as np
 __all__ = ["RunHistory", "Plots", "history_from_metrics"]
 
 _SCALES = {"x": {"time": False}}
+CHART_PADDING = (10, 24, 0, 0)   # [px] top, right, bottom, left: room for a tick label at the top edge
+#                                 (viser's default top of 0 clipped it in half: "0.4" of the clearance)
 _E0 = np.zeros(1)   # one placeholder point: a chart created empty never draws later data
 _ETA_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 
@@ -65,6 +67,27 @@ class RunHistory:
         blind = ev.phase == 1 and self.phase1_blind
         self.clearance.append(float(c.min()) if c.size and np.all(np.isfinite(c)) and not blind else math.nan)
         self.version += 1
+
+
+def _room_above(chart, ys, x, include_zero: bool = False, floor: float = 0.0) -> None:
+    """A fixed y range with room above the data: uPlot's own put the top tick's label on the
+    chart's edge, where it was clipped ("1,200" of J_r2 while training). The x range is fixed
+    too (the iterations ``x``): with a fixed y range, a chart whose first data was one point
+    kept that point's x range in the browser while its data grew (measured: x -2.25 … 1 with
+    14 iterations drawn off the chart)."""
+    v = np.concatenate([np.asarray(y, dtype=float).ravel() for y in ys]) if ys else np.zeros(0)
+    v = v[np.isfinite(v)]
+    if not v.size or not len(x):
+        return
+    lo, hi = float(v.min()), float(v.max())
+    if include_zero:
+        lo, hi = min(0.0, lo), max(0.0, hi)
+    span = max(hi - lo, floor, 1e-9 + 0.05 * max(abs(hi), abs(lo)))
+    x0, x1 = float(np.min(x)), float(np.max(x))
+    scales = {"x": {"time": False, "auto": False, "range": (x0, max(x1, x0 + 1.0))},
+              "y": {"auto": False, "range": (lo - 0.1 * span, hi + 0.3 * span)}}
+    if chart.scales != scales:
+        chart.scales = scales
 
 
 def history_from_metrics(m: dict) -> RunHistory:
@@ -141,23 +164,23 @@ class Plots:
             self._J1 = gui.add_uplot(
                 (_E0, _E0), ({"label": "iteration"}, {"label": "J_r1", "stroke": "#1f77b4", "width": 2}),
                 title="J_r1 per iteration (phase 1, Fig. 4)", scales=_SCALES, axes=axes,
-                height=150)
+                height=150, padding=CHART_PADDING)
             self._J2 = gui.add_uplot(
                 (_E0, _E0), ({"label": "iteration"}, {"label": "J_r2", "stroke": "#d62728", "width": 2}),
                 title=J2_TITLE, scales=_SCALES, axes=axes,
-                height=150)
+                height=150, padding=CHART_PADDING)
             eta_series = ({"label": "iteration"},) + tuple(
                 {"label": f"eta({i},{j})", "stroke": c, "width": 2}
                 for (i, j), c in zip(((1, 1), (1, 2), (2, 1), (2, 2)), _ETA_COLORS))
             self._eta = gui.add_uplot(
                 tuple(_E0 for _ in range(5)), eta_series,
-                title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170)
+                title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170, padding=CHART_PADDING)
             self._clr = gui.add_uplot(
                 (_E0, _E0, _E0),
                 ({"label": "iteration"}, {"label": "clearance [m] (passes that see the obstacles)", "stroke": "#2ca02c", "width": 2},
                  {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
                 title="min clearance ||q - q_o|| - r - r_o per pass",
-                scales=_SCALES, axes=axes, height=150)
+                scales=_SCALES, axes=axes, height=150, padding=CHART_PADDING)
         self._note.visible = False
 
     def update(self, h: RunHistory) -> None:
@@ -174,6 +197,10 @@ class Plots:
             self._make()
         self._shown = (h, h.version)
         e = _E0
+        # (the scales before the data, in the order the browser applies them)
+        for chart, ys, x in ((self._J1, [h.J1], h.it1), (self._J2, [h.J2], h.it2),
+                             (self._eta, [np.ravel(h.eta)], h.it2[-len(h.eta):] if h.eta else [])):
+            _room_above(chart, ys, x)
         self._J1.data = (np.asarray(h.it1, float), _clean(h.J1)) if h.it1 else (e, e)
         self._J2.data = (np.asarray(h.it2, float), _clean(h.J2)) if h.it2 else (e, e)
         if h.eta:
@@ -185,12 +212,7 @@ class Plots:
         if any(math.isfinite(c) for c in h.clearance):
             x = np.asarray(h.it_all, float)
             c = np.asarray([v for v in h.clearance if math.isfinite(v)])
-            # a y range with room above the data: uPlot's own put the top tick's label on the edge, clipped
-            lo, hi = min(0.0, float(c.min())), max(0.0, float(c.max()))
-            pad = 0.3 * max(hi - lo, 0.1)
-            scales = {**_SCALES, "y": {"auto": False, "range": (lo - pad / 3, hi + pad)}}
-            if self._clr.scales != scales:
-                self._clr.scales = scales
+            _room_above(self._clr, [c], x, include_zero=True, floor=0.1)
             self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)

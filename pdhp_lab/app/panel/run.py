@@ -11,7 +11,7 @@ import numpy as np
 from ...evaluate import failure_reasons
 from ...methods import METHOD_LABELS
 from .. import scene as draw
-from ..plots import Plots
+from ..plots import CHART_PADDING, Plots
 from ..state import PACES
 from .base import fmt, fmt_us
 
@@ -202,11 +202,11 @@ class RunPanel:
         with self._replay_folder:
             self.gui_av = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_v [m/s²]"}, *series[2:]),
                                         title="a_v of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=170)
+                                        scales={"x": {"time": False}}, axes=axes, height=170, padding=CHART_PADDING)
             self.gui_aw = gui.add_uplot((_E0,) * 4, (series[0], {**series[1], "label": "a_ω [rad/s²]",
                                                                  "stroke": "#9467bd"}, *series[2:]),
                                         title="a_ω of the replayed run against its bound (D7)",
-                                        scales={"x": {"time": False}}, axes=axes, height=170)
+                                        scales={"x": {"time": False}}, axes=axes, height=170, padding=CHART_PADDING)
 
     def _update_inputs(self, snap) -> None:
         """The a_v and a_omega charts of the replayed run, with the bounds of D7."""

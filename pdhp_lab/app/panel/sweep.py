@@ -9,6 +9,7 @@ from html import escape
 import numpy as np
 
 from ...methods import METHOD_LABELS
+from ..plots import CHART_PADDING
 from ..sweeps import LAB_MAX_SEEDS, SWEEP_AXES, axis_symbol
 from .base import REFUSALS, exact_text, fmt, read_number, read_whole
 
@@ -280,7 +281,7 @@ class SweepPanel:
                              {"label": "q3 / high", "stroke": "#1f77b4", "dash": (4, 4), "width": 1}),
                 title="one axis: median with its quartiles (success: the 95 % Wilson interval)",
                 bands=({"series": (3, 2), "fill": "rgba(31,119,180,0.15)"},), scales={"x": {"time": False}},
-                axes=({"label": ""}, {"label": ""}), height=170)
+                axes=({"label": ""}, {"label": ""}), height=170, padding=CHART_PADDING)
 
     def _cell_row(self):
         with self._sw_results:
