@@ -76,10 +76,15 @@ class Params:
         # file); a list or an array becomes a tuple (the dataclass stays hashable and comparable)
         for name, n in (("Q1", 5), ("R1", 2), ("Q2", 5), ("R2", 2)):
             v = getattr(self, name)
+            if hasattr(v, "tolist"):                   # numpy: a scalar, a 0-d or a 1-d array
+                v = v.tolist()
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 object.__setattr__(self, name, (float(v),) * n)
-            elif isinstance(v, list) or hasattr(v, "tolist"):        # a list or a numpy array
-                object.__setattr__(self, name, tuple(v.tolist() if hasattr(v, "tolist") else v))
+            elif isinstance(v, list):
+                if any(isinstance(x, (list, tuple)) for x in v):
+                    raise ValueError(f"Params.{name}: one number or a list of {n} numbers (the diagonal), "
+                                     f"got a nested list")
+                object.__setattr__(self, name, tuple(v))
 
     def matrices(self):
         """Q1, R1, Q2, R2 as diagonal numpy matrices."""

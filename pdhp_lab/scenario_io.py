@@ -25,6 +25,7 @@ __all__ = [
     "ScenarioError", "read_bounded", "load_scenario", "loads_scenario", "parse_scenario",
     "scenario_to_dict", "dumps_scenario", "save_scenario", "preset_names",
     "preset_path", "resolve_scenario", "scenario_warnings", "check_scenario", "default_scenario",
+    "safe_load", "safe_dump",
     "MAX_FILE_BYTES",
 ]
 
@@ -323,7 +324,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
 
 def dumps_scenario(sc: Scenario) -> str:
     head = ("# pdhp-lab scenario (schema: docs/scenario.md)\n")
-    return head + yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
+    return head + safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
 
 
 def save_scenario(sc: Scenario, path: str | os.PathLike) -> None:
@@ -358,6 +359,19 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 # Q1, a sweep's logspace, a --variant mapping). ``_SCI`` is such a number.
 _UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"),
                                        list("-+0123456789."))
+
+
+class _Dumper(yaml.SafeDumper):
+    """``yaml.SafeDumper`` that quotes the text ``safe_load`` would read as a number ("1e3")."""
+
+
+_Dumper.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"), list("-+0123456789."))
+
+
+def safe_dump(data, **kw) -> str:
+    """``yaml.safe_dump`` whose text ``safe_load`` reads back as it was: a name "1e3" is quoted
+    (the plain dumper wrote it bare, and the loader read it as the number 1000)."""
+    return yaml.dump(data, Dumper=_Dumper, **kw)
 
 
 def yaml_problem(exc: Exception) -> str:

@@ -381,8 +381,9 @@ def test_several_seeds_bundle_and_success_count(lab):
     assert f"success **{ok}/3**" in lab.gui.gui_metrics.content
     # the Compare row is one seed's: the table says which, and what its step time covers
     j = next(k for k, m in enumerate(res.metrics) if m["success"]) if ok else 0
-    assert (f"P-DHP: seed {j}, the first successful of its 3 seeds (the bundle shows all); its step is one "
-            "step of all 3 robots together.") in lab.gui.gui_compare.content
+    which = f"seed {j}, the first successful of its 3 seeds" if ok else "seed 0: none of its 3 seeds succeeded"
+    assert (f"P-DHP: {which} (the bundle shows all); its step is one step of all 3 robots together."
+            ) in lab.gui.gui_compare.content
     # the bundle colours each seed by success: the run's own kept line is not drawn over it ...
     assert "pdhp" in lab.overlay and "/compare/pdhp" not in scene_nodes(lab)
     # ... until an edit makes it a result of another scene, drawn stale for comparison

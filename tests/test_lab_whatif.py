@@ -365,37 +365,86 @@ def test_stopping_a_sweep_keeps_the_finished_cells(session):
     from pdhp_lab.app.panel.sweep import heatmap_html
     from pdhp_lab.sweep import summarise_cells
     html = heatmap_html(v.specs[0], summarise_cells(v.specs[0], v.rows[0]), "success rate", waiting=v.running)
-    assert "…" not in html and html.count("not run: the sweep was stopped") == 12 - v.cells_done
-    assert "not run (stopped)." in html and html.count(">2/2<") + html.count(">1/2<") + html.count(">0/2<") == v.cells_done
+    assert "…" not in html and html.count("not run: the sweep ended before it") == 12 - v.cells_done
+    assert "not run (the sweep ended early)." in html and html.count(">2/2<") + html.count(">1/2<") + html.count(">0/2<") == v.cells_done
     running = heatmap_html(v.specs[0], summarise_cells(v.specs[0], v.rows[0]), "success rate")
     assert running.count(">…<") == 12 - v.cells_done and "not run" not in running
 
 
-def test_a_sweep_and_a_training_do_not_share_the_cores(session):
+@pytest.fixture
+def gated_sweep(monkeypatch):
+    """The lab's sweeps hold after their first cell until ``gate`` is set or the sweep is
+    stopped, so that a test does not race a sweep that a fast machine finishes early."""
+    import threading
+
+    import pdhp_lab.sweep as sweep_pkg
+
+    gate = threading.Event()
+    real = sweep_pkg.run_sweep
+
+    def run_sweep(spec, out=None, *, on_cell=None, stop=None, **kw):
+        def held(cell, rows):
+            on_cell(cell, rows)
+            while not (gate.is_set() or stop.is_set()):
+                time.sleep(0.01)
+        return real(spec, out, on_cell=held, stop=stop, **kw)
+
+    monkeypatch.setattr(sweep_pkg, "run_sweep", run_sweep)
+    return gate
+
+
+def test_a_sweep_and_a_training_do_not_share_the_cores(session, gated_sweep):
     """Both ways: a sweep refuses to start while training runs (before), and Train, or an edit's
     retrain, waits while a sweep runs (it ran beside it, and the sweep's cells took 2.5 times as
     long). An edit's retrain is done once the sweep has ended; a cell the user loads trains at once."""
     session.set_retrain_on_change(True)
     wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
-    session.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}},
-                         {"name": "beta_a", "linspace": {"start": 0.1, "stop": 0.4, "num": 20}}], seeds=2)
+    session.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}}], seeds=2)
     with pytest.raises(LabBusy, match=r"^a sweep is running: Stop it before training \(both would share the cores\)$"):
         session.train()
     session.set_params(mu=2.0)                          # an edit during the sweep: its retrain is held
-    time.sleep(0.5)
+    time.sleep(0.3)
     assert session.retrain_runs == 1 and not session.snapshot()["live"]["running"]
+    assert "retrain on change waits for the sweep" in session.status_text()
+    with pytest.raises(LabBusy, match="a sweep is running"):
+        session.train()                                 # a refused Train keeps the held retrain
     assert "retrain on change waits for the sweep" in session.status_text()
     wait_for(lambda: session.sweep.cells_done >= 1, what="a first cell")
     msg = session.load_sweep_cell(0)                   # the user asked for this one: it trains now
     assert msg.endswith("training its 2 seeds beside the running sweep (which it slows).")
     wait_for(lambda: session.retrain_runs == 2 and not session.snapshot()["live"]["running"], what="the cell's seeds")
+    # the cell's training is of the scene loaded: nothing is held for it, and nothing is redone
+    assert "waits for the sweep" not in session.status_text()
     session.set_params(mu=3.0)
     time.sleep(0.3)
-    assert session.retrain_runs == 2
+    assert session.retrain_runs == 2 and "waits for the sweep" in session.status_text()
     assert session.sweep.running
-    session.stop_sweep()
+    gated_sweep.set()
+    assert session.wait_sweep(120)
     wait_for(lambda: session.retrain_runs == 3 and not session.snapshot()["live"]["running"], what="the held retrain")
     assert session.result.scenario.params.mu == 3.0 and "waits for the sweep" not in session.status_text()
+
+
+def test_a_held_retrain_after_a_cell_is_not_run_twice(session, gated_sweep):
+    session.set_retrain_on_change(True)
+    wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
+    session.start_sweep([{"name": "mu", "values": [0.5, 1.0, 2.0]}], seeds=2)
+    wait_for(lambda: session.sweep.cells_done >= 1, what="a first cell")
+    session.load_sweep_cell(0)
+    wait_for(lambda: session.retrain_runs == 2 and not session.snapshot()["live"]["running"], what="the cell")
+    said = session.message
+    assert said.startswith("Sweep cell 1 (P-DHP, μ = 0.5): its 2 seeds trained")
+    gated_sweep.set()
+    assert session.wait_sweep(120)
+    time.sleep(0.5)
+    assert session.retrain_runs == 2 and session.message == said     # (it was trained again, and said nothing)
+    # an edit held, then the method turned to an MPC: nothing waits any more
+    session.start_sweep([{"name": "mu", "values": [0.5, 1.0]}], seeds=2)
+    session.set_params(mu=4.0)
+    assert "waits for the sweep" in session.status_text()
+    session.set_run_options(method="mpc-lc")
+    assert "waits for the sweep" not in session.status_text()
+    session.stop_sweep()
 
 
 def test_a_snapshot_holds_the_sweep_as_it_was(session):
@@ -700,3 +749,18 @@ def test_train_is_disabled_while_a_sweep_runs(lab):
     lab.stop_sweep()
     lab.flush()
     assert not lab.gui.gui_train.disabled
+
+
+def test_the_compare_note_says_when_no_seed_succeeded():
+    from pdhp_lab.app.panel.run import RunPanel
+    from pdhp_lab.app.state import Kept
+
+    sc = short_scenario()
+    k = Kept("pdhp", np.zeros((2, 2)), {"success": False, "min_clearance_m": -0.1, "path_length_m": 20.0,
+                                        "J_e": 1.0, "step_time_us_median": 3.0}, sc, "run", seeds=3, seed=0,
+             any_success=False)
+    html = RunPanel._compare_html({"pdhp": k}, {"pdhp"}, sc)
+    assert "P-DHP: seed 0: none of its 3 seeds succeeded (the bundle shows all)" in html
+    assert "first successful" not in html
+    html = RunPanel._compare_html({"pdhp": replace(k, any_success=True, seed=2)}, {"pdhp"}, sc)
+    assert "P-DHP: seed 2, the first successful of its 3 seeds (the bundle shows all)" in html

@@ -144,6 +144,14 @@ def test_scientific_notation_without_dot_is_a_number():
     # text that merely looks like it stays text
     from pdhp_lab.scenario_io import safe_load
     assert safe_load("a: '1e3'\nb: 1e3x\nc: e3\nd: 1e3") == {"a": "1e3", "b": "1e3x", "c": "e3", "d": 1000.0}
+    # and what is written is read back as it was: a name "1e3" is quoted, a number stays one
+    from dataclasses import replace
+
+    from pdhp_lab.scenario_io import dumps_scenario, safe_dump
+    sc = replace(resolve_scenario("single-obstacle"), name="1e3", description="5E+2")
+    text = dumps_scenario(sc)
+    assert "name: '1e3'" in text and loads_scenario(text, "f.yaml") == sc
+    assert safe_load(safe_dump({"a": 1e-5, "b": "2.5e4", "c": [1e3]})) == {"a": 1e-5, "b": "2.5e4", "c": [1000.0]}
 
 
 def test_a_sweep_spec_read_as_a_scenario_says_what_it_is():
@@ -165,6 +173,10 @@ def test_params_given_one_number_for_a_diagonal_in_python():
 
     assert Params(R2=1e-3).R2 == (0.001, 0.001) and Params(Q1=3).Q1 == (3.0,) * 5
     assert Params(R1=[1, 2]).R1 == (1, 2) and Params(Q2=np.full(5, 0.5)).Q2 == (0.5,) * 5
+    for v in (np.float32(0.5), np.int64(2), np.array(0.5)):          # numpy scalars and 0-d arrays
+        assert Params(Q1=v).Q1 == (float(v),) * 5
+    with pytest.raises(ValueError, match=r"^Params\.R1: one number or a list of 2 numbers"):
+        Params(R1=np.eye(2))
     assert hash(Params(R1=[1, 2])) == hash(Params(R1=(1, 2)))
     sc = resolve_scenario("single-obstacle").with_params(R2=1e-3)
     assert check_scenario(sc) == [] and sc.params.matrices()[3].shape == (2, 2)

@@ -100,6 +100,8 @@ class LiveMixin:
                 return
             if kind == "scene" and self._trained is not None:
                 job = (self._scenario, self._origin, time.perf_counter(), True)
+            if self.method not in LEARNERS:
+                self._retrain_held = False      # (an MPC: nothing to retrain)
             if self.retrain_on_change and self.method in LEARNERS and self._sweep is not None and \
                     self._sweep.running:
                 self._retrain_held = True       # a sweep has the cores: retrained when it ends
@@ -181,7 +183,7 @@ class LiveMixin:
         """(under _lock) The live part of the status line ("" when there is none)."""
         if self._retraining or self._retrain_due is not None:
             return "retraining on the edit…"
-        if self._retrain_held:
+        if self._retrain_held and self.retrain_on_change and self.method in LEARNERS:
             return "retrain on change waits for the sweep"
         w = self._whatif
         if w is not None and self._state not in BUSY:
@@ -330,6 +332,8 @@ class LiveMixin:
             self._progress = (ph, it, mx, seconds)
         self._state = "done"
         self._stale = False
+        if sc == self._scenario:
+            self._retrain_held = False    # (this training is of the scene a held retrain was for)
         self._dirty.update((Part.TRAJ, Part.BUNDLE, Part.REPLAY, Part.GUI, Part.PLOTS, Part.OBSTACLES,
                             Part.METRICS, Part.COMPARE, Part.WHATIF))
         self._wake.set()

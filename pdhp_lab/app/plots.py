@@ -154,7 +154,7 @@ class Plots:
         with folder:
             self._note = gui.add_markdown(FIRST_RUN_NOTE)
         self._J1 = self._J2 = self._eta = self._clr = None
-        self._hidden = (True, True, True, True)     # which charts are visible
+        self._visible = (True, True, True, True)    # which charts are shown
         self._shown = (None, -1)
 
     def _make(self) -> None:
@@ -222,8 +222,8 @@ class Plots:
         if self._J2.title != J2_title:
             self._J2.title = J2_title
         shown = (bool(h.it1), bool(h.it2), bool(h.eta), any(math.isfinite(c) for c in h.clearance))
-        if shown != self._hidden:
-            self._hidden = shown
+        if shown != self._visible:
+            self._visible = shown
             for c, on in zip((self._J1, self._J2, self._eta, self._clr), shown):
                 c.visible = on
         if not (h.it1 or h.it2):

@@ -55,13 +55,14 @@ class RunMixin:
     def train(self, method: str | None = None, n_seeds: int | None = None, seed: int | None = None) -> None:
         """Start a fresh run in a background thread: training (P-DHP, CS-based RL), paced pass
         by pass, or a closed-loop evaluation (MPC-lc, MPC-dc)."""
-        self._cancel_live()
         with self._lock:
             if self._state in BUSY:
                 raise LabBusy("already training: Pause, Stop or Reset first" if self._state == "training" else
                               "already training, paused: Resume, Stop or Reset first")
             if self._sweep is not None and self._sweep.running:
                 raise LabBusy("a sweep is running: Stop it before training (both would share the cores)")
+            # (after the checks: a refused Train dropped a held retrain and a cell's training)
+            self._cancel_live()
             if method is not None or n_seeds is not None:
                 self.set_run_options(method=method, n_seeds=n_seeds)
             sc = validated(self._scenario)
@@ -239,7 +240,7 @@ class RunMixin:
         j = ok[0] if ok else 0
         q = draw.downsample(np.asarray(rollout.p)[:, j, :2], 400)
         self._kept[method] = Kept(method, q, dict(metrics[j]), sc, source, self._run_id, trained_on=trained_on,
-                                  seeds=len(metrics), seed=metrics[j].get("seed"))
+                                  seeds=len(metrics), seed=metrics[j].get("seed"), any_success=bool(ok))
 
     def set_overlay(self, method: str, shown: bool) -> None:
         """Overlay (or hide) the kept result of ``method`` in the scene."""

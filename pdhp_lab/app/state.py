@@ -105,7 +105,8 @@ class Kept:
     run: int = 0           # the lab's run number of the result it was kept from
     trained_on: str = ""   # an upload trained on another scene: that scene's name ("": this one)
     seeds: int = 1         # seeds of the run; the row is the first successful one's (``seed``)
-    seed: Optional[int] = None
+    seed: Optional[int] = None   # (the first seed's when none succeeded: ``any_success`` False)
+    any_success: bool = True
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,9 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Optional
 
-import yaml
-
 from ..errors import LabBusy
 from ..methods import METHOD_LABELS
-from ..scenario_io import scenario_to_dict
+from ..scenario_io import safe_dump, scenario_to_dict
 from .state import BUSY, Part, busy_reason
 
 __all__ = ["SweepMixin", "SweepView", "SWEEP_AXES", "LAB_MAX_SEEDS", "axis_symbol"]
@@ -206,6 +204,7 @@ class SweepMixin:
         label = f"sweep cell {index + 1} ({METHOD_LABELS.get(cell.method, cell.method)}, {vals})"
         if cell.method in METHOD_LABELS and not cell.method.startswith("mpc"):
             self._schedule_retrain(force=True, source=label)
+            self._retrain_held = False           # (loading the cell was an edit: it is this training)
             what = f"training its {min(spec.seeds, LAB_MAX_SEEDS)} seeds"
             if view.running:
                 what += " beside the running sweep (which it slows)"
@@ -238,8 +237,8 @@ class SweepMixin:
             specs = list(view.specs)
         docs = [s.to_dict() for s in specs]                # plain lists and mappings (SweepSpec.to_dict)
         head = f"# exported by pdhp-lab {__version__}: pdhp-lab sweep THIS_FILE --out DIR\n"
-        text = head + yaml.safe_dump(docs[0], sort_keys=False, allow_unicode=True)
+        text = head + safe_dump(docs[0], sort_keys=False, allow_unicode=True)
         for d in docs[1:]:          # Table I: the CS-based RL half is a second spec (one axis each)
             text += "\n# the other half (save it as a file of its own):\n" + "".join(
-                "# " + line + "\n" for line in yaml.safe_dump(d, sort_keys=False, allow_unicode=True).splitlines())
+                "# " + line + "\n" for line in safe_dump(d, sort_keys=False, allow_unicode=True).splitlines())
         return f"{specs[0].name}.yaml", text

@@ -319,7 +319,7 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
     import yaml
 
     from .. import __version__
-    from ..scenario_io import safe_load
+    from ..scenario_io import safe_dump, safe_load
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -354,17 +354,30 @@ def _prepare(out: Path, spec: SweepSpec, resume: bool) -> Path:
         if old != now:
             raise SweepError(f"{spec_file} is another spec than this one: --resume continues the same sweep "
                              "only; choose another --out for a new one")
-        if old_base is not None and old_base != safe_load(yaml.safe_dump(doc["base_scenario"])):
+        if old_base is not None and old_base != safe_load(safe_dump(doc["base_scenario"])):
             raise SweepError(f"the base scenario {spec.base_name} has changed since {out} was started (its "
                              f"spec.yaml keeps the scenario it ran): --resume would mix two scenarios' "
                              "results; choose another --out")
-    write_atomic(spec_file, yaml.safe_dump(doc, sort_keys=False).encode("utf-8"))
+    write_atomic(spec_file, safe_dump(doc, sort_keys=False).encode("utf-8"))
     return results
 
 
 # -- worker processes and Ctrl-C ---------------------------------------------------------------
 # Ctrl-C in a terminal reaches every process of the group. The parent stops the sweep and says
 # so; a worker should neither print a traceback nor keep the parent waiting for its cell.
+def _may_lack_the_guard(exc: BaseException) -> bool:
+    """A pool broken before any cell came back, while a user's script is the main module (not
+    ``pdhp-lab``, ``python -m ...``): the likely cause is a missing ``__main__`` guard."""
+    import sys
+
+    main = sys.modules.get("__main__")
+    f = getattr(main, "__file__", None)
+    if type(exc).__name__ != "BrokenProcessPool" or not f or getattr(main, "__spec__", None) is not None:
+        return False
+    p = Path(f)
+    return p.name != "pdhp-lab" and "pdhp_lab" not in p.parts
+
+
 def quiet_worker() -> None:
     """A pool worker's initializer: Ctrl-C ends the worker at once, without a traceback. (It
     started with SIGINT blocked, ``submit_quietly``: a Ctrl-C while it imported is pending, and
@@ -446,7 +459,7 @@ def _run_local(spec, todo, workers, record, stop) -> None:
                 except Exception as exc:       # the worker process died
                     rows = [{"cell": d["cell"], "method": d["method"], **dict(d["values"]), "seed": None,
                              "error": f"{WORKER_DIED}: {type(exc).__name__}: {exc}"[:300] +
-                             (GUARD_HINT if not pool_cells_done[0] else "")}]
+                             (GUARD_HINT if not pool_cells_done[0] and _may_lack_the_guard(exc) else "")}]
                 record(by_index[d["cell"]], rows)
 
         if pool is not None:

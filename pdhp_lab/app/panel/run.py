@@ -20,9 +20,11 @@ __all__ = ["RunPanel"]
 _E0 = np.zeros(1)   # uPlot needs a placeholder point (a chart created empty never draws later data)
 
 
-
 def nice_ceil(x: float) -> float:
-    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= x > 0 (a tick uPlot labels)."""
+    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= x > 0 (a tick uPlot labels);
+    x itself when it is not a finite positive number."""
+    if not (math.isfinite(x) and x > 0):
+        return x
     k = 10.0 ** math.floor(math.log10(x))
     return next(m * k for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * k >= x * (1 - 1e-12))
 
@@ -308,8 +310,10 @@ class RunPanel:
                       " <i>uploaded</i>" if k.source != "run" else "")
             name = label + origin + (" <i>stale</i>" if stale else "") + ("" if m in overlay else " <i>hidden</i>")
             if k.seeds > 1:
-                notes.append(f"{label}: seed {k.seed}, the first successful of its {k.seeds} seeds (the bundle "
-                             f"shows all); its step is one step of all {k.seeds} robots together.")
+                which = (f"seed {k.seed}, the first successful of its {k.seeds} seeds" if k.any_success else
+                         f"seed {k.seed}: none of its {k.seeds} seeds succeeded")
+                notes.append(f"{label}: {which} (the bundle shows all); its step is one step of all {k.seeds} "
+                             "robots together.")
             cells = [sw + name, "✔" if mt.get("success") else "✘", fmt(mt.get("min_clearance_m"), " m"),
                      fmt(mt.get("path_length_m"), " m", 4), fmt(mt.get("J_e")), step]
             tds = "".join(f'<td style="padding:2px 4px;text-align:{a};white-space:{w}">{c}</td>'

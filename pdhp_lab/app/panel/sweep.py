@@ -45,7 +45,7 @@ def cell_labels(values) -> tuple[str, ...]:
 
 
 WIDE_COLUMNS = 12      # a heatmap with more columns prints no values in its cells (they would not fit)
-NOT_RUN = '<td style="background:#f4f4f4;color:#aaa;text-align:center" title="not run: the sweep was stopped">·</td>'
+NOT_RUN = '<td style="background:#f4f4f4;color:#aaa;text-align:center" title="not run: the sweep ended before it (stopped, or an error)">·</td>'
 
 
 def heatmap_html(spec, summary: list, metric: str, waiting: bool = True) -> str:
@@ -98,7 +98,7 @@ def heatmap_html(spec, summary: list, metric: str, waiting: bool = True) -> str:
             f'{"".join(rows)}</table>'
             f'<div style="font-size:0.75em;opacity:0.75;padding:2px 4px">{metric}: colour from {fmt(lo)} to '
             f'{fmt(hi)} ({"brighter is better" if good_high else "brighter is lower"}).'
-            f'{"" if waiting or len(by) == len(spec.cells_list()) else " · not run (stopped)."}'
+            f'{"" if waiting or len(by) == len(spec.cells_list()) else " · not run (the sweep ended early)."}'
             f'{" · too many columns to print: hover a cell for its value." if wide else ""}</div>')
 
 
