@@ -41,7 +41,34 @@ def test_script_prints_what_the_page_says(i, tmp_path):
                          timeout=600, env=env)
     title = code.splitlines()[0]
     assert out.returncode == 0, f"{title}\n{out.stderr[-3000:]}"
-    assert out.stdout == printed, f"{title}: the page says\n{printed}\nthe script printed\n{out.stdout}"
+    assert same_output(out.stdout, printed), f"{title}: the page says\n{printed}\nthe script printed\n{out.stdout}"
+
+
+NUMBER = re.compile(r"[-+]?\d+\.\d+(?:e[-+]?\d+)?")
+
+
+def same_output(got: str, page: str) -> bool:
+    """The text alike, and every decimal number alike to the last digit the page prints (one
+    unit of it: another CPU's libm may round a last digit the other way); whole numbers (seed
+    counts, passes) exactly."""
+    g, p = NUMBER.split(got), NUMBER.split(page)
+    if g != p:
+        return False
+    for a, b in zip(NUMBER.findall(got), NUMBER.findall(page)):
+        digits = len(b.split(".")[1].split("e")[0])
+        if abs(float(a) - float(b)) > 1.01 * 10.0 ** -digits * (10.0 ** int(b.split("e")[1]) if "e" in b else 1):
+            return False
+    return True
+
+
+def test_same_output_is_strict_but_for_a_last_digit():
+    page = "20/20 succeed, median J_e 1.060, lowest clearance 0.16 m\n"
+    assert same_output(page, page)
+    assert same_output(page.replace("1.060", "1.061"), page)          # one unit of the last digit
+    assert not same_output(page.replace("1.060", "1.062"), page)
+    assert not same_output(page.replace("20/20", "19/20"), page)       # whole numbers exactly
+    assert not same_output(page.replace("succeed", "collide"), page)
+    assert not same_output(page + "more\n", page)
 
 
 def test_check_scenario_names_the_field():
