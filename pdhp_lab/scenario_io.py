@@ -354,18 +354,16 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-# Numbers as YAML 1.2 and Python write them: PyYAML's float needs a dot and a signed exponent
-# ("1.0e-3"), so "1e-3", "5E+2" or "2.5e4" would be read as text wherever they stand (a scalar
-# Q1, a sweep's logspace, a --variant mapping). ``_SCI`` is such a number.
-_UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"),
-                                       list("-+0123456789."))
-
-
 class _Dumper(yaml.SafeDumper):
     """``yaml.SafeDumper`` that quotes the text ``safe_load`` would read as a number ("1e3")."""
 
 
-_Dumper.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"), list("-+0123456789."))
+# Numbers as YAML 1.2 and Python write them: PyYAML's float needs a dot and a signed exponent
+# ("1.0e-3"), so "1e-3", "5E+2" or "2.5e4" would be read as text wherever they stand (a scalar
+# Q1, a sweep's logspace, a --variant mapping). ``_SCI`` is such a number: the loader reads it
+# as one, and the dumper quotes text that looks like it.
+for _cls in (_UniqueKeyLoader, _Dumper):
+    _cls.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_SCI.pattern + "$"), list("-+0123456789."))
 
 
 def safe_dump(data, **kw) -> str:

@@ -102,11 +102,10 @@ class LiveMixin:
                 job = (self._scenario, self._origin, time.perf_counter(), True)
             if self.method not in LEARNERS:
                 self._retrain_held = False      # (an MPC: nothing to retrain)
-            if self.retrain_on_change and self.method in LEARNERS and self._sweep is not None and \
-                    self._sweep.running:
+            elif self.retrain_on_change and self._sweep is not None and self._sweep.running:
                 self._retrain_held = True       # a sweep has the cores: retrained when it ends
                 self.mark(Part.GUI)
-            elif self.retrain_on_change and self.method in LEARNERS:
+            elif self.retrain_on_change:
                 msg = self._retrain_too_slow()
                 if msg:
                     self.retrain_on_change = False

@@ -35,6 +35,7 @@ REPLAY_NOTE_PARTS = ("Arrows on the robot: actor-1's input ū (blue), the field 
 REPLAY_NOTE_U = ("The arrow on the robot: the applied input u (black; an MPC's has no parts); forward = a_v, "
                  "sideways = a_ω·r. The grey arcs mark the side it passes each obstacle on.")
 
+
 class RunPanel:
     """Widgets ``gui_status`` … ``gui_compare`` (see ``LabGui``)."""
 
