@@ -156,7 +156,8 @@ def _fill(cls, d: Any, where: str, extra: dict | None = None):
             kw[name] = tuple(pts)
         elif name in ("name", "description"):
             if not isinstance(v, str):
-                raise ScenarioError(f"{w}: must be text, got {type(v).__name__}")
+                raise ScenarioError(f"{w}: must be text, got {type(v).__name__}" + (
+                    " (YAML reads it as a number: put it in quotes)" if isinstance(v, (int, float)) else ""))
             kw[name] = v[:2000]
         else:
             integer = f.type in ("int", int)

@@ -497,3 +497,10 @@ def test_presets_have_no_sharp_turn_warning(name):
 def test_a_u_turn_wider_than_the_robot_does_not_warn():
     d = _with(path={"type": "spline", "waypoints": [[0, 0], [10, 0], [10.5, 3], [0, 3]]}, obstacles=[])
     assert not any(w.startswith("path:") for w in scenario_warnings(parse_scenario(d, "w.yaml")))
+
+
+def test_a_name_that_yaml_reads_as_a_number_says_to_quote_it():
+    with pytest.raises(ScenarioError, match=r"^f\.yaml: name: must be text, got float \(YAML reads it as a number: "
+                                            r"put it in quotes\)$"):
+        loads_scenario("name: 1e3\n", "f.yaml")
+    assert loads_scenario("name: '1e3'\n", "f.yaml").name == "1e3"

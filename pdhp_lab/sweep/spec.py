@@ -237,7 +237,8 @@ def parse_spec(d: Any, source: str = "spec", root: Optional[Path] = None) -> Swe
                           "cells", "deploy", "resize_gain"}, {"base", "axes"})
     name = d.get("name", "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[\w.-]{1,80}", name):
-        raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}")
+        raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}" +
+                        (" (YAML reads it as a number: put it in quotes)" if isinstance(name, (int, float)) else ""))
     desc = d.get("description", "")
     if not isinstance(desc, str):
         raise SpecError(f"{source}.description: must be text")
