@@ -115,9 +115,12 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     plots.update(a)
     assert len(made) == 4 and not plots._note.visible
     assert plots._J1.data[1].tolist() == [5.0, 4.0]
-    # a y range with room above the data (uPlot's own clipped the top tick's label)
+    # a y range with room above the data (uPlot's own clipped the top tick's label), its ends on a
+    # round step of about a third of the span (0.5 here), a quarter step above the top one
     lo, hi = plots._J1.scales["y"]["range"]
-    assert lo == pytest.approx(3.9) and hi == pytest.approx(5.3) and plots._J1.scales["y"]["auto"] is False
+    assert lo == pytest.approx(4.0) and hi == pytest.approx(5.125) and plots._J1.scales["y"]["auto"] is False
+    from pdhp_lab.app.plots import nice_ceil
+    assert [nice_ceil(v) for v in (0.333, 2079.0, 3.0, 6.0, 0.0)] == [0.5, 2500.0, 5.0, 10.0, 0.0]
     plots.update(b)
     assert plots._J1.data[1].tolist() == [9.0, 7.0]
     plots._J1.data = None

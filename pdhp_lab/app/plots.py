@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["RunHistory", "Plots", "history_from_metrics"]
+__all__ = ["RunHistory", "Plots", "history_from_metrics", "nice_ceil", "CHART_PADDING"]
 
 _SCALES = {"x": {"time": False}}
 CHART_PADDING = (10, 24, 0, 0)   # [px] top, right, bottom, left: room for a tick label at the top edge
@@ -69,6 +69,15 @@ class RunHistory:
         self.version += 1
 
 
+def nice_ceil(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= x > 0 (a tick uPlot labels);
+    x itself when it is not a finite positive number."""
+    if not (math.isfinite(x) and x > 0):
+        return x
+    k = 10.0 ** math.floor(math.log10(x))
+    return next(m * k for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * k >= x * (1 - 1e-12))
+
+
 def _room_above(chart, ys, x, include_zero: bool = False, floor: float = 0.0) -> None:
     """A fixed y range with room above the data: uPlot's own put the top tick's label on the
     chart's edge, where it was clipped ("1,200" of J_r2 while training). The x range is fixed
@@ -83,9 +92,13 @@ def _room_above(chart, ys, x, include_zero: bool = False, floor: float = 0.0) ->
     if include_zero:
         lo, hi = min(0.0, lo), max(0.0, hi)
     span = max(hi - lo, floor, 1e-9 + 0.05 * max(abs(hi), abs(lo)))
+    # ends on a round step (about a third of the span), so that two or more ticks fall inside
+    # (634 … 6870 showed the one tick 5,000), and a quarter step of room above the top one
+    step = nice_ceil(span / 3.0)
+    y0, y1 = math.floor(lo / step) * step, (math.ceil(hi / step) + 0.25) * step
     x0, x1 = float(np.min(x)), float(np.max(x))
     scales = {"x": {"time": False, "auto": False, "range": (x0, max(x1, x0 + 1.0))},
-              "y": {"auto": False, "range": (lo - 0.1 * span, hi + 0.3 * span)}}
+              "y": {"auto": False, "range": (y0, y1)}}
     if chart.scales != scales:
         chart.scales = scales
 

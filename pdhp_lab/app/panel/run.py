@@ -3,7 +3,6 @@ pace) and the Run tab: plots, the replay with its input chart, the metrics with 
 the cost breakdown, the comparison of methods and the legend."""
 from __future__ import annotations
 
-import math
 from html import escape
 
 import numpy as np
@@ -11,22 +10,13 @@ import numpy as np
 from ...evaluate import failure_reasons
 from ...methods import METHOD_LABELS
 from .. import scene as draw
-from ..plots import CHART_PADDING, Plots
+from ..plots import CHART_PADDING, Plots, nice_ceil
 from ..state import PACES
 from .base import fmt, fmt_us
 
 __all__ = ["RunPanel"]
 
 _E0 = np.zeros(1)   # uPlot needs a placeholder point (a chart created empty never draws later data)
-
-
-def nice_ceil(x: float) -> float:
-    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= x > 0 (a tick uPlot labels);
-    x itself when it is not a finite positive number."""
-    if not (math.isfinite(x) and x > 0):
-        return x
-    k = 10.0 ** math.floor(math.log10(x))
-    return next(m * k for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * k >= x * (1 - 1e-12))
 
 
 REPLAY_NOTE_PARTS = ("Arrows on the robot: actor-1's input ū (blue), the field term ηφ (orange) and the applied "
