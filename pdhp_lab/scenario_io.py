@@ -66,6 +66,11 @@ def _where(src: str | None, path: str) -> str:
 _SCI = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+")
 
 
+def quote_hint(v: Any) -> str:
+    """What to add to "must be text" when YAML read the text as a number (``name: 1e3``)."""
+    return " (YAML reads it as a number: put it in quotes)" if isinstance(v, (int, float)) else ""
+
+
 def _number(v: Any, where: str, integer: bool = False) -> float | int:
     if isinstance(v, str) and len(v) < 40 and _SCI.fullmatch(v.strip()):
         v = float(v)
@@ -156,8 +161,7 @@ def _fill(cls, d: Any, where: str, extra: dict | None = None):
             kw[name] = tuple(pts)
         elif name in ("name", "description"):
             if not isinstance(v, str):
-                raise ScenarioError(f"{w}: must be text, got {type(v).__name__}" + (
-                    " (YAML reads it as a number: put it in quotes)" if isinstance(v, (int, float)) else ""))
+                raise ScenarioError(f"{w}: must be text, got {type(v).__name__}" + quote_hint(v))
             kw[name] = v[:2000]
         else:
             integer = f.type in ("int", int)

@@ -57,6 +57,8 @@ def comparable(rows):
     ({"axes": []}, "spec.axes: a list of 1 to 3 axes"),
     ({"axes": [{"name": "mu", "values": [1]}, {"name": "mu", "values": [2]}]}, "'mu' appears twice"),
     ({"methods": ["pdhp", "dqn"]}, "spec.methods[1]: 'dqn' is not one of"),
+    ({"name": 1000.0}, "spec.name: letters, digits, '.', '-' and '_' only (1-80), got 1000.0 (YAML reads it as "
+                       "a number: put it in quotes)"),
     ({"seeds": 0}, "spec.seeds: must be 1..10000"),
     ({"seeds": 2.5}, "spec.seeds: must be an integer"),
     ({"variant": {"side_bias": 3}}, "spec.variant.side_bias: unknown key"),

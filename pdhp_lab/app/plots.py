@@ -78,7 +78,17 @@ def nice_ceil(x: float) -> float:
     return next(m * k for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * k >= x * (1 - 1e-12))
 
 
-def _room_above(chart, ys, x, include_zero: bool = False, floor: float = 0.0) -> None:
+def _note_for(h: RunHistory) -> str:
+    """The line above the charts for ``h`` ("": none): why there are no curves, or that phase 2's
+    come with phase 2."""
+    if not (h.it1 or h.it2):
+        return h.empty_note or FIRST_RUN_NOTE
+    if not h.it2 and h.phase1_blind:
+        return "J_r2, η and the clearance of phase 2 appear with phase 2."
+    return ""
+
+
+def _fit_ranges(chart, ys, x, include_zero: bool = False, floor: float = 0.0) -> None:
     """A fixed y range with room above the data: uPlot's own put the top tick's label on the
     chart's edge, where it was clipped ("1,200" of J_r2 while training). The x range is fixed
     too (the iterations ``x``): with a fixed y range, a chart whose first data was one point
@@ -201,31 +211,32 @@ class Plots:
         a new object whose version may equal the last one shown: both are compared."""
         if self._shown[0] is h and self._shown[1] == h.version:
             return
+        note = _note_for(h)
         if self._J1 is None:
             if not (h.it1 or h.it2):        # nothing to show yet: no charts, the line says why
-                note = h.empty_note or FIRST_RUN_NOTE
                 if self._note.content != note:
                     self._note.content = note
                 return
             self._make()
         self._shown = (h, h.version)
         e = _E0
+        x_eta = h.it2[-len(h.eta):] if h.eta else []
+        has_clr = any(math.isfinite(c) for c in h.clearance)
         # (the scales before the data, in the order the browser applies them)
         for chart, ys, x in ((self._J1, [h.J1], h.it1), (self._J2, [h.J2], h.it2),
-                             (self._eta, [np.ravel(h.eta)], h.it2[-len(h.eta):] if h.eta else [])):
-            _room_above(chart, ys, x)
+                             (self._eta, [np.ravel(h.eta)], x_eta)):
+            _fit_ranges(chart, ys, x)
         self._J1.data = (np.asarray(h.it1, float), _clean(h.J1)) if h.it1 else (e, e)
         self._J2.data = (np.asarray(h.it2, float), _clean(h.J2)) if h.it2 else (e, e)
         if h.eta:
             E = np.asarray(h.eta, float)
-            x = np.asarray(h.it2[-len(E):], float)
-            self._eta.data = (x,) + tuple(_clean(E[:, k]) for k in range(4))
+            self._eta.data = (np.asarray(x_eta, float),) + tuple(_clean(E[:, k]) for k in range(4))
         else:
             self._eta.data = (e,) * 5
-        if any(math.isfinite(c) for c in h.clearance):
+        if has_clr:
             x = np.asarray(h.it_all, float)
             c = np.asarray([v for v in h.clearance if math.isfinite(v)])
-            _room_above(self._clr, [c], x, include_zero=True, floor=0.1)
+            _fit_ranges(self._clr, [c], x, include_zero=True, floor=0.1)
             self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)
@@ -234,17 +245,11 @@ class Plots:
         J2_title = (CS_J2_TITLE if h.method == "cs-rl" else J2_TITLE)
         if self._J2.title != J2_title:
             self._J2.title = J2_title
-        shown = (bool(h.it1), bool(h.it2), bool(h.eta), any(math.isfinite(c) for c in h.clearance))
+        shown = (bool(h.it1), bool(h.it2), bool(h.eta), has_clr)
         if shown != self._visible:
             self._visible = shown
             for c, on in zip((self._J1, self._J2, self._eta, self._clr), shown):
                 c.visible = on
-        if not (h.it1 or h.it2):
-            note = h.empty_note or FIRST_RUN_NOTE
-        elif not h.it2 and h.phase1_blind:
-            note = "J_r2, η and the clearance of phase 2 appear with phase 2."
-        else:
-            note = ""
         if self._note.content != note and note:
             self._note.content = note
         self._note.visible = bool(note)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import METHODS, Params, Scenario
 from ..learn.variant import Variant
-from ..scenario_io import ScenarioError, parse_scenario, resolve_scenario, scenario_to_dict
+from ..scenario_io import ScenarioError, parse_scenario, quote_hint, resolve_scenario, scenario_to_dict
 
 __all__ = ["Axis", "Sampling", "SweepSpec", "Cell", "SpecError", "parse_spec", "load_spec", "cell_scenario",
            "AXIS_HELP", "MAX_CELLS"]
@@ -237,8 +237,8 @@ def parse_spec(d: Any, source: str = "spec", root: Optional[Path] = None) -> Swe
                           "cells", "deploy", "resize_gain"}, {"base", "axes"})
     name = d.get("name", "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[\w.-]{1,80}", name):
-        raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}" +
-                        (" (YAML reads it as a number: put it in quotes)" if isinstance(name, (int, float)) else ""))
+        raise SpecError(f"{source}.name: letters, digits, '.', '-' and '_' only (1-80), got {name!r}"
+                        + quote_hint(name))
     desc = d.get("description", "")
     if not isinstance(desc, str):
         raise SpecError(f"{source}.description: must be text")
