@@ -118,13 +118,13 @@ def test_pdhp_paths_on_three_obstacles_are_shorter_than_both_mpcs(v_r):
     """Table II, the issue "Avoidance that wins": the median P-DHP path of 100 seeds is shorter than
     the closed loops of MPC-lc and MPC-dc at every speed (measured with D22: 75.72 / 75.73 / 75.62 m
     against MPC-lc's 76.47 / 76.22 / 75.96 m). Its J_e is not below MPC-lc's (docs/algorithm.md)."""
-    from pdhp_lab.evaluate import rollout_metrics, simulate
-    from pdhp_lab.mpc import MPCController
+    from closed_loops import mpc_closed_loop
 
     sc = replace(resolve_scenario("three-obstacles"), v_r=v_r)
     pd, _ = trained(sc, "pdhp", range(100))
     path = np.median([m["path_length_m"] for m in pd.result().metrics])
     for kind in ("lc", "dc"):
-        m = rollout_metrics(sc, simulate(sc, MPCController(sc, kind), compiled=False))[0]
+        msc, _cfg, _ro, m = mpc_closed_loop("three-obstacles", kind, v_r)
+        assert msc == sc
         assert m["success"], kind
         assert path < m["path_length_m"], (kind, path, m["path_length_m"])

@@ -124,6 +124,21 @@ def wait_until(cond, timeout=15.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+@pytest.fixture(autouse=True)
+def _short_typing_pause(monkeypatch):
+    """A typed value is applied 0.5 s after the last key (NumberBox.pause) and refused, its box
+    put back, once the typing has paused for TYPING_QUIET_S (1.5 s, a person's pause between
+    keys). A raw client sends one value and no more keys, so here they are 0.1 and 0.2 s: the
+    same order of events, 1.3 s less per case. Their real lengths are tested by typing in a
+    page (tests/test_lab_browser.py)."""
+    from pdhp_lab.app.panel import base
+
+    monkeypatch.setattr(base, "TYPING_QUIET_S", 0.2)
+    monkeypatch.setattr(base.NumberBox, "pause", 0.1)
+    monkeypatch.setattr(base.NumberBox, "quiet", 0.2)
+    monkeypatch.setattr(base.PanelBase, "refusal_pause", 0.2)
+
+
 @pytest.fixture
 def lab(tmp_path, monkeypatch):
     monkeypatch.setenv("PDHP_LAB_DATA", str(tmp_path / "data"))

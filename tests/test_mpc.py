@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from closed_loops import mpc_closed_loop
 from pdhp_lab.config import Obstacle
 from pdhp_lab.evaluate import rollout_metrics, simulate
 from pdhp_lab.model import global_step
@@ -295,20 +296,16 @@ def test_bench_mpc_reports_both_methods():
 @pytest.mark.parametrize("preset", ["three-obstacles", "single-obstacle", "s-curve", "circle"])
 @pytest.mark.parametrize("kind", ["lc", "dc"])
 def test_presets_clear_of_obstacles(preset, kind):
-    sc = resolve_scenario(preset)
-    ctrl = MPCController(sc, kind)
-    ro = simulate(sc, ctrl, 1)
-    m = rollout_metrics(sc, ro)[0]
+    _sc, cfg, ro, m = mpc_closed_loop(preset, kind)
     assert m["min_clearance_m"] >= 0.0
     assert m["success"]
-    assert _bounds_respected(ro, ctrl.cfg)
+    assert _bounds_respected(ro, cfg)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("v_r", [1.3, 1.6])
 @pytest.mark.parametrize("kind", ["lc", "dc"])
 def test_three_obstacles_at_table_ii_speeds(kind, v_r):
-    sc = dataclasses.replace(resolve_scenario("three-obstacles"), v_r=v_r)
-    ctrl = MPCController(sc, kind)
-    m = rollout_metrics(sc, simulate(sc, ctrl, 1))[0]
+    sc, _cfg, _ro, m = mpc_closed_loop("three-obstacles", kind, v_r)
+    assert sc.v_r == v_r
     assert m["min_clearance_m"] >= 0.0 and m["success"]
