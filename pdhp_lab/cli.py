@@ -82,6 +82,23 @@ def _port(text: str) -> int:
     return port
 
 
+_LABEL = r"[a-z0-9](?:[a-z0-9-]{0,61}[a-z0-9])?"
+
+
+def _host_name(text: str) -> bool:
+    """Is ``text`` a DNS name or an IP address (IPv6 with or without brackets)?"""
+    import ipaddress
+    import re
+
+    h = text.strip().lower()
+    h = h[1:-1] if h.startswith("[") and h.endswith("]") else h
+    try:
+        ipaddress.ip_address(h)
+        return True
+    except ValueError:
+        return len(h) <= 253 and re.fullmatch(rf"{_LABEL}(?:\.{_LABEL})*\.?", h) is not None
+
+
 def cmd_serve(args) -> int:
     from .app import serve
     from .app.security import _origin, is_loopback_host
@@ -92,6 +109,13 @@ def cmd_serve(args) -> int:
         except ValueError:
             raise CliError(f"--allow-origin {url!r}: give a URL like http://localhost:9000 or "
                            "https://lab.example.com") from None
+    if not args.host.strip():
+        raise CliError("--host: give an address (127.0.0.1, the default, keeps the lab on this machine; "
+                       "0.0.0.0 binds every interface)")
+    for name in args.allow_host:
+        if not _host_name(name):
+            raise CliError(f"--allow-host {name!r}: give a host name (lab.example.com) or an address, "
+                           "without a port or a path")
     if args.token is not None and args.no_token:
         raise CliError("--token and --no-token exclude each other")
     if args.token is not None and len(args.token) < 8:
@@ -191,7 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train on SCENARIO; writes DIR/metrics.json and DIR/weights/seed-<k>.json.")
     p.add_argument("scenario", metavar="SCENARIO")
     p.add_argument("--method", choices=["pdhp", "cs-rl"], default="pdhp")
-    p.add_argument("--seeds", type=int, default=1, metavar="N", help="random initialisations trained at once (default 1)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="random initialisations trained at once, 1-1000 (default 1)")
     p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's params.seed)")
     p.add_argument("--out", default="runs/latest", metavar="DIR",
                    help="output folder (default runs/latest, which each run replaces; another folder that "
@@ -246,16 +271,37 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run the paper's experiments and write DIR/report.md with PNG figures.")
     p.add_argument("--quick", action="store_true", help="10 tests per row instead of 100 (under a minute here; "
                                                         "the full run takes about two)")
-    p.add_argument("--out", default="runs/reproduce", metavar="DIR", help="output folder (default runs/reproduce)")
+    p.add_argument("--out", default="runs/reproduce", metavar="DIR",
+                   help="output folder (default runs/reproduce, which each run replaces; another folder that "
+                        "holds a report is refused without --force)")
+    p.add_argument("--force", action="store_true", help="replace the report an --out folder holds")
     p.set_defaults(func=cmd_reproduce)
+    for p in sub.choices.values():
+        p.set_defaults(parser=p)        # main() reports unknown arguments with the subcommand's usage
     return ap
+
+
+def _did_you_mean(parser: argparse.ArgumentParser, extra: list[str]) -> str:
+    """" (did you mean --method?)" for the first unknown option close to one of ``parser``'s."""
+    import difflib
+
+    known = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    for word in extra:
+        if word.startswith("--"):
+            close = difflib.get_close_matches(word.split("=")[0], known, n=1, cutoff=0.6)
+            if close:
+                return f" (did you mean {close[0]}?)"
+    return ""
 
 
 def main(argv: list[str] | None = None) -> int:
     from .scenario_io import ScenarioError
 
     ap = build_parser()
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra:            # said by the subcommand's parser, with its usage line and a close match
+        sub = getattr(args, "parser", ap)
+        sub.error(f"unrecognized arguments: {' '.join(extra)}{_did_you_mean(sub, extra)}")
     if not getattr(args, "func", None):
         ap.print_help()
         return 0
@@ -276,6 +322,12 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError):
             pass
         return 141
+    except OSError as exc:
+        # a file the command reads or writes failed in a way no check foresaw (a disk full, a
+        # folder removed meanwhile): one line naming the file, not a traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"pdhp-lab {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

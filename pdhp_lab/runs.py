@@ -18,6 +18,7 @@ import numpy as np
 from .atomic import write_atomic
 from .config import Scenario
 from .errors import UserError as CliError
+from .outdirs import make_folder, out_folder
 from .progress import Progress
 from .evaluate import rollout_metrics, simulate
 from .scenario_io import resolve_scenario
@@ -143,20 +144,15 @@ def _out_dir(args, weights: bool) -> tuple[Path, list[Path]]:
     The default folder is replaced by each run; another folder that holds a run is refused
     unless --force, so that no run is lost to a typo or mixed with another (a folder of a
     4-seed training then a 1-seed one kept seed-1..3.json of the first)."""
-    out = Path(args.out)
-    for p in (out, out / "weights") if weights else (out,):
-        if p.exists() and not p.is_dir():
-            raise CliError(f"{p} is a file: --out needs a folder there (the weights go into {out / 'weights'}/)"
-                           if p.name == "weights" and p != out else f"--out {out}: is a file, not a folder")
+    out = out_folder(args.out, "run")
+    if weights and (out / "weights").exists() and not (out / "weights").is_dir():
+        raise CliError(f"{out / 'weights'} is a file: --out needs a folder there (the weights go into {out / 'weights'}/)")
     earlier = _earlier_run(out, weights)
     default = os.path.normpath(args.out) == os.path.normpath(DEFAULT_OUT[args.command])    # (runs/latest/ too)
     if earlier and not (getattr(args, "force", False) or default):
         raise CliError(f"{out} holds an earlier run ({len(earlier)} file(s): {', '.join(str(p.relative_to(out)) for p in earlier[:3])}"
                        f"{', …' if len(earlier) > 3 else ''}): choose another --out, or add --force to replace it")
-    try:
-        (out / "weights" if weights else out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"cannot create output folder {out}: {exc.strerror}") from None
+    make_folder(out / "weights" if weights else out)
     return out, earlier
 
 
@@ -251,13 +247,14 @@ def eval_command(args) -> int:
     warn(sc)
     if bool(args.weights) == bool(args.method):
         raise CliError("give exactly one of --weights FILE or --method mpc-lc|mpc-dc")
-    out, earlier = _out_dir(args, weights=False)
-    prog = Progress()
     if args.weights:
         try:
             w = load_weights_file(args.weights)
         except WeightsError as exc:
             raise CliError(str(exc)) from None
+    out, earlier = _out_dir(args, weights=False)
+    prog = Progress()
+    if args.weights:
         # the lab's what-if rules: the trained parameters, the obstacles mapped, a grown one's
         # field moved out (docs/algorithm.md, "Deployed on an edited scene")
         given = sc

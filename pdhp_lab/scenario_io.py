@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import stat
 from dataclasses import MISSING, fields
 from pathlib import Path as FsPath
 from typing import Any
@@ -197,6 +198,9 @@ def parse_scenario(d: Any, source: str | None = None) -> Scenario:
     d = _mapping(d, top)
     allowed = {f.name for f in fields(Scenario)}
     unknown = sorted(set(d) - allowed)
+    if d.get("format") == "pdhp-lab-weights":    # (weights.FORMAT; weights imports this module)
+        raise ScenarioError(f"{top}: a weights file, not a scenario: roll it out on a scenario with "
+                            "`pdhp-lab eval SCENARIO --weights FILE`, or upload it in the lab (docs/files.md)")
     if {"base", "axes"} <= set(d):           # (the lab's own "Export spec" among them)
         raise ScenarioError(f"{top}: a sweep spec, not a scenario (it has 'base' and 'axes'): run it with "
                             f"`pdhp-lab sweep FILE --out DIR` (docs/sweeps.md)")
@@ -420,14 +424,24 @@ def loads_scenario(text: str | bytes, source: str = "<text>") -> Scenario:
 def read_bounded(path: str | os.PathLike, max_bytes: int, error: type[ValueError], *,
                  too_large: str, missing: str, directory: str) -> bytes:
     """The bytes of a user's file, or one ``error`` naming the file: over ``max_bytes``
-    (checked before reading), missing, a directory, unreadable. Message templates take
-    ``{p}`` (the path), ``{size}`` and ``{max}``."""
+    (checked before reading, and again while reading: the file may grow), missing, a
+    directory, not a regular file (a device such as /dev/zero, a named pipe: no end, or none
+    until a writer comes), unreadable. Message templates take ``{p}`` (the path), ``{size}``
+    and ``{max}``."""
     p = FsPath(path)
     try:
-        size = p.stat().st_size
-        if size > max_bytes:
-            raise error(too_large.format(p=p, size=size, max=max_bytes))
-        return p.read_bytes()
+        st = p.stat()
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{p}: not a regular file (a device, a pipe or a socket); give a file")
+        if st.st_size > max_bytes:
+            raise error(too_large.format(p=p, size=st.st_size, max=max_bytes))
+        with open(p, "rb") as f:
+            data = f.read(max_bytes + 1)
+        if len(data) > max_bytes:
+            raise error(too_large.format(p=p, size=f"over {max_bytes}", max=max_bytes))
+        return data
     except FileNotFoundError:
         raise error(missing.format(p=p)) from None
     except IsADirectoryError:

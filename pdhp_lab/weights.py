@@ -150,6 +150,8 @@ def load_weights(data: str | bytes, source: str = "<weights>") -> dict:
     seed = w.get("seed")
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise WeightsError(f"{source}: seed: must be an integer")
+    if w.get("scenario") is None:
+        raise WeightsError(f"{source}: scenario: missing (a weights file holds the scenario it was trained on)")
     try:
         sc = parse_scenario(w.get("scenario"), f"{source}: scenario")
     except ScenarioError as exc:

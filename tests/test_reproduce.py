@@ -99,7 +99,8 @@ def test_target_rows_judge_each_target_on_its_number():
 
 def test_ctrl_c_stops_reproduce_at_once_and_leaves_the_earlier_report(tmp_path):
     """Ctrl-C in a terminal (SIGINT to the whole process group, the MPC workers too): the run
-    stops within seconds with code 130, no traceback, and the output folder is as it was. (The
+    stops within seconds with code 130, no traceback, and the output folder is as it was, although
+    --force lets the run replace its report. (The
     sweep engine used to swallow the interrupt: the run went on for a minute, then crashed and
     overwrote report.json with an empty Table I.)"""
     import os
@@ -112,8 +113,8 @@ def test_ctrl_c_stops_reproduce_at_once_and_leaves_the_earlier_report(tmp_path):
     out = tmp_path / "rep"
     out.mkdir()
     (out / "report.md").write_text("the earlier report\n")
-    p = subprocess.Popen([sys.executable, "-m", "pdhp_lab.cli", "reproduce", "--quick", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen([sys.executable, "-m", "pdhp_lab.cli", "reproduce", "--quick", "--out", str(out),
+                          "--force"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     err: list[str] = []
     started = threading.Event()
 

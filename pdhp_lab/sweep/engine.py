@@ -24,6 +24,7 @@ import csv
 import io
 import json
 import os
+import socket
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -487,17 +488,44 @@ def _run_local(spec, todo, workers, record, stop) -> None:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+RAY_CONNECT_TIMEOUT_S = 5.0       # s: Ray itself retries an unreachable head for minutes
+
+
+def check_ray_address(address: str) -> None:
+    """A cluster address for ``--ray``, or a SweepError: ``auto`` (the cluster Ray finds from this
+    machine) passes; HOST:PORT (a Ray head's GCS, e.g. 10.0.0.5:6379) and ray://HOST:PORT (Ray
+    Client) must be well formed and answer a TCP connection within RAY_CONNECT_TIMEOUT_S."""
+    if address == "auto":
+        return
+    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = rest.rpartition(":")
+    host = host.strip().removeprefix("[").removesuffix("]")      # [::1]:6379
+    if not (sep and host and port.isdigit() and 1 <= int(port) <= 65535):
+        raise SweepError(f"--ray {address!r}: give HOST:PORT of a Ray head (e.g. 10.0.0.5:6379), "
+                         "ray://HOST:PORT (Ray Client) or auto")
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise SweepError(f"--ray {address}: nothing answers at {host}:{port} ({exc.strerror or exc}); "
+                         "is a Ray head running there ('ray start --head')?") from None
+
+
 def _run_ray(spec, todo, address, workers, record, stop) -> None:
     try:
         import ray
     except ImportError:
         raise SweepError("--ray needs Ray: pip install 'pdhp-lab[cluster]'") from None
+    if address:
+        check_ray_address(address)
     by_index = {c.index: c for c in todo}
     started = False
     if not ray.is_initialized():
         kw = dict(include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
         if address:
-            ray.init(address=address, **kw)
+            try:
+                ray.init(address=address, **kw)
+            except (ConnectionError, ValueError, RuntimeError) as exc:   # e.g. "auto" and no cluster
+                raise SweepError(f"--ray {address}: {str(exc).strip().splitlines()[0][:300]}") from None
         else:
             ray.init(num_cpus=max(1, int(workers if workers is not None else (os.cpu_count() or 1))), **kw)
         started = True

@@ -230,6 +230,9 @@ def _axis(d, where: str, base: Scenario) -> Axis:
 def parse_spec(d: Any, source: str = "spec", root: Optional[Path] = None) -> SweepSpec:
     """Validate a mapping (from YAML) into a ``SweepSpec``; every error names the field.
     ``root``: the spec file's folder, where a relative base file is looked for first."""
+    if isinstance(d, dict) and d.get("format") == "pdhp-lab-weights":
+        raise SpecError(f"{source}: a weights file, not a sweep spec (a spec has 'base: <scenario>' and 'axes'; "
+                        "docs/sweeps.md): roll it out with `pdhp-lab eval SCENARIO --weights FILE`")
     if isinstance(d, dict) and "axes" not in d and {"path", "robot", "obstacles", "params"} & set(d):
         raise SpecError(f"{source}: a scenario, not a sweep spec (a spec has 'base: <scenario>' and 'axes'; "
                         "docs/sweeps.md)")
@@ -342,17 +345,23 @@ def load_spec(path_or_name: str) -> SweepSpec:
 
     from ..scenario_io import read_bounded, safe_load, yaml_problem
 
+    from ..scenario_io import _presets_dir
+
     p = Path(path_or_name)
     if not p.suffix and not p.exists():
-        from ..scenario_io import _presets_dir
-
+        presets = sorted(f.stem for f in (_presets_dir() / "sweeps").glob("*.yaml"))
+        if path_or_name not in presets:
+            raise SpecError(f"{path_or_name}: no such file, nor a sweep preset (the presets: "
+                            f"{', '.join(presets)}; 'pdhp-lab presets' describes them)")
         p = _presets_dir() / "sweeps" / f"{path_or_name}.yaml"
     raw = read_bounded(p, 1_000_000, SpecError, too_large="{p}: {size} bytes is too large for a sweep spec",
-                       missing="{p}: no such file (nor a sweep preset)", directory="{p}: is a directory")
+                       missing="{p}: no such file", directory="{p}: is a directory, not a sweep spec")
     try:
         d = safe_load(raw)
     except yaml.YAMLError as exc:
         raise SpecError(f"{p}: {yaml_problem(exc)}") from None
+    if d is None:
+        raise SpecError(f"{p}: empty file (a sweep spec has 'base: <scenario>' and 'axes'; docs/sweeps.md)")
     return parse_spec(d, f"{p}: spec", root=p.parent)
 
 

@@ -1,0 +1,53 @@
+"""The commands' output folders: checked before any work starts, so that a run never ends in a
+traceback because of its folder, and no command mixes its files with another command's.
+
+Each command writes one kind of result, known by its marker files: ``train`` and ``eval`` a run
+(metrics.json), ``sweep`` a sweep (results.csv, spec.yaml), ``reproduce`` a report (report.json,
+report.md). A folder that holds another kind is refused, whatever the options; whether a folder
+of the same kind is replaced (``--force``, the default folders) or continued (``sweep
+--resume``) is each command's rule.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import UserError
+
+__all__ = ["KINDS", "out_folder", "make_folder"]
+
+KINDS = {
+    "run": ("a training or evaluation run", ("metrics.json",)),
+    "sweep": ("a sweep", ("results.csv", "spec.yaml")),
+    "report": ("a reproduction report", ("report.json", "report.md")),
+}
+
+
+def out_folder(text: str, kind: str, option: str = "--out") -> Path:
+    """The folder ``text`` names, for results of ``kind`` (a key of KINDS), or a UserError: an
+    empty name (it would be the current folder), a file, a folder that holds another kind of
+    result, or one whose marker file of this kind is not a file (writing it would fail after
+    the work)."""
+    if not str(text).strip():
+        raise UserError(f"{option}: give a folder name (an empty one would write into the current folder)")
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{option} {out}: is a file, not a folder")
+    if not out.is_dir():
+        return out
+    for other, (what, markers) in KINDS.items():
+        for name in markers:
+            p = out / name
+            if other != kind and p.exists():
+                raise UserError(f"{option} {out}: holds {what} ({name}), not {KINDS[kind][0]}: choose another folder")
+            if other == kind and p.exists() and not p.is_file():
+                raise UserError(f"{p}: is not a file, so the results cannot be written there: choose another {option}")
+    return out
+
+
+def make_folder(path: Path, option: str = "--out") -> Path:
+    """``mkdir -p`` with the failing folder named in a UserError."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{option}: cannot create the folder {exc.filename or path}: {exc.strerror}") from None
+    return path
