@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 import socket
 import subprocess
@@ -92,7 +93,7 @@ def test_state_machine_idle_training_paused_done(lab):
     assert {"success", "min_clearance_m", "path_length_m", "J_e", "final_tracking_error_m",
             "step_time_us_median"} <= set(res.metrics[0])
     st = lab.status_text()
-    assert st.startswith("Done · Phase 2 · iteration ") and "success" in st
+    assert re.match(r"Done · Phase 2( · iteration \d+/| converged at \d+/)\d+ · ", st) and "success" in st, st
     # the scene shows the passes, the nominal trajectory and the replay robot
     nodes = scene_nodes(lab)
     assert {"/train/trajectories", "/train/nominal", "/replay/robot"} <= nodes
@@ -100,6 +101,25 @@ def test_state_machine_idle_training_paused_done(lab):
     h = lab.history
     assert len(h.it1) + len(h.it2) == lab.iterations_done
     assert len(h.eta) == len(h.it2) and h.it2
+
+
+@pytest.mark.parametrize("it2, eps2, says", [(30, None, "Done · Phase 2 converged at 28/30 · "),
+                                            (3, 0.0, "Done · Phase 2 · iteration 3/3 · ")])
+def test_the_done_status_says_whether_the_last_phase_converged_or_reached_its_cap(it2, eps2, says):
+    """"Done · Phase 2 · iteration 28/30" beside a full progress bar read as two passes short.
+    At the cap the count is full and says it."""
+    from pdhp_lab.app.session import Session
+    from pdhp_lab.scenario_io import resolve_scenario
+
+    sc = resolve_scenario("single-obstacle")          # (seed 0 converges in phase 2 at its 28th pass)
+    sc = sc.with_params(max_iter_phase2=it2, **({} if eps2 is None else {"eps2": eps2}))
+    s = Session(scenario=sc, pace="as fast as possible")
+    try:
+        s.train()
+        assert s.wait(timeout=120) == "done"
+        assert s.status_text().startswith(says), s.status_text()
+    finally:
+        s.close_session()
 
 
 def test_stop_is_prompt_even_at_a_slow_pace(lab):

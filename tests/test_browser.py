@@ -72,13 +72,18 @@ def dismiss_notifications(page) -> None:
         pass        # a GPU browser shows no such notice
 
 
+# the status line's phase and pass: "Phase 1 · iteration 7/30"; a finished run whose last phase
+# stopped before its cap: "Phase 2 converged at 28/30"
+STATUS_RE = r"Phase (\d)(?: · iteration | converged at )(\d+)/(\d+)"
+
+
 def status(page) -> str:
-    txt = page.get_by_text(re.compile(r"Phase \d · iteration \d+/\d+")).first.inner_text()
+    txt = page.get_by_text(re.compile(STATUS_RE)).first.inner_text()
     return txt.strip()
 
 
 def iteration_of(text: str) -> int:
-    m = re.search(r"Phase (\d) · iteration (\d+)/(\d+)", text)
+    m = re.search(STATUS_RE, text)
     assert m, text
     return int(m.group(2))
 
@@ -152,7 +157,7 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         # --- no early stop on convergence, so that the run lasts (Parameters tab)
         page.get_by_role("tab", name="Parameters").click()
         page.get_by_text("Iterations", exact=True).click()      # open the folder
-        for label in ("tolerance ε_1", "tolerance ε_2"):
+        for label in ("ε₁ (tolerance)", "ε₂ (tolerance)"):
             box = text_box(page, label)
             box.fill("0")
             box.press("Enter")

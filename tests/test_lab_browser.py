@@ -148,7 +148,7 @@ def test_a_typed_parameter_is_kept_exactly_in_the_page(browser, mpc_lab):  # noq
         page.get_by_text("Q₂ diagonal", exact=True).click()
         p = lab.scenario.params
         for label, text, now in (("μ (weight of B_o)", "1e4", lambda p: p.mu == 1e4),
-                                 ("tolerance ε_1", "0.000001", lambda p: p.eps1 == 1e-6),
+                                 ("ε₁ (tolerance)", "0.000001", lambda p: p.eps1 == 1e-6),
                                  ("μ_c (sub-critic W_c)", "2.5E-5", lambda p: p.mu_c == 2.5e-5),
                                  ("Q₂[e_y]", "0.00003", lambda p: p.Q2 == (p.Q2[0], 3e-5) + p.Q2[2:]),
                                  # a linear slider's own box: decimals past its step 0.01 are kept
@@ -232,11 +232,11 @@ def test_numbers_typed_as_people_type_them_in_the_scenario_tab(browser, mpc_lab)
         page.get_by_role("tab", name="Parameters").click()
         page.get_by_text("Iterations", exact=True).click()
         it0 = lab.scenario.params.max_iter_phase1
-        b = typed("iterations, phase 1", "2.5")
+        b = typed("phase 1 passes", "2.5")
         wait_until(lambda: "params.max_iter_phase1: '2.5' is not a whole number" in lab.message, timeout=10,
                    what="the refusal")
         wait_until(lambda: b.input_value() == str(it0), timeout=10, what="the box put back")
-        b = typed("iterations, phase 1", "1e1")
+        b = typed("phase 1 passes", "1e1")
         wait_until(lambda: lab.scenario.params.max_iter_phase1 == 10, timeout=10, what="10 iterations")
         shot(page, "25-typed-as-people-type", settle=0.5)
     finally:
@@ -283,10 +283,10 @@ def test_cs_rl_trains_both_of_its_phases_in_the_page(browser, mpc_lab):  # noqa:
         choose_method(page, "CS-based RL")
         wait_until(lambda: lab.method == "cs-rl", what="CS-based RL chosen in the page")
         page.get_by_role("button", name="Train").click()
-        page.get_by_text(re.compile(r"Phase 1 trains from 1\.00 m behind the leader and 1\.50 m off the path"))\
+        page.get_by_text(re.compile(r"Phase 1 trains from 1\.00 m behind the leader, 1\.50 m off the path"))\
             .first.wait_for(timeout=20_000)
         wait_until(lambda: lab.state == "done", timeout=60, what="CS-based RL run done")
-        wait_until(lambda: re.match(r"Done · Phase 2 · iteration \d+/\d+", status_line(page)), timeout=10,
+        wait_until(lambda: re.match(r"Done · Phase 2( · iteration | converged at )\d+/\d+", status_line(page)), timeout=10,
                    what="phase 2 in the status line")
         assert "/compare/cs-rl" in scene_names(page)
         shot(page, "22-cs-rl-two-phases", settle=1.5)

@@ -146,6 +146,25 @@ def test_the_charts_come_with_the_first_run_and_follow_a_new_run_of_the_same_ver
     assert plots._J2.title == "J_r2 per iteration (phase 2, Fig. 4)"
 
 
+def test_the_clearance_is_drawn_only_for_the_passes_that_have_one():
+    """Phase 1 learning the path alone has no clearance (nan); the curve used to be drawn through
+    those passes with phase 2's first value, a plateau nobody measured. It now starts with phase
+    2, on phase 2's iterations as J_r2 and η do; a run whose phase 1 sees the obstacles keeps
+    every pass, numbered over both phases."""
+    import math
+
+    from pdhp_lab.app.plots import CLR_TITLE, CLR_TITLE_ALL, RunHistory, clearance_series
+
+    nan = math.nan
+    h = RunHistory(it1=[1, 2, 3], J1=[3.0, 2.0, 1.0], it2=[1, 2], J2=[5.0, 4.0], it_all=[1, 2, 3, 4, 5],
+                   clearance=[nan, nan, nan, 0.45, 0.3], phase1_blind=True, version=5)
+    x, c, title = clearance_series(h)
+    assert x.tolist() == [1.0, 2.0] and c.tolist() == [0.45, 0.3] and title == CLR_TITLE
+    h.clearance = [0.9, 0.8, nan, 0.45, 0.3]          # phase 1 among the obstacles; one pass without
+    x, c, title = clearance_series(h)
+    assert x.tolist() == [1.0, 2.0, 4.0, 5.0] and c.tolist() == [0.9, 0.8, 0.45, 0.3] and title == CLR_TITLE_ALL
+
+
 @pytest.mark.parametrize("metrics, n1, n2", [
     (None, 0, 0), ({}, 0, 0), ({"J_r1": "x"}, 0, 0), ({"J_r1": [[1, 2], [3]]}, 0, 0),
     ({"J_r1": [3.0, 2.0], "J_r2": [5.0], "eta_per_iteration": [[[1, 2]]]}, 2, 1),   # eta malformed

@@ -657,17 +657,17 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
             msg = s.snapshot()["message"]
             assert s.wait(timeout=60) == "done"
             off = max(abs(y), 1.5)
-            assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader and {off:.2f} m off the path, "
-                                  f"parallel to the path, at {v_r + 0.5:.2f} m/s (the leader: {v_r:.2f} m/s)"), msg
-            assert msg.endswith(f"the robot: {abs(y):.2f} m off the path, parallel to the path, at 0.00 m/s."), msg
+            assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader, {off:.2f} m off the path, "
+                                  f"parallel, at {v_r + 0.5:.2f} m/s (D12, D14, D16); "), msg
+            assert msg.endswith(f"from the robot: {abs(y):.2f} m off, parallel, at 0.00 m/s."), msg
         finally:
             s.close_session()
     # a robot turned 0.3 rad (17 deg) from the path: phase 1 still trains parallel to it (D16)
     tilted = dc_replace(sc, robot=dc_replace(sc.robot, y=-1.0, theta=0.3))
     msg = phase1_note(tilted)
-    assert "1.50 m off the path, parallel to the path, at" in msg, msg
+    assert "1.50 m off the path, parallel, at" in msg, msg
     # (e_y is the robot-frame lateral error: 1 m * cos 0.3 = 0.96 m)
-    assert msg.endswith("the robot: 0.96 m off the path, 17° to the path, at 0.00 m/s."), msg
+    assert msg.endswith("the robot: 0.96 m off, 17° to the path, at 0.00 m/s."), msg
     assert phase1_note(sc, Variant.literal()) == ""
     assert phase1_note(sc, Variant(phase1_e_v=None, phase1_excite_x=None, phase1_excite=1.0)) == ""   # 1 m off
 

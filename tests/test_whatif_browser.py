@@ -138,7 +138,7 @@ def test_a_slider_retrains_live(browser, lab):  # noqa: F811
                                  and lab.result is not None else None), timeout=30, what="retrained result")
         assert mu == lab.scenario.params.mu
         page.get_by_role("tab", name="Run").click()
-        wait_until(lambda: re.search(r"Retrained · Phase 2 · iteration \d+/30 .*success 1/1", page_text(page)),
+        wait_until(lambda: re.search(r"Retrained · Phase 2 (· iteration |converged at )\d+/30 .*success 1/1", page_text(page)),
                    timeout=10, what="the retrained result in the page")
         took = time.perf_counter() - t_release
         # the number box shows the value, to three digits (what the log slider sets)
@@ -185,7 +185,7 @@ def test_a_sweep_fills_in_and_a_cell_loads(browser, lab):  # noqa: F811
         shot(page, "33-sweep-done", settle=0.8)
         # click the last cell of the second row: β_a = 0.1, μ = 100
         spec = lab.sweep.specs[0]
-        row = page.get_by_text(re.compile(r"^β_a = 0\.1$")).first
+        row = page.get_by_text(re.compile(r"^β_a = 0\.1, μ =$")).first
         assert row.count() == 1
         group = page.locator("div", has=row).filter(has=page.get_by_role("button", name="100", exact=True)).last
         group.get_by_role("button", name="100", exact=True).click()

@@ -145,6 +145,25 @@ def history_from_metrics(m: dict) -> RunHistory:
     return h
 
 
+X_LABEL_FONT = "12px system-ui, -apple-system, sans-serif"
+CLR_TITLE = "min clearance per iteration (phase 2)"
+CLR_TITLE_ALL = "min clearance per pass (phase 1, then 2)"
+
+
+def clearance_series(h: RunHistory) -> tuple[np.ndarray, np.ndarray, str]:
+    """(x, clearance [m], title) of the passes whose clearance is plotted. Only those: the others
+    (phase 1 learning the path alone, a pass without obstacles) have none, and a curve drawn
+    through them showed phase 2's first value as a plateau over phase 1. When only phase 2's
+    passes have one, x is phase 2's iteration, as on the J_r2 and η charts; otherwise the pass
+    number over both phases."""
+    n1 = len(h.it1)
+    idx = [i for i, c in enumerate(h.clearance) if math.isfinite(c)]
+    c = np.asarray([h.clearance[i] for i in idx], float)
+    if all(i >= n1 for i in idx) and len(h.it2) >= len(h.clearance) - n1:
+        return np.asarray([h.it2[i - n1] for i in idx], float), c, CLR_TITLE
+    return np.asarray([h.it_all[i] for i in idx], float), c, CLR_TITLE_ALL
+
+
 def _clean(y):
     """uPlot draws gaps for nulls, but NaN breaks its auto-range: replace by the
     nearest finite value (or 0)."""
@@ -182,7 +201,8 @@ class Plots:
 
     def _make(self) -> None:
         gui = self._gui
-        axes = ({"label": "iteration"}, {"label": ""})
+        # (uPlot's axis label, bold 14 px in 30 px, took a quarter of a 150 px chart)
+        axes = ({"label": "iteration", "labelSize": 18, "labelGap": 0, "labelFont": X_LABEL_FONT}, {"label": ""})
         with self._folder:
             self._J1 = gui.add_uplot(
                 (_E0, _E0), ({"label": "iteration"}, {"label": "J_r1", "stroke": "#1f77b4", "width": 2}),
@@ -200,9 +220,9 @@ class Plots:
                 title="eta_o entries, obstacle 1 (phase 2, Fig. 6)", scales=_SCALES, axes=axes, height=170, padding=CHART_PADDING)
             self._clr = gui.add_uplot(
                 (_E0, _E0, _E0),
-                ({"label": "iteration"}, {"label": "clearance [m] (passes that see the obstacles)", "stroke": "#2ca02c", "width": 2},
+                ({"label": "iteration"}, {"label": "||q - q_o|| - r - r_o [m]", "stroke": "#2ca02c", "width": 2},
                  {"label": "safe bound", "stroke": "#d62728", "dash": (6, 4), "width": 1, "points": {"show": False}}),
-                title="min clearance ||q - q_o|| - r - r_o per pass",
+                title=CLR_TITLE,
                 scales=_SCALES, axes=axes, height=150, padding=CHART_PADDING)
         self._note.visible = False
 
@@ -234,10 +254,11 @@ class Plots:
         else:
             self._eta.data = (e,) * 5
         if has_clr:
-            x = np.asarray(h.it_all, float)
-            c = np.asarray([v for v in h.clearance if math.isfinite(v)])
+            x, c, title = clearance_series(h)
+            if self._clr.title != title:
+                self._clr.title = title
             _fit_ranges(self._clr, [c], x, include_zero=True, floor=0.1)
-            self._clr.data = (x, _clean(h.clearance), np.zeros(len(x)))
+            self._clr.data = (x, c, np.zeros(len(x)))
         else:
             self._clr.data = (e, e, e)
         # a chart without data is hidden (one point at 0 on a 0-100 axis read as a value), and

@@ -41,11 +41,12 @@ def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
 
     def heading(e):          # e_theta = theta_r - theta [rad]
         d = float(np.degrees(e[2]))
-        return "parallel to the path" if abs(d) < 0.05 else f"{abs(d):.0f}° to the path"
+        return "parallel" if abs(d) < 0.05 else f"{abs(d):.0f}° to the path"
 
-    return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader and {abs(e1[1]):.2f} m off the path, "
-            f"{heading(e1)}, at {v_r - e1[3]:.2f} m/s (the leader: {v_r:.2f} m/s) (D12, D14, D16). Phase 2 and the "
-            f"replay start at the robot: {abs(e0[1]):.2f} m off the path, {heading(e0)}, at {v_r - e0[3]:.2f} m/s.")
+    # (short: the message line sits above the tabs, and each line it takes moves them down)
+    return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader, {abs(e1[1]):.2f} m off the path, "
+            f"{heading(e1)}, at {v_r - e1[3]:.2f} m/s (D12, D14, D16); phase 2 and the replay from the robot: "
+            f"{abs(e0[1]):.2f} m off, {heading(e0)}, at {v_r - e0[3]:.2f} m/s.")
 
 
 class RunMixin:

@@ -221,8 +221,10 @@ def draw_obstacles(scene, sc: Scenario, selected: int | None, locked: bool,
         scene.add_line_segments(f"/obstacles/{i}/influence",
                                 _circle(0, 0, sc.params.r_d, n=72, dashed=True),
                                 COLORS["influence"], thickness=2.0, thickness_units="screen")
-        scene.add_label(f"/obstacles/{i}/label", f"obstacle {i + 1}", position=(0.0, 0.0, 1.3),
-                        anchor="bottom-center", font_screen_scale=0.7)
+        # (below the safety ring on the ground: above the body, seen from the top, it hid the
+        # body, the ring and the detour the robot drives there)
+        scene.add_label(f"/obstacles/{i}/label", f"obstacle {i + 1}",
+                        position=(0.0, -(r + o.radius) - 0.15, 0.0), anchor="top-center", font_screen_scale=0.7)
         if on_click is not None:
             body.on_click(lambda ev, i=i: on_click(i, ev))
         if on_drag is not None:
@@ -452,5 +454,6 @@ def legend_html() -> str:
     rows += [(sw(METHOD_COLORS[m]), f"kept result: {METHOD_LABELS[m]}") for m in METHOD_COLORS]
     rows.append((sw(stale_color(METHOD_COLORS["pdhp"]), "dashed"), "kept result, stale (scenario changed)"))
     body = "".join(f'<div style="font-size:0.8em;line-height:1.5">{a}{b}</div>' for a, b in rows)
-    return f'<div style="padding:2px 4px">{body}</div>'
+    # (right padding: the panel's html runs to the folder's right edge, under its scroll bar)
+    return f'<div style="padding:2px 0.9em 2px 0.45em">{body}</div>'
 

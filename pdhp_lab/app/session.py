@@ -258,6 +258,12 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 if st == "idle":        # (the cap as it is now: set since the last run, or loaded)
                     mx = self._scenario.params.max_iter_phase1 if ph == 1 else self._scenario.params.max_iter_phase2
                 s = f"{head} · Phase {ph} · iteration {it}/{mx}"
+                res = self._result
+                if (st == "done" and res is not None and res.kind == "training" and 0 < it < mx
+                        and not any(m.get("diverged") for m in res.metrics)):
+                    # ("iteration 28/30" beside a full bar read as two passes short; short, so that
+                    # the line still fits the panel)
+                    s = f"{head} · Phase {ph} converged at {it}/{mx}"
             if st != "idle" and el:
                 s += f" · {el:.1f} s"
             if self._result is not None and st in ("done", "stopped"):

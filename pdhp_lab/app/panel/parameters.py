@@ -42,10 +42,10 @@ PARAM_SPECS = {
          "half-angle of the detection sector"),
     ],
     "Iterations": [
-        ("max_iter_phase1", "iterations, phase 1", "int", 0, 500, 1, "maximum passes of phase 1"),
-        ("max_iter_phase2", "iterations, phase 2", "int", 0, 500, 1, "maximum passes of phase 2 (0: phase 1 only)"),
-        ("eps1", "tolerance ε_1", "log", 1e-6, 0.1, 0.0001, "stop phase 1 when |ΔJ_r1| ≤ ε_1 |J_r1|"),
-        ("eps2", "tolerance ε_2", "log", 1e-6, 0.1, 0.0001, "stop phase 2 when |ΔJ_r2| ≤ ε_2 |J_r2|"),
+        ("max_iter_phase1", "phase 1 passes", "int", 0, 500, 1, "the most passes phase 1 runs (it stops earlier on ε₁)"),
+        ("max_iter_phase2", "phase 2 passes", "int", 0, 500, 1, "the most passes phase 2 runs (it stops earlier on ε₂; 0: phase 1 only)"),
+        ("eps1", "ε₁ (tolerance)", "log", 1e-6, 0.1, 0.0001, "stop phase 1 when |ΔJ_r1| ≤ ε₁ |J_r1|"),
+        ("eps2", "ε₂ (tolerance)", "log", 1e-6, 0.1, 0.0001, "stop phase 2 when |ΔJ_r2| ≤ ε₂ |J_r2|"),
         ("init_scale", "initial weights ±", "log", 1e-3, 10.0, 0.01, "weights ~ U(−s, s)"),
     ],
 }

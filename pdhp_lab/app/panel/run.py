@@ -271,7 +271,7 @@ class RunPanel:
     def _costs_md(c: dict, whatif: bool) -> str:
         what = "what-if run" if whatif else "replayed run"
         return (f"**Cost of the {what}**, r = ‖e‖²_Q₁ + ‖u − u_r‖²_R₁ + μB_o summed over its steps:\n\n"
-                "| tracking | input | barrier | total |\n|---|---|---|---|\n"
+                "| tracking | input | barrier | total |\n|---:|---:|---:|---:|\n"
                 f"| {fmt(c['tracking'])} | {fmt(c['input'])} | {fmt(c['barrier'])} | {fmt(c['total'])} |")
 
     @staticmethod
@@ -347,7 +347,7 @@ class RunPanel:
         else:
             hdr = "| metric | " + " | ".join(f"seed {res.seeds[j] if j < len(res.seeds) else j}"
                                              for j in range(len(cols))) + " |"
-        sep = "|---|" + "---|" * len(cols)
+        sep = "|:---|" + ":---|" * len(cols)          # (explicit: viser centres headers over left-aligned cells)
         rows = [
             ("success", lambda m: fmt(m.get("success")) if m.get("success") else
              "no: " + "; ".join(failure_reasons(m) or ["–"])),

@@ -27,7 +27,7 @@ class ScenarioPanel:
         self._preset_names = names
         self.gui_preset = gui.add_dropdown("Preset", ("(custom)",) + tuple(names),
                                            initial_value=lab.preset if lab.preset in names else "(custom)",
-                                           hint="Load a scenario from presets/")
+                                           hint="Load one of the preset scenarios (the paper's Fig. 5 and Fig. 9 among them)")
         self.gui_preset.on_update(self._on_preset)
         self.gui_mode = gui.add_dropdown("Mouse", tuple(str(m) for m in MODES), initial_value=str(lab.mode),
                                          hint="What a click on the ground does")

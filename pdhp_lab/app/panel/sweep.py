@@ -92,7 +92,8 @@ def heatmap_html(spec, summary: list, metric: str, waiting: bool = True) -> str:
     # letter by letter
     axes_line = f"{axis_symbol(a1.name)} across →" + (f" · {axis_symbol(a2.name)} down ↓" if a2 else "")
     return (f'<div style="font-size:0.75em;font-weight:600;padding:0 4px 2px">{axes_line}</div>'
-            '<table style="font-size:0.72em;border-collapse:collapse;width:100%;table-layout:fixed">'
+            # (100 % ran over the folder's right border, which has no padding on that side)
+            '<table style="font-size:0.72em;border-collapse:collapse;width:calc(100% - 0.6em);table-layout:fixed">'
             '<colgroup><col style="width:3.4em"></colgroup>'
             f'<tr><th></th>{head}</tr>'
             f'{"".join(rows)}</table>'
@@ -153,7 +154,7 @@ class SweepPanel:
                 a = f"Axis {k + 1}"
                 opts = labels if k == 0 else (_NONE,) + labels
                 w = (gui.add_dropdown(a, opts, initial_value=name,
-                                      hint="across the heatmap" if k == 0 else "down the heatmap ((none): one axis)"),
+                                      hint="across the heatmap" if k == 0 else "down the heatmap; (none) for a sweep of one axis"),
                      gui.add_text(f"{a} from", exact_text(lo), hint="typed exactly (e.g. 0.001 or 1e-3)"),
                      gui.add_text(f"{a} to", exact_text(hi), hint="typed exactly (e.g. 0.001 or 1e-3)"),
                      gui.add_text(f"{a} cells", str(n), hint="a whole number 1-40"),
@@ -313,7 +314,7 @@ class SweepPanel:
         if view.kind == "table1":
             for part, spec in enumerate(view.specs):
                 cells = spec.cells_list()
-                rows.append((part, f"{METHOD_LABELS[spec.methods[0]]}, {axis_symbol(spec.axes[0].name)}",
+                rows.append((part, f"{METHOD_LABELS[spec.methods[0]]}, {axis_symbol(spec.axes[0].name)} =",
                              [c.index for c in cells], cell_labels(spec.axes[0].values)))
         else:
             spec = view.specs[0]
@@ -324,7 +325,9 @@ class SweepPanel:
             idx = {tuple(v for _, v in c.values): c.index for c in cells}
             for v2 in (a2.values if a2 else (None,)):
                 row = [idx[(v1, v2) if a2 else (v1,)] for v1 in a1.values]
-                rows.append((0, f"{axis_symbol(a2.name)} = {v2:.3g}" if a2 else axis_symbol(a1.name), row, labels))
+                # (the row's value, then the column axis the buttons are values of: "β_a = 0.1, μ =")
+                rows.append((0, f"{axis_symbol(a2.name)} = {v2:.3g}, {axis_symbol(a1.name)} =" if a2
+                             else f"{axis_symbol(a1.name)} =", row, labels))
         self._cell_rows = [(p, r, lab) for p, _, r, lab in rows[:MAX_ROWS]]
         while len(self.gui_sw_cells) < min(len(rows), MAX_ROWS):
             self._cell_row()
@@ -336,8 +339,8 @@ class SweepPanel:
                 self._set(h, "visible", True)
             else:
                 self._set(h, "visible", False)
-        note = ("**Load a cell** (its scenario, method and seeds; its runs are trained at once). A row is "
-                "the value on its left; a button's label is the column's value:")
+        note = ("**Load a cell** (its scenario, method and seeds; its runs are trained at once): a row's "
+                "label ends with the axis its buttons are values of.")
         if len(rows) > MAX_ROWS:
             note += f" the first {MAX_ROWS} rows have buttons."
         self._set(self.gui_sw_cells_md, "content", note)
