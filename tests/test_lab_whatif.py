@@ -615,20 +615,24 @@ def test_the_sweep_ranges_are_read_as_typed(lab):
 
 def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(lab):
     g = lab.gui
+    # before any sweep: no empty bar and no empty Results folder (they looked broken)
+    assert not g.gui_sw_progress.visible and not g._sw_results.visible
     lab.start_sweep([{"name": "mu", "logspace": {"start": 0.1, "stop": 10, "num": 3}}], seeds=2)
     assert lab.wait_sweep(120)
     lab.flush()
-    assert g.gui_sw_line.visible
+    assert g.gui_sw_line.visible and g.gui_sw_progress.visible and g._sw_results.visible
     x, med, lo, hi = g.gui_sw_line.data
     assert np.allclose(x, [-1.0, 0.0, 1.0]) and np.all(lo <= med) and np.all(med <= hi)   # log10 of the values
     assert [a["label"] for a in g.gui_sw_line.axes] == ["log₁₀ μ", "success rate"]      # (it said "x")
     assert "Sweep done** · 3/3 cells" in g.gui_sw_status.content
     assert g.gui_sw_cells[0].visible and tuple(g.gui_sw_cells[0].options) == ("0.1", "1", "10")
+    assert g.gui_sw_cells[0].label == "μ ="               # the row ends with the buttons' axis
     lab.start_sweep([{"name": "mu", "values": [0.5, 2.0]}, {"name": "beta_a", "values": [0.1, 0.4]}], seeds=2)
     assert lab.wait_sweep(120)
     lab.flush()
     assert not g.gui_sw_line.visible and g.gui_sw_map.content.count("/2</td>") == 4
     assert [h.visible for h in g.gui_sw_cells] == [True, True]      # one row per beta_a value
+    assert [h.label for h in g.gui_sw_cells] == ["β_a = 0.1, μ =", "β_a = 0.4, μ ="]
     g.gui_sw_metric.value = "J_e, median"
     lab.flush()
     assert "J_e, median: colour from" in g.gui_sw_map.content

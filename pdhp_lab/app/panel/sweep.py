@@ -171,9 +171,10 @@ class SweepPanel:
         self.gui_sw_run.on_click(lambda ev: self._call(ev, self._start_sweep))
         self.gui_sw_stop.on_click(lambda ev: self._call(ev, lab.stop_sweep))
         self.gui_sw_table1.on_click(lambda ev: self._call(ev, lab.start_table1))
-        self.gui_sw_progress = gui.add_progress_bar(0.0, animated=False)
+        # (the bar and the Results folder appear with the first sweep: empty, they looked broken)
+        self.gui_sw_progress = gui.add_progress_bar(0.0, animated=False, visible=False)
         self.gui_sw_status = gui.add_markdown("No sweep yet.")
-        self._sw_results = gui.add_folder("Results")
+        self._sw_results = gui.add_folder("Results", visible=False)
         with self._sw_results:
             self.gui_sw_map = gui.add_html("")
             self.gui_sw_cells_md = gui.add_markdown("", visible=False)
@@ -237,6 +238,8 @@ class SweepPanel:
         self._set(self.gui_sw_stop, "disabled", not running)
         if view is None or not dirty & {"sweep", "gui"}:
             return
+        self._set(self.gui_sw_progress, "visible", True)
+        self._set(self._sw_results, "visible", True)
         self._set(self.gui_sw_metric, "disabled", view.kind == "table1")     # Table I shows successes only
         metric = self.gui_sw_metric.value
         if self._sweep_shown == (view.started, view.version, metric):
