@@ -82,7 +82,7 @@ def _port(text: str) -> int:
     return port
 
 
-_LABEL = r"[a-z0-9](?:[a-z0-9-]{0,61}[a-z0-9])?"
+_LABEL = r"[a-z0-9_](?:[a-z0-9_-]{0,61}[a-z0-9_])?"    # (underscores: compose-style service names)
 
 
 def _host_name(text: str) -> bool:
@@ -300,7 +300,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args, extra = ap.parse_known_args(argv)
     if extra:            # said by the subcommand's parser, with its usage line and a close match
-        sub = getattr(args, "parser", ap)
+        words = sys.argv[1:] if argv is None else list(argv)
+        cmd_at = words.index(args.command) if getattr(args, "command", None) in words else len(words)
+        before = any(w in words[:cmd_at] for w in extra)       # (pdhp-lab --bogus train ...)
+        sub = ap if before else getattr(args, "parser", ap)
         sub.error(f"unrecognized arguments: {' '.join(extra)}{_did_you_mean(sub, extra)}")
     if not getattr(args, "func", None):
         ap.print_help()

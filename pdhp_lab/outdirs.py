@@ -1,11 +1,11 @@
 """The commands' output folders: checked before any work starts, so that a run never ends in a
 traceback because of its folder, and no command mixes its files with another command's.
 
-Each command writes one kind of result, known by its marker files: ``train`` and ``eval`` a run
-(metrics.json), ``sweep`` a sweep (results.csv, spec.yaml), ``reproduce`` a report (report.json,
-report.md). A folder that holds another kind is refused, whatever the options; whether a folder
-of the same kind is replaced (``--force``, the default folders) or continued (``sweep
---resume``) is each command's rule.
+Each command writes one kind of result, known by its marker files (all of them present):
+``train`` and ``eval`` a run (metrics.json), ``sweep`` a sweep (results.csv and spec.yaml),
+``reproduce`` a report (report.json). A folder that holds another kind is refused, whatever the
+options; whether a folder of the same kind is replaced (``--force``, the default folders) or
+continued (``sweep --resume``) is each command's rule.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ __all__ = ["KINDS", "out_folder", "make_folder"]
 KINDS = {
     "run": ("a training or evaluation run", ("metrics.json",)),
     "sweep": ("a sweep", ("results.csv", "spec.yaml")),
-    "report": ("a reproduction report", ("report.json", "report.md")),
+    "report": ("a reproduction report", ("report.json",)),
 }
 
 
@@ -35,12 +35,13 @@ def out_folder(text: str, kind: str, option: str = "--out") -> Path:
     if not out.is_dir():
         return out
     for other, (what, markers) in KINDS.items():
-        for name in markers:
-            p = out / name
-            if other != kind and p.exists():
-                raise UserError(f"{option} {out}: holds {what} ({name}), not {KINDS[kind][0]}: choose another folder")
-            if other == kind and p.exists() and not p.is_file():
-                raise UserError(f"{p}: is not a file, so the results cannot be written there: choose another {option}")
+        if other != kind and all((out / name).exists() for name in markers):
+            raise UserError(f"{option} {out}: holds {what} ({', '.join(markers)}), not {KINDS[kind][0]}: "
+                            "choose another folder")
+    for name in KINDS[kind][1]:
+        p = out / name
+        if p.exists() and not p.is_file():
+            raise UserError(f"{p}: is not a file, so the results cannot be written there: choose another {option}")
     return out
 
 

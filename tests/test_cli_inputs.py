@@ -35,11 +35,11 @@ def trained_run(tmp_path, capsys):
 def test_a_device_is_refused_without_reading_it(capsys):
     """/dev/zero has size 0 on disk, so the 1 MB limit let it through: `check /dev/zero` read
     2.2 GB in 1.5 s."""
-    assert "/dev/zero: not a regular file" in refused(capsys, "check", "/dev/zero")
-    assert "not a regular file" in refused(capsys, "eval", "single-obstacle", "--weights", "/dev/zero")
+    assert "/dev/zero: not a file (a device or a socket)" in refused(capsys, "check", "/dev/zero")
+    assert "not a file (a device" in refused(capsys, "eval", "single-obstacle", "--weights", "/dev/zero")
 
 
-def test_a_named_pipe_is_refused_at_once(tmp_path, capsys):
+def test_a_named_pipe_nobody_writes_is_an_empty_file_at_once(tmp_path, capsys):
     """Opening a FIFO blocks until a writer comes: `check` on one hung until killed."""
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
@@ -53,7 +53,29 @@ def test_a_named_pipe_is_refused_at_once(tmp_path, capsys):
         t.join(10)
         pytest.fail("check blocked on a named pipe")
     assert done == [2]
-    assert "not a regular file" in capsys.readouterr().err
+    assert capsys.readouterr().err == f"pdhp-lab check: error: {fifo}: empty file\n"
+
+
+def test_a_scenario_through_a_pipe_is_read(tmp_path):
+    """`cat x.yaml | pdhp-lab check /dev/stdin` and a named pipe with a writer: read to the end
+    (the first refusal of devices refused these too)."""
+    import subprocess
+    import sys
+
+    from pdhp_lab.scenario_io import preset_path
+
+    text = preset_path("s-curve").read_bytes()
+    r = subprocess.run([sys.executable, "-m", "pdhp_lab.cli", "check", "/dev/stdin"], input=text,
+                       capture_output=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.decode().startswith("scenario   s-curve"), r.stderr
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    p = subprocess.Popen([sys.executable, "-m", "pdhp_lab.cli", "check", str(fifo)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    with open(fifo, "wb") as f:            # (blocks until the command has opened its end)
+        f.write(text)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0 and out.decode().startswith("scenario   s-curve"), err
 
 
 def test_a_file_that_grows_past_the_limit_while_read_is_refused(tmp_path, monkeypatch):
@@ -124,15 +146,25 @@ def test_a_folder_of_another_kind_is_refused_whatever_the_options(trained_run, t
     sweep_dir = tmp_path / "sw"
     sweep_dir.mkdir()
     (sweep_dir / "results.csv").write_text("cell,seed\n")
+    (sweep_dir / "spec.yaml").write_text("name: x\n")
     before = sorted(p.name for p in trained_run.rglob("*"))
     msg = refused(capsys, "sweep", "speed", "--out", str(trained_run))
     assert "holds a training or evaluation run (metrics.json), not a sweep" in msg
     msg = refused(capsys, "train", "single-obstacle", "--out", str(sweep_dir), "--force")
-    assert "holds a sweep (results.csv), not a training or evaluation run" in msg
+    assert "holds a sweep (results.csv, spec.yaml), not a training or evaluation run" in msg
     msg = refused(capsys, "reproduce", "--quick", "--out", str(trained_run), "--force")
     assert "holds a training or evaluation run (metrics.json), not a reproduction report" in msg
     assert sorted(p.name for p in trained_run.rglob("*")) == before
-    assert sorted(p.name for p in sweep_dir.iterdir()) == ["results.csv"]
+    assert sorted(p.name for p in sweep_dir.iterdir()) == ["results.csv", "spec.yaml"]
+
+
+def test_a_file_named_like_another_kinds_result_alone_does_not_mark_a_folder(tmp_path, capsys):
+    """Only all of a kind's markers make a folder that kind's: a notes file report.md or a
+    results.csv of one's own does not stop a training there."""
+    (tmp_path / "report.md").write_text("my notes\n")
+    (tmp_path / "results.csv").write_text("a,b\n")
+    assert cli.main(["train", "single-obstacle", "--out", str(tmp_path), "--quiet"]) == 0
+    assert (tmp_path / "metrics.json").is_file() and (tmp_path / "report.md").read_text() == "my notes\n"
 
 
 def test_reproduce_keeps_an_earlier_report_without_force(tmp_path, capsys):
@@ -191,6 +223,14 @@ def test_a_misspelt_option_is_named_by_its_subcommand(argv, usage, says, capsys)
     assert err.startswith(usage) and err.endswith(says if says.endswith("\n") else says + "\n"), err
 
 
+def test_an_unknown_option_before_the_subcommand_is_the_top_levels(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--bogus", "check", "s-curve"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: pdhp-lab [-h]") and err.endswith("pdhp-lab: error: unrecognized arguments: --bogus\n")
+
+
 def _closed_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -221,7 +261,9 @@ def test_a_ray_address_that_answers_passes_the_check():
         s.listen()
         check_ray_address(f"127.0.0.1:{s.getsockname()[1]}")
         check_ray_address(f"ray://127.0.0.1:{s.getsockname()[1]}")
-    check_ray_address("auto")          # (found by Ray itself; refused by ray.init when there is none)
+        check_ray_address(f"RAY://127.0.0.1:{s.getsockname()[1]}/")
+    for other in ("auto", "local", "anyscale://my-cluster"):
+        check_ray_address(other)       # (left to ray.init, which says what is wrong with them)
 
 
 @pytest.mark.parametrize("argv, says", [
@@ -238,7 +280,8 @@ def test_serve_refuses_an_empty_host_and_a_malformed_allowed_name(argv, says, ca
     assert says in refused(capsys, "serve", "--port", "0", *argv)
 
 
-@pytest.mark.parametrize("name", ["lab.internal", "LAB.example.com.", "10.0.0.5", "[::1]", "::1", "my-host"])
+@pytest.mark.parametrize("name", ["lab.internal", "LAB.example.com.", "10.0.0.5", "[::1]", "::1", "my-host",
+                                  "pdhp_lab"])
 def test_serve_takes_host_names_and_addresses(name, monkeypatch):
     import pdhp_lab.app as app
 

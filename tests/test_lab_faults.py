@@ -125,7 +125,7 @@ def wait_until(cond, timeout=15.0, what="condition"):
 
 
 @pytest.fixture(autouse=True)
-def _short_typing_pause(monkeypatch):
+def _short_typing_pause(monkeypatch, request):
     """A typed value is applied 0.5 s after the last key (NumberBox.pause) and refused, its box
     put back, once the typing has paused for TYPING_QUIET_S (1.5 s, a person's pause between
     keys). A raw client sends one value and no more keys, so here they are 0.1 and 0.2 s: the
@@ -133,6 +133,8 @@ def _short_typing_pause(monkeypatch):
     page (tests/test_lab_browser.py)."""
     from pdhp_lab.app.panel import base
 
+    if request.node.get_closest_marker("real_typing_pause"):    # a test that looks inside the pause
+        return
     monkeypatch.setattr(base, "TYPING_QUIET_S", 0.2)
     monkeypatch.setattr(base.NumberBox, "pause", 0.1)
     monkeypatch.setattr(base.NumberBox, "quiet", 0.2)
@@ -260,6 +262,7 @@ def test_a_hostile_dropdown_value_is_refused(lab, client):
 
 
 # ----------------------------------------------------------------- the scene
+@pytest.mark.real_typing_pause        # (it checks that no refusal has come yet, inside the pause)
 def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):
     class Ev:
         client = None

@@ -153,16 +153,34 @@ def test_the_clearance_is_drawn_only_for_the_passes_that_have_one():
     every pass, numbered over both phases."""
     import math
 
-    from pdhp_lab.app.plots import CLR_TITLE, CLR_TITLE_ALL, RunHistory, clearance_series
+    from types import SimpleNamespace
 
-    nan = math.nan
-    h = RunHistory(it1=[1, 2, 3], J1=[3.0, 2.0, 1.0], it2=[1, 2], J2=[5.0, 4.0], it_all=[1, 2, 3, 4, 5],
-                   clearance=[nan, nan, nan, 0.45, 0.3], phase1_blind=True, version=5)
+    import numpy as np
+
+    from pdhp_lab.app.plots import CLR_TITLE, CLR_TITLE_1, CLR_TITLE_ALL, RunHistory, clearance_series
+
+    def run(blind, phases, clearance):          # the history RunHistory.add makes of these passes
+        h = RunHistory(phase1_blind=blind)
+        counts = {1: 0, 2: 0}
+        for ph, c in zip(phases, clearance):
+            counts[ph] += 1
+            h.add(SimpleNamespace(phase=ph, iteration=counts[ph], diverged=np.zeros(1, bool), mean_J=lambda: 1.0,
+                                  eta=None, clearance=np.array([c])))
+        return h
+
+    # P-DHP: phase 1 learns the path alone, its passes drive through the obstacles
+    h = run(True, [1, 1, 1, 2, 2], [-0.5, -0.5, -0.5, 0.45, 0.3])
+    assert [math.isnan(c) for c in h.clearance] == [True, True, True, False, False]
     x, c, title = clearance_series(h)
     assert x.tolist() == [1.0, 2.0] and c.tolist() == [0.45, 0.3] and title == CLR_TITLE
-    h.clearance = [0.9, 0.8, nan, 0.45, 0.3]          # phase 1 among the obstacles; one pass without
+    # a phase 1 among the obstacles, then phase 2 with one pass of no clearance
+    h = run(False, [1, 1, 2, 2, 2], [0.9, 0.8, math.inf, 0.45, 0.3])
     x, c, title = clearance_series(h)
     assert x.tolist() == [1.0, 2.0, 4.0, 5.0] and c.tolist() == [0.9, 0.8, 0.45, 0.3] and title == CLR_TITLE_ALL
+    # one phase among the obstacles, no phase 2 (it said "phase 1, then 2")
+    h = run(False, [1, 1, 1], [0.9, 0.8, 0.7])
+    x, c, title = clearance_series(h)
+    assert x.tolist() == [1.0, 2.0, 3.0] and c.tolist() == [0.9, 0.8, 0.7] and title == CLR_TITLE_1
 
 
 @pytest.mark.parametrize("metrics, n1, n2", [

@@ -147,6 +147,7 @@ def history_from_metrics(m: dict) -> RunHistory:
 
 X_LABEL_FONT = "12px system-ui, -apple-system, sans-serif"
 CLR_TITLE = "min clearance per iteration (phase 2)"
+CLR_TITLE_1 = "min clearance per iteration (phase 1)"
 CLR_TITLE_ALL = "min clearance per pass (phase 1, then 2)"
 
 
@@ -154,13 +155,15 @@ def clearance_series(h: RunHistory) -> tuple[np.ndarray, np.ndarray, str]:
     """(x, clearance [m], title) of the passes whose clearance is plotted. Only those: the others
     (phase 1 learning the path alone, a pass without obstacles) have none, and a curve drawn
     through them showed phase 2's first value as a plateau over phase 1. When only phase 2's
-    passes have one, x is phase 2's iteration, as on the J_r2 and η charts; otherwise the pass
-    number over both phases."""
+    passes have one, x is phase 2's iteration, as on the J_r2 and η charts; when only phase 1's,
+    phase 1's; otherwise the pass number over both phases."""
     n1 = len(h.it1)
     idx = [i for i, c in enumerate(h.clearance) if math.isfinite(c)]
     c = np.asarray([h.clearance[i] for i in idx], float)
     if all(i >= n1 for i in idx) and len(h.it2) >= len(h.clearance) - n1:
         return np.asarray([h.it2[i - n1] for i in idx], float), c, CLR_TITLE
+    if all(i < n1 for i in idx):
+        return np.asarray([h.it1[i] for i in idx], float), c, CLR_TITLE_1
     return np.asarray([h.it_all[i] for i in idx], float), c, CLR_TITLE_ALL
 
 

@@ -221,10 +221,12 @@ def draw_obstacles(scene, sc: Scenario, selected: int | None, locked: bool,
         scene.add_line_segments(f"/obstacles/{i}/influence",
                                 _circle(0, 0, sc.params.r_d, n=72, dashed=True),
                                 COLORS["influence"], thickness=2.0, thickness_units="screen")
-        # (below the safety ring on the ground: above the body, seen from the top, it hid the
-        # body, the ring and the detour the robot drives there)
+        # (on the ground below the influence ring r_d, outside what the robot drives round: above
+        # the body, seen from the top, it hid the body, the safety ring and the detour; just
+        # below the safety ring it sat on a detour that passes below)
         scene.add_label(f"/obstacles/{i}/label", f"obstacle {i + 1}",
-                        position=(0.0, -(r + o.radius) - 0.15, 0.0), anchor="top-center", font_screen_scale=0.7)
+                        position=(0.0, -max(r + o.radius, sc.params.r_d) - 0.1, 0.0), anchor="top-center",
+                        font_screen_scale=0.7)
         if on_click is not None:
             body.on_click(lambda ev, i=i: on_click(i, ev))
         if on_drag is not None:

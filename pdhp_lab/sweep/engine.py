@@ -492,12 +492,16 @@ RAY_CONNECT_TIMEOUT_S = 5.0       # s: Ray itself retries an unreachable head fo
 
 
 def check_ray_address(address: str) -> None:
-    """A cluster address for ``--ray``, or a SweepError: ``auto`` (the cluster Ray finds from this
-    machine) passes; HOST:PORT (a Ray head's GCS, e.g. 10.0.0.5:6379) and ray://HOST:PORT (Ray
-    Client) must be well formed and answer a TCP connection within RAY_CONNECT_TIMEOUT_S."""
-    if address == "auto":
+    """A cluster address for ``--ray``, or a SweepError. HOST:PORT (a Ray head's GCS, e.g.
+    10.0.0.5:6379) and ray://HOST:PORT (Ray Client) must be well formed and answer a TCP
+    connection within RAY_CONNECT_TIMEOUT_S. ``auto``, ``local`` and other schemes
+    (``scheme://...``) are left to ray.init, which says what is wrong with them."""
+    if address in ("auto", "local"):
         return
-    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    scheme, sep, rest = address.partition("://")
+    if sep and scheme.lower() != "ray":
+        return
+    rest = (rest if sep else address).rstrip("/")
     host, sep, port = rest.rpartition(":")
     host = host.strip().removeprefix("[").removesuffix("]")      # [::1]:6379
     if not (sep and host and port.isdigit() and 1 <= int(port) <= 65535):

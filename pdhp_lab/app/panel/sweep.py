@@ -345,6 +345,6 @@ class SweepPanel:
         note = ("**Load a cell** (its scenario, method and seeds; its runs are trained at once): a row's "
                 "label ends with the axis its buttons are values of.")
         if len(rows) > MAX_ROWS:
-            note += f" the first {MAX_ROWS} rows have buttons."
+            note += f" The first {MAX_ROWS} rows have buttons; the CSV export holds every cell."
         self._set(self.gui_sw_cells_md, "content", note)
         self._set(self.gui_sw_cells_md, "visible", bool(rows))
