@@ -9,11 +9,12 @@ continued (``sweep --resume``) is each command's rule.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from .errors import UserError
 
-__all__ = ["KINDS", "out_folder", "make_folder"]
+__all__ = ["KINDS", "out_folder", "refuse_earlier", "make_folder"]
 
 KINDS = {
     "run": ("a training or evaluation run", ("metrics.json",)),
@@ -43,6 +44,16 @@ def out_folder(text: str, kind: str, option: str = "--out") -> Path:
         if p.exists() and not p.is_file():
             raise UserError(f"{p}: is not a file, so the results cannot be written there: choose another {option}")
     return out
+
+
+def refuse_earlier(out: Path, earlier: list[Path], what: str, text: str, default: str, force: bool) -> None:
+    """A folder that holds an earlier ``what`` (its files ``earlier``) is replaced with --force or
+    when it is the command's default folder (``text`` the --out as given), refused otherwise:
+    no result is lost to a typo."""
+    if earlier and not (force or os.path.normpath(text) == os.path.normpath(default)):    # (runs/latest/ too)
+        shown = ", ".join(str(p.relative_to(out)) for p in earlier[:3]) + (", …" if len(earlier) > 3 else "")
+        raise UserError(f"{out} holds an earlier {what} ({len(earlier)} file(s): {shown}): choose another --out, "
+                        "or add --force to replace it")
 
 
 def make_folder(path: Path, option: str = "--out") -> Path:

@@ -553,16 +553,12 @@ DEFAULT_OUT = "runs/reproduce"
 
 
 def reproduce_command(args) -> int:
-    from .errors import UserError
-    from .outdirs import make_folder, out_folder
+    from .outdirs import make_folder, out_folder, refuse_earlier
     from .progress import Progress
 
     out = out_folder(args.out, "report")
-    earlier = [n for n in ("report.json", "report.md") if (out / n).is_file()]
-    default = os.path.normpath(args.out) == os.path.normpath(DEFAULT_OUT)
-    if earlier and not (args.force or default):
-        raise UserError(f"{out} holds an earlier report ({', '.join(earlier)}): choose another --out, or add "
-                        "--force to replace it")
+    earlier = [out / n for n in ("report.json", "report.md") if (out / n).is_file()]
+    refuse_earlier(out, earlier, "report", args.out, DEFAULT_OUT, args.force)
     make_folder(out)
     R = reproduce(out, quick=args.quick, progress=Progress())
     print(f"wrote {out / 'report.md'} ({R['elapsed_s']:.0f} s)")

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import threading
 import time
@@ -18,7 +17,7 @@ import numpy as np
 from .atomic import write_atomic
 from .config import Scenario
 from .errors import UserError as CliError
-from .outdirs import make_folder, out_folder
+from .outdirs import make_folder, out_folder, refuse_earlier
 from .progress import Progress
 from .evaluate import rollout_metrics, simulate
 from .scenario_io import resolve_scenario
@@ -148,10 +147,7 @@ def _out_dir(args, weights: bool) -> tuple[Path, list[Path]]:
     if weights and (out / "weights").exists() and not (out / "weights").is_dir():
         raise CliError(f"{out / 'weights'} is a file: --out needs a folder there (the weights go into {out / 'weights'}/)")
     earlier = _earlier_run(out, weights)
-    default = os.path.normpath(args.out) == os.path.normpath(DEFAULT_OUT[args.command])    # (runs/latest/ too)
-    if earlier and not (getattr(args, "force", False) or default):
-        raise CliError(f"{out} holds an earlier run ({len(earlier)} file(s): {', '.join(str(p.relative_to(out)) for p in earlier[:3])}"
-                       f"{', …' if len(earlier) > 3 else ''}): choose another --out, or add --force to replace it")
+    refuse_earlier(out, earlier, "run", args.out, DEFAULT_OUT[args.command], getattr(args, "force", False))
     make_folder(out / "weights" if weights else out)
     return out, earlier
 

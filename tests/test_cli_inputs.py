@@ -174,7 +174,7 @@ def test_reproduce_keeps_an_earlier_report_without_force(tmp_path, capsys):
     out.mkdir()
     (out / "report.json").write_text("{}")
     msg = refused(capsys, "reproduce", "--quick", "--out", str(out))
-    assert "holds an earlier report (report.json): choose another --out, or add --force" in msg
+    assert "holds an earlier report (1 file(s): report.json): choose another --out, or add --force" in msg
     assert [p.name for p in out.iterdir()] == ["report.json"]
 
 
