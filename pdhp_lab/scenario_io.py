@@ -427,26 +427,19 @@ def read_bounded(path: str | os.PathLike, max_bytes: int, error: type[ValueError
     (checked before reading, and again while reading: the file may grow, a pipe has no size),
     missing, a directory, a device or a socket (/dev/zero has no end), unreadable. A pipe
     (``<(cat x.yaml)``, ``/dev/stdin`` of ``cat x.yaml | pdhp-lab check /dev/stdin``, a named
-    pipe) is read to its end; one that no program writes is empty, not a wait for ever.
-    Message templates take ``{p}`` (the path), ``{size}`` and ``{max}``."""
+    pipe) is read to its end, at most ``max_bytes``; a named pipe waits for its writer, as
+    ``cat`` does (Ctrl-C stops the wait). Message templates take ``{p}`` (the path), ``{size}``
+    and ``{max}``."""
     p = FsPath(path)
     try:
         st = p.stat()
         if stat.S_ISDIR(st.st_mode):
             raise IsADirectoryError
-        if stat.S_ISFIFO(st.st_mode):
-            # opened without waiting for a writer (a blocking open waits until one comes), then
-            # read blocking: to the end the writer gives, or at once empty when there is none
-            fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
-            os.set_blocking(fd, True)
-            f = os.fdopen(fd, "rb")
-        elif not stat.S_ISREG(st.st_mode):
+        if not (stat.S_ISREG(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
             raise error(f"{p}: not a file (a device or a socket); give a file or a pipe")
-        elif st.st_size > max_bytes:
+        if st.st_size > max_bytes:
             raise error(too_large.format(p=p, size=st.st_size, max=max_bytes))
-        else:
-            f = open(p, "rb")
-        with f:
+        with open(p, "rb") as f:
             data = f.read(max_bytes + 1)
         if len(data) > max_bytes:
             raise error(too_large.format(p=p, size=f"over {max_bytes}", max=max_bytes))

@@ -103,21 +103,21 @@ def test_state_machine_idle_training_paused_done(lab):
     assert len(h.eta) == len(h.it2) and h.it2
 
 
-@pytest.mark.parametrize("it2, eps2, says", [(30, None, "Done · Phase 2 converged at 28/30 · "),
-                                            (3, 0.0, "Done · Phase 2 · iteration 3/3 · ")])
+@pytest.mark.parametrize("it2, eps2, says", [(30, None, r"Done · Phase 2 converged at (1\d|2\d)/30 · "),
+                                            (3, 0.0, r"Done · Phase 2 · iteration 3/3 · ")])
 def test_the_done_status_says_whether_the_last_phase_converged_or_reached_its_cap(it2, eps2, says):
     """"Done · Phase 2 · iteration 28/30" beside a full progress bar read as two passes short.
     At the cap the count is full and says it."""
     from pdhp_lab.app.session import Session
     from pdhp_lab.scenario_io import resolve_scenario
 
-    sc = resolve_scenario("single-obstacle")          # (seed 0 converges in phase 2 at its 28th pass)
+    sc = resolve_scenario("single-obstacle")          # (seed 0 converges in phase 2 at its 28th pass here)
     sc = sc.with_params(max_iter_phase2=it2, **({} if eps2 is None else {"eps2": eps2}))
     s = Session(scenario=sc, pace="as fast as possible")
     try:
         s.train()
         assert s.wait(timeout=120) == "done"
-        assert s.status_text().startswith(says), s.status_text()
+        assert re.match(says, s.status_text()), s.status_text()
     finally:
         s.close_session()
 

@@ -39,26 +39,10 @@ def test_a_device_is_refused_without_reading_it(capsys):
     assert "not a file (a device" in refused(capsys, "eval", "single-obstacle", "--weights", "/dev/zero")
 
 
-def test_a_named_pipe_nobody_writes_is_an_empty_file_at_once(tmp_path, capsys):
-    """Opening a FIFO blocks until a writer comes: `check` on one hung until killed."""
-    fifo = tmp_path / "fifo"
-    os.mkfifo(fifo)
-    done = []
-    t = threading.Thread(target=lambda: done.append(cli.main(["check", str(fifo)])), daemon=True)
-    t.start()
-    t.join(10)
-    if t.is_alive():                       # unblock the reader so that the test run can go on
-        with open(fifo, "wb"):
-            pass
-        t.join(10)
-        pytest.fail("check blocked on a named pipe")
-    assert done == [2]
-    assert capsys.readouterr().err == f"pdhp-lab check: error: {fifo}: empty file\n"
-
-
 def test_a_scenario_through_a_pipe_is_read(tmp_path):
     """`cat x.yaml | pdhp-lab check /dev/stdin` and a named pipe with a writer: read to the end
-    (the first refusal of devices refused these too)."""
+    (the first refusal of devices refused these too). A named pipe nobody writes waits, as
+    `cat` on it does."""
     import subprocess
     import sys
 
@@ -72,9 +56,16 @@ def test_a_scenario_through_a_pipe_is_read(tmp_path):
     os.mkfifo(fifo)
     p = subprocess.Popen([sys.executable, "-m", "pdhp_lab.cli", "check", str(fifo)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    with open(fifo, "wb") as f:            # (blocks until the command has opened its end)
-        f.write(text)
+
+    def write():
+        with open(fifo, "wb") as f:        # (blocks until the command has opened its end)
+            f.write(text)
+    w = threading.Thread(target=write, daemon=True)
+    w.start()
     out, err = p.communicate(timeout=60)
+    if w.is_alive():                       # the command ended without reading: release the writer
+        os.close(os.open(fifo, os.O_RDONLY | os.O_NONBLOCK))
+    w.join(10)
     assert p.returncode == 0 and out.decode().startswith("scenario   s-curve"), err
 
 
