@@ -244,7 +244,8 @@ class Plots:
         self._shown = (h, h.version)
         e = _E0
         x_eta = h.it2[-len(h.eta):] if h.eta else []
-        has_clr = any(math.isfinite(c) for c in h.clearance)
+        x_clr, clr, clr_title = clearance_series(h)
+        has_clr = clr.size > 0
         # (the scales before the data, in the order the browser applies them)
         for chart, ys, x in ((self._J1, [h.J1], h.it1), (self._J2, [h.J2], h.it2),
                              (self._eta, [np.ravel(h.eta)], x_eta)):
@@ -257,11 +258,10 @@ class Plots:
         else:
             self._eta.data = (e,) * 5
         if has_clr:
-            x, c, title = clearance_series(h)
-            if self._clr.title != title:
-                self._clr.title = title
-            _fit_ranges(self._clr, [c], x, include_zero=True, floor=0.1)
-            self._clr.data = (x, c, np.zeros(len(x)))
+            if self._clr.title != clr_title:
+                self._clr.title = clr_title
+            _fit_ranges(self._clr, [clr], x_clr, include_zero=True, floor=0.1)
+            self._clr.data = (x_clr, clr, np.zeros(len(x_clr)))
         else:
             self._clr.data = (e, e, e)
         # a chart without data is hidden (one point at 0 on a 0-100 axis read as a value), and
