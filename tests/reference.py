@@ -5,7 +5,11 @@ numpy reference functions of the core: ``model.error_step`` / ``jac_f`` / ``jac_
 ``pose_from_error`` and ``fields.barrier_field`` / ``expanded_field`` / ``detected``. The field
 term is switched by B_bar_o itself (Algorithm 1, lines 27-28, as printed), not by the kernel's
 equivalent G = max(r_d - d, 0). It shares no code with the kernel, so agreement between the two
-checks the kernel's transcription, not only its past (the golden files do that).
+checks the kernel's transcription, not only its past (the golden files do that). The passing
+sides are found here too (``passing_sides``, from the path sampled every millimetre, not
+``learn.setup.side_signs``). One input comes from the code under test: each seed's initial
+weights (``learn.setup.init_weights``, U(-s, s) of Section 4.1.1; their draws are pinned by the
+golden files).
 """
 from __future__ import annotations
 
@@ -13,7 +17,7 @@ import numpy as np
 
 from pdhp_lab.evaluate import leader_of, obstacle_arrays
 from pdhp_lab.fields import barrier_field, detected, expanded_field, heading_meets
-from pdhp_lab.learn.setup import init_weights, variant_sides
+from pdhp_lab.learn.setup import init_weights
 from pdhp_lab.model import dq_de, error_step, jac_f, jac_g, pose_from_error, tracking_error
 
 # Variant fields for a phase 1 that starts from the scene's own e(0) (no D12 / D14 / D16 start)
@@ -24,6 +28,26 @@ def features(e, V):
     """h(e) = s tanh(e / s) element-wise (Variant.feature_scale s, NOTES 5), or e with "linear"."""
     s = np.asarray(V.feature_scale)
     return e if V.activation == "linear" else s * np.tanh(e / s)
+
+
+def passing_sides(sc, q_o, V) -> np.ndarray:
+    """D1, +1 left / -1 right of the path direction: an obstacle is passed on the side away from
+    its offset from the path's closest point (head-on, within 1 mm: on the left); with
+    ``V.side == "curve"`` one within ``V.side_headon`` of the path on the inside of the path's
+    bend there (where |curvature| > 1e-3 1/m); +1 for all with "none"."""
+    if V.side == "none" or not len(q_o):
+        return np.ones(len(q_o))
+    L = sc.path.length
+    xy, hd, kap = sc.path.sample(np.linspace(0.0, L, int(L / 0.001) + 1))
+    sides = []
+    for q in np.asarray(q_o, dtype=float):
+        j = int(np.argmin(np.sum((xy - q) ** 2, axis=1)))
+        off = np.cos(hd[j]) * (q[1] - xy[j, 1]) - np.sin(hd[j]) * (q[0] - xy[j, 0])   # > 0: left [m]
+        side = -1.0 if off > 1e-3 else 1.0
+        if V.side == "curve" and abs(off) < V.side_headon and abs(kap[j]) > 1e-3:
+            side = float(np.sign(kap[j]))
+        sides.append(side)
+    return np.array(sides)
 
 
 def rot(b):
@@ -58,7 +82,7 @@ class Reference:
             self.e0_1[3] = variant.phase1_e_v
         if variant.phase1_e_theta is not None:         # heading error e_theta (D16)
             self.e0_1[2] = variant.phase1_e_theta
-        sign = variant_sides(sc, self.q_o, variant)      # D1 (the kernel's own rule, not mirrored)
+        sign = passing_sides(sc, self.q_o, variant)      # D1
         b = -np.deg2rad(variant.side_bias_deg) * sign
         self.b_side = b
         self.R_side = [rot(bo) for bo in b]              # rotation towards the passing side (D1)

@@ -499,7 +499,14 @@ def test_snapshot_html_is_self_contained(lab):
     ports_before = {t.name for t in threading.enumerate()}
     html = lab.snapshot_html()
     assert html.lstrip().lower().startswith("<!doctype html") and "__VISER_EMBED_DATA__" in html
-    assert "http://" not in html.split("__VISER_EMBED_DATA__")[0][-2000:]
+    # nothing the page loads from elsewhere: every resource a tag names is inline (data:)
+    tags = re.findall(r"<(?:script|link|img|iframe|source|embed|object)\b[^>]*>", html, re.I)
+    assert tags
+    for tag in tags:
+        for url in re.findall(r"\s(?:src|href|data)\s*=\s*[\"']?([^\"'\s>]*)", tag, re.I):
+            assert url.startswith("data:"), tag[:200]
+    for style in re.findall(r"<style\b.*?</style>", html, re.I | re.S):
+        assert not re.search(r"url\(\s*[\"']?(?:https?:)?//", style), style[:200]
     assert len(html) > 100_000
     time.sleep(0.2)
     assert {t.name for t in threading.enumerate()} - ports_before == set()

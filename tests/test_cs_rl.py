@@ -47,7 +47,8 @@ def test_phase1_is_pdhps_and_phase2_learns_only_the_obstacle_terms():
     assert all(pr.q_nominal is None and pr.eta is not None for pr in ph2)     # no nominal e_bar in CS
     assert not np.allclose(ph1[0].q[0, 0], sc.robot.p0[:2])
     assert np.abs(cs.eta - cs.eta_init).max() > 1e-3
-    assert np.abs(cs.rho).max() > 0.0
+    rho_init = Learner(sc, "cs-rl", seeds=[0, 1]).rho        # (phase 1 does not touch rho)
+    assert np.abs(cs.rho - rho_init).max() > 1e-3
     # the deployed policy is (35) with the learned eta and frozen weights
     pol = cs.policy()
     assert pol.use_field and not pol.learn_online

@@ -243,12 +243,14 @@ METHOD_IDS = ["pdhp", "cs-rl", "cs-rl-error", "cs-rl-cold"]
 
 @pytest.mark.parametrize("method, variant", METHODS, ids=METHOD_IDS)
 def test_one_thread_and_two_threads_give_identical_bits(method, variant):
+    if numba.config.NUMBA_NUM_THREADS < 2:       # (CI has two cores; a skip says so, a pass would not)
+        pytest.skip("numba has one thread here (one core, or NUMBA_NUM_THREADS=1): nothing to compare")
     sc = resolve_scenario("three-obstacles").with_params(max_iter_phase1=3, max_iter_phase2=3)
     prints = []
     before = numba.get_num_threads()
     try:
         for threads in (1, 2):
-            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            numba.set_num_threads(threads)
             prints.append(_fingerprint(*train(sc, method, variant, seeds=range(6))))
     finally:
         numba.set_num_threads(before)

@@ -8,6 +8,8 @@ import threading
 import time
 import tracemalloc
 
+import numpy as np
+
 from test_app import port_free, scene_nodes, short_scenario
 
 from pdhp_lab.app.lab import Lab
@@ -65,8 +67,12 @@ def test_five_hundred_iterations_keep_memory_and_scene_bounded():
         tracemalloc.stop()
         assert mid is not None
         assert end - mid < 5_000_000, f"memory grew by {end - mid} bytes from iteration 100 to 500"
-        kept = [n for n in scene_nodes(lb) if n.startswith("/train/trajectories/")]
-        assert len(kept) <= 10 + 2, f"{len(kept)} trajectory nodes kept for 'keep 10'"
+        # the passes are drawn as one line-segments node, each pass at its own height (its age)
+        assert "/train/trajectories" in scene_nodes(lb)
+        drawn = lb.server.scene._handle_from_node_name["/train/trajectories"]
+        heights = np.unique(np.round(np.asarray(drawn.points)[..., 2], 6))
+        assert len(heights) == 10, f"{len(heights)} passes drawn for 'keep 10'"
+        assert len(lb._traj) <= 50, f"{len(lb._traj)} passes held for 'keep 10'"
     finally:
         lb.close()
 

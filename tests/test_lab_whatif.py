@@ -645,8 +645,10 @@ def test_the_sweep_tab_draws_a_one_axis_sweep_as_a_line_and_a_grid_as_a_heatmap(
 
 def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
     """D12, D14, D16: phase 1 trains from at least 1 m behind the leader and 1.5 m off the path,
-    parallel to it, 0.5 m/s faster than the leader; the message line says so at Train, with where
-    the robot starts. With the paper's start (Variant.literal) there is nothing to say."""
+    parallel to it, 0.5 m/s faster than the leader; the Run tab's note says so from Train on, with
+    where the robot starts, and the message line above the tabs stays empty (a line there moved the
+    tabs down at every Train). Reset clears the note. With the paper's start (Variant.literal) there
+    is nothing to say."""
     from dataclasses import replace as dc_replace
 
     from pdhp_lab.app.run import phase1_note
@@ -658,12 +660,17 @@ def test_train_says_where_phase1_starts_when_it_is_not_where_the_robot_is():
         s = Session(scenario=dc_replace(sc, robot=dc_replace(sc.robot, y=y)), pace="as fast as possible")
         try:
             s.train()
-            msg = s.snapshot()["message"]
+            snap = s.snapshot()
+            msg = snap["run_note"]
+            assert snap["message"] == ""
             assert s.wait(timeout=60) == "done"
+            assert s.snapshot()["run_note"] == msg          # it stays with the run it describes
             off = max(abs(y), 1.5)
             assert msg.startswith(f"Phase 1 trains from 1.00 m behind the leader, {off:.2f} m off the path, "
                                   f"parallel, at {v_r + 0.5:.2f} m/s (D12, D14, D16); "), msg
             assert msg.endswith(f"from the robot: {abs(y):.2f} m off, parallel, at 0.00 m/s."), msg
+            s.reset()
+            assert s.snapshot()["run_note"] == ""
         finally:
             s.close_session()
     # a robot turned 0.3 rad (17 deg) from the path: phase 1 still trains parallel to it (D16)

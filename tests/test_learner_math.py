@@ -12,7 +12,7 @@ from pdhp_lab.evaluate import leader_of
 from pdhp_lab.learn import Learner, Variant
 from pdhp_lab.model import error_step, jac_f, jac_g, tracking_error
 from pdhp_lab.paths import LinePath
-from reference import SCENE_START, features
+from reference import SCENE_START, features, passing_sides
 
 
 def fd_grad(E, W, h=1e-6):
@@ -229,7 +229,6 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, shift, N
     gradient's magnitude at d_o - s_o, the holds and the cone at the obstacle's own ring."""
     from pdhp_lab.fields import detected, heading_meets, radial_barrier
     from pdhp_lab.learn import PDHPPolicy
-    from pdhp_lab.learn.setup import variant_sides
     from pdhp_lab.scenario_io import resolve_scenario
 
     sc = resolve_scenario("three-obstacles")
@@ -243,7 +242,7 @@ def test_deployed_policy_35_matches_an_independent_computation(variant, shift, N
     s_o = np.zeros(n) if shift is None else np.asarray(shift)
     lead = leader_of(sc)
     q_o = np.array([[o.x, o.y] for o in sc.obstacles])
-    sides = variant_sides(sc, q_o, variant)
+    sides = passing_sides(sc, q_o, variant)                    # (not the policy's own rule)
     # passing left (side +1) means the obstacle must appear to the right: rotate clockwise
     b = -np.deg2rad(variant.side_bias_deg) * (sides if variant.side != "none" else 0 * sides)
     prev = np.zeros((N, n))
@@ -328,6 +327,9 @@ def test_the_curve_side_rule_passes_near_head_on_obstacles_on_the_inside_of_the_
     assert list(variant_sides(sc, q_o, Variant(side="offset"))) == [1.0, 1.0, 1.0]
     assert list(variant_sides(sc, q_o, Variant(side="curve"))) == [-1.0, 1.0, -1.0]
     assert Variant().side == "curve"                               # the default since D18
+    # (the tests' reference finds the same sides its own way: tests/reference.py)
+    assert list(passing_sides(sc, q_o, Variant())) == [-1.0, 1.0, -1.0]
+    assert list(passing_sides(sc, q_o, Variant(side="offset"))) == [1.0, 1.0, 1.0]
     # ... and the kernel's obstacle table rotates phi_o accordingly (b_o = -70 deg * side)
     from pdhp_lab.learn import kernel as K
     from pdhp_lab.learn.setup import obstacle_table

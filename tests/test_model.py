@@ -7,6 +7,8 @@ row does not.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -115,12 +117,24 @@ def test_error_g_only_moves_e_v_and_e_omega(rng):
     np.testing.assert_allclose(g[3:], -0.05 * u)
 
 
-def test_error_step_is_f_plus_g(rng):
+def test_error_step_is_eq6_written_out(rng):
+    """Eq. (6) with eq. (5)'s v = v_r - e_v, omega = omega_r - e_omega, one sample at a time in
+    scalars: e(k+1) = f(e(k)) + g(u(k)), the "+ v(k)" of e_y printed in (6) only in the literal
+    reading (NOTES 1)."""
     e, p_r, u, u_r = _random_e(rng, 7), _random_pr(rng, 7), _random_u(rng, 7), _random_u(rng, 7)
+    dh = 0.05
     for lit in (False, True):
-        np.testing.assert_allclose(
-            model.error_step(e, u, p_r, u_r, 0.05, lit),
-            model.error_f(e, p_r, u_r, 0.05, lit) + model.error_g(u, 0.05), atol=1e-15)
+        got = model.error_step(e, u, p_r, u_r, dh, lit)
+        for k in range(7):
+            e_x, e_y, e_th, e_v, e_om = (float(x) for x in e[k])
+            v_r, om_r = float(p_r[k, 3]), float(p_r[k, 4])
+            v, om = v_r - e_v, om_r - e_om           # robot speed [m/s], turn rate [rad/s]
+            want = [e_x + dh * (om * e_y - v + v_r * math.cos(e_th)),
+                    e_y + dh * (-om * e_x + v_r * math.sin(e_th) + (v if lit else 0.0)),
+                    e_th + dh * (om_r - om),
+                    e_v + dh * (float(u_r[k, 0]) - float(u[k, 0])),
+                    e_om + dh * (float(u_r[k, 1]) - float(u[k, 1]))]
+            np.testing.assert_allclose(got[k], want, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------

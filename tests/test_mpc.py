@@ -141,7 +141,9 @@ def test_every_half_plane_misses_the_obstacle(px, py, side, kind):
         a, c = ctrl._dc_halfplanes(0, qbar, side)
     assert np.allclose(np.linalg.norm(a, axis=1), 1.0)
     q_o = ctrl._q_o[0]
-    b = np.array([mpc_backoff(ai, ctrl._Sigma, 0.05) for ai in a])
+    # (the back-off of the configured Sigma and lc's delta: dc's, at delta/N, is larger)
+    b = np.array([mpc_backoff(ai, ctrl.cfg.Sigma, ctrl.cfg.delta) for ai in a])
+    assert b.min() > 0.1
     if kind == "lc":
         worst = a @ q_o + ctrl.sc.robot.radius + ctrl._r_o[0]            # max of a^T q on the disc
     else:

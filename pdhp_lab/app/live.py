@@ -32,6 +32,7 @@ from ..deploy import what_if
 from ..learn import DoneEvent, ErrorEvent, IterationEvent, Trainer, max_passes
 from ..methods import LEARNERS
 from .plots import RunHistory
+from .run import phase1_note
 from .state import BUSY, Part, WhatIf, validated
 
 __all__ = ["LiveMixin", "RETRAIN_DEBOUNCE_S", "RETRAIN_MAX_S"]
@@ -321,6 +322,7 @@ class LiveMixin:
             self._add_pass(ev)
         self._hist = hist                 # every pass's curves
         self._run_seeds = tuple(r.seeds)
+        self._run_note = phase1_note(sc)          # (a retrain is a learner's: LEARNERS)
         self._install_training(r, sc, live=True, source=source)
         n = len(r.seeds)
         self._message = (f"{source[:1].upper()}{source[1:]}: " + (f"its {n} seeds" if n != 1 else "its seed")

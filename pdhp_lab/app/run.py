@@ -31,7 +31,8 @@ __all__ = ["RunMixin"]
 
 
 def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
-    """The message line at Train when phase 1 will not start where the robot is (D12, D14, D16), else ""."""
+    """The Run tab's note on a training whose phase 1 does not start where the robot is (D12, D14,
+    D16), else ""."""
     e0 = tracking_error(leader_of(sc).p_r[0], np.asarray(sc.robot.p0, dtype=float))
     e1 = phase1_start(e0, variant)
     if np.array_equal(e1, e0):
@@ -43,7 +44,6 @@ def phase1_note(sc: Scenario, variant: Variant = Variant()) -> str:
         d = float(np.degrees(e[2]))
         return "parallel" if abs(d) < 0.05 else f"{abs(d):.0f}° to the path"
 
-    # (short: the message line sits above the tabs, and each line it takes moves them down)
     return (f"Phase 1 trains from {abs(e1[0]):.2f} m {ahead} the leader, {abs(e1[1]):.2f} m off the path, "
             f"{heading(e1)}, at {v_r - e1[3]:.2f} m/s (D12, D14, D16); phase 2 and the replay from the robot: "
             f"{abs(e0[1]):.2f} m off, {heading(e0)}, at {v_r - e0[3]:.2f} m/s.")
@@ -87,8 +87,10 @@ class RunMixin:
             self._progress = (1, 0, sc.params.max_iter_phase1, 0.0)
             self._state = "training"
             self._stale = False
-            self._message = "" if self.method in MPCS else phase1_note(sc)
+            self._message = ""
             self._message_level = "info"
+            # (in the Run tab, not on the message line: a line there at every Train moved the tabs down)
+            self._run_note = "" if self.method in MPCS else phase1_note(sc)
             self._last_release = 0.0
             th = threading.Thread(target=self._run_trainer, args=(trainer, rid),
                                   name=f"pdhp-lab-trainer-{rid}", daemon=True)
@@ -121,6 +123,7 @@ class RunMixin:
         self._n_iter_done = 0
         self._diverged_note = ""
         self._run_seeds = ()
+        self._run_note = ""
         self.event_times = {}
         self._progress = (1, 0, self._scenario.params.max_iter_phase1, 0.0)
         self._mpc_steps = (0, self._scenario.steps, 0.0)

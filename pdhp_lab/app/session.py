@@ -84,6 +84,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         self._n_iter_done = 0
         self._diverged_note = ""
         self._run_seeds: tuple[int, ...] = ()     # the seeds of the current / last training run
+        self._run_note = ""                       # where its phase 1 started (run.phase1_note), or ""
         self._result: Optional[Evaluation] = None
         self._trained: Optional[Trained] = None   # the shown result's deployed policy (what-if)
         # per obstacle of the scenario: its index in the trained scene (None: added since)
@@ -307,7 +308,7 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 "draft": list(self._draft), "diverged": self._diverged_note,
                 "pct": self._progress_pct(), "kept": dict(self._kept), "overlay": set(self._overlay),
                 "restore": self._restore, "method": self.method, "run_method": self._run_method,
-                "run_seeds": self._run_seeds, "preset": self._preset, "pace": self._pace,
+                "run_seeds": self._run_seeds, "run_note": self._run_note, "preset": self._preset, "pace": self._pace,
                 # the preset as loaded, or "" once the scene or a parameter was edited
                 "preset_unedited": self._preset if self._preset and self._scenario == self._preset_scenario() else "",
                 "n_seeds": self.n_seeds, "whatif": self._whatif, "live": self._live_snapshot(),

@@ -79,6 +79,7 @@ class RunPanel:
                                        hint="How many of the latest trajectories stay drawn")
         self.gui_keep.on_update(lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
         self.gui_seeds_note = gui.add_markdown("", visible=False)
+        self.gui_run_note = gui.add_markdown("", visible=False)      # where phase 1 started (run.phase1_note)
         self.plots = Plots(gui, gui.add_folder("Plots"))
         self._replay_folder = gui.add_folder("Replay of the deployed policy")
         with self._replay_folder:
@@ -153,6 +154,10 @@ class RunPanel:
         self._set(self.gui_seeds_note, "visible", len(seeds) > 1)
         if len(seeds) > 1:
             self._set(self.gui_seeds_note, "content", self._seeds_note(seeds))
+        note = snap["run_note"]
+        self._set(self.gui_run_note, "visible", bool(note))
+        if note:
+            self._set(self.gui_run_note, "content", f"*{note}*")
         # replay
         has_replay = snap["replay_T"] > 0
         self._set(self.gui_play, "disabled", not has_replay)
