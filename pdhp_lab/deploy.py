@@ -152,6 +152,9 @@ def deploy(t: Trained, sc: Scenario, origin: Optional[Sequence[Optional[int]]] =
         grow = growths(t.scenario, run, mapping)
         shift = float(resize_gain) * np.maximum(grow, 0.0)
         note = "; ".join(x for x in (note, _resize_note(grow, float(resize_gain))) if x)
+    if sc.dh != t.scenario.dh:           # (the gains act per step: W_a, eta were learned at their dh)
+        note = "; ".join(x for x in (note, f"trained at Δh = {t.scenario.dh:g} s, run at Δh = {sc.dh:g} s: "
+                                     "the learned gains act per step of the trained Δh") if x)
     pol = deployed(run, t.method, t.variant, t.W_a.reshape(1, 5, 2), t.W_c.reshape(1, 5, 5), eta,
                    field_shift=shift)
     return pol, run, mapping, note

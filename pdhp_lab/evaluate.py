@@ -7,7 +7,8 @@ simulated state. Metrics follow Section 4.1.2 and issue #3:
 
   collided            some step has ||q - q_o|| < r + r_o
   min_clearance_m     min over steps and obstacles of ||q - q_o|| - r - r_o [m]
-  passed_all_obstacles final progress along the path beyond every obstacle
+  passed_all_obstacles final progress along the path beyond every obstacle (to within
+                      0.1 m of the end, for one whose closest path point is the end)
   final_tracking_error_m  ||(e_x, e_y)|| at the last step [m]
   path_length_m       length of the driven trajectory [m]
   J_e                 mean ||e(k)||_2 over the steps with an obstacle within r_d
@@ -160,7 +161,11 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
     if len(q_o):
         s_obs = np.atleast_1d(sc.path.closest(q_o)[0])               # (n,)
         s_end = np.atleast_1d(sc.path.closest(q_end)[0])             # (N,)
-        passed = np.all(s_end[:, None] > s_obs[None, :] + 1e-6, axis=1)
+        # an obstacle whose closest path point is the end (beside it, or beyond it) is passed by
+        # reaching the end, within the success tolerance: no robot on the path gets beyond it
+        L = sc.path.length
+        s_pass = np.minimum(s_obs + 1e-6, L - SUCCESS_TOL_M)
+        passed = np.all(s_end[:, None] > s_pass[None, :], axis=1)
     else:
         passed = np.ones(N, dtype=bool)
     step_us = float(np.median(ro.step_time_s) * 1e6) if len(ro.step_time_s) else 0.0

@@ -82,7 +82,8 @@ class MPCConfig:
     learner's return (8). 1 (undiscounted, as an MPC usually is) is the report's; 0.95 (the
     learner's gamma) is a diagnostic: the MPC then optimises the same discounted cost as P-DHP."""
     slack_weight: float | None = 1e4
-    """rho of the L1 (exact) penalty on collision-constraint slacks; None makes them hard."""
+    """rho of the L1 (exact) penalty on collision-constraint slacks [per metre], times the largest
+    weight of Q1 and R1 when that is above 1; None makes them hard."""
     box_rule: Literal["cover", "paper"] = "cover"
     """MPC-dc box half-side h: "cover" h = r + r_o (smallest square containing the collision
     disc); "paper" h = (r + r_o)/sqrt(2), the paper's numbers (square inscribed in the disc)."""
@@ -251,7 +252,10 @@ class MPCController:
             for m in range(M):
                 g.append(A[2 * m, j] * X[0, j + 1] + A[2 * m + 1, j] * X[1, j + 1] - C[m, j] + S[m, j])
         if M and self.cfg.slack_weight is not None:
-            J += self.cfg.slack_weight * ca.sum1(ca.sum2(S))
+            # (an exact penalty must outbid the cost it trades against: scaled with the largest
+            # weight of Q1, R1 when above 1, so that a large Q1 cannot buy a way through an obstacle)
+            scale = max(1.0, float(np.max(np.diag(self._Q))), float(np.max(np.diag(self._R))))
+            J += self.cfg.slack_weight * scale * ca.sum1(ca.sum2(S))
         w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
         P = ca.vertcat(ca.vec(Pr), ca.vec(Ur), ca.vec(A), ca.vec(C))
         opts = {

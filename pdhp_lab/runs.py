@@ -261,6 +261,11 @@ def eval_command(args) -> int:
             print(f"{sc.name}: the policy runs with the learner parameters it was trained with (the weights "
                   "file's; docs/files.md), not the scenario's", file=sys.stderr)
         method, seed, train_m = w["method"], w["seed"], w.get("metrics") or {}
+        if train_m.get("diverged"):
+            at = train_m.get("diverged_at") or {}
+            where = f" in phase {at['phase']}, pass {at['iteration']}" if {"phase", "iteration"} <= set(at) else ""
+            print(f"{sc.name}: the training of these weights diverged{where} (its metrics say so); they are "
+                  "the weights it had then, and the rollout below is theirs", file=sys.stderr)
     else:
         from .mpc import MPCController
 

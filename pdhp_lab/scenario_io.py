@@ -257,27 +257,47 @@ def _check_semantics(sc: Scenario, source: str | None) -> None:
                             "the detection radius r_d)")
 
 
-START_WARN_M = 10.0     # a start farther than this from the path's start is warned of [m]
+# beyond these the learner was measured to fail on the presets (benchmarks/warn_limits.py)
+START_WARN_M = 2.0      # a start farther than this from the path's start [m]: 1-2 of 10 seeds diverge at 2.5 m
+DH_WARN_S = 0.075       # a step Delta h above this [s]: 1 of 10 seeds diverges at 0.1 s, 8 at 0.15 s
+V_R_WARN = 2.5          # a speed above this [m/s]: 7 of 10 seeds collide on three-obstacles at 3 m/s
+
+
+WARN_REPEATS = 3        # warnings of one kind listed one by one; more are counted in one line
+
+
+def _at_most(lines: list[str], what: str, how: str) -> list[str]:
+    """The first WARN_REPEATS of ``lines``, and one line that counts the rest (50 obstacles can
+    make hundreds of pairs)."""
+    if len(lines) <= WARN_REPEATS:
+        return lines
+    return lines[:WARN_REPEATS] + [f"{what}: {len(lines) - WARN_REPEATS} more {how} ({len(lines)} in all)"]
 
 
 def scenario_warnings(sc: Scenario) -> list[str]:
     """Problems that do not stop a run but that a user should know about."""
     out = []
     q = [(o.x, o.y) for o in sc.obstacles]
+    relaxed = []
     for i, o in enumerate(sc.obstacles):
         rho = sc.robot.radius + o.radius
         if sc.params.delta_o > DELTA_FRACTION * rho:
-            out.append(f"obstacles[{i}]: delta_o = {sc.params.delta_o:g} m is not below r + r_o = {rho:.3g} m "
-                       f"by the paper's margin; B_o is relaxed below {DELTA_FRACTION * rho:.3g} m "
-                       f"(= {DELTA_FRACTION:g} (r + r_o)) for this obstacle")
-    for i, j in overlapping_pairs(q, sc.params.r_d):
-        out.append(f"obstacles[{i}] and obstacles[{j}]: influence regions (r_d = {sc.params.r_d:g} m) "
-                   "overlap; the paper assumes they do not")
+            relaxed.append(f"obstacles[{i}]: delta_o = {sc.params.delta_o:g} m is not below r + r_o = {rho:.3g} m "
+                           f"by the paper's margin; B_o is relaxed below {DELTA_FRACTION * rho:.3g} m "
+                           f"(= {DELTA_FRACTION:g} (r + r_o)) for this obstacle")
+    out += _at_most(relaxed, "obstacles", "with delta_o not below r + r_o by the paper's margin")
+    pairs = [f"obstacles[{i}] and obstacles[{j}]: influence regions (r_d = {sc.params.r_d:g} m) "
+             "overlap; the paper assumes they do not" for i, j in overlapping_pairs(q, sc.params.r_d)]
+    out += _at_most(pairs, "pairs of obstacles", "whose influence regions overlap")
     # the sharpest turn of the path: a drawn path that doubles back has a cusp (curvature -> inf)
     L = sc.path.length
     s_k = np.linspace(0.0, L, max(2, min(200_000, int(L / 0.02) + 1)))        # every 2 cm
-    pts, _, kappa = sc.path.sample(s_k)
-    k = int(np.argmax(np.abs(kappa)))
+    pts, heading, kappa = sc.path.sample(s_k)
+    # (where a spline doubles back its speed vanishes and the sampled curvature can miss the cusp;
+    # the heading's turn from one sample to the next does not)
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading)))) / np.maximum(np.diff(s_k), 1e-12)
+    kappa = np.maximum(np.abs(kappa), np.concatenate([turn, [0.0]]))
+    k = int(np.argmax(kappa))
     if abs(kappa[k]) * sc.robot.radius > 1.0:
         out.append(f"path: turns with a radius of {1.0 / abs(kappa[k]):.2g} m at ({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) "
                    f"(s = {s_k[k]:.1f} m), tighter than the robot's radius r = {sc.robot.radius:g} m "
@@ -287,15 +307,33 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     d0 = float(np.hypot(sc.robot.x - p0[0, 0], sc.robot.y - p0[0, 1]))
     if d0 > START_WARN_M:
         out.append(f"robot: starts {d0:.3g} m from the path's start ({p0[0, 0]:.3g}, {p0[0, 1]:.3g}), where the "
-                   f"leader is at t = 0; the learner is trained from errors of a few metres, and from "
-                   f"{d0:.3g} m it may diverge (set robot.x, robot.y near it; in the lab: 'Robot to path start')")
+                   f"leader is at t = 0; from more than {START_WARN_M:g} m some seeds of the learner diverge "
+                   "(set robot.x, robot.y near it; in the lab: 'Robot to path start')")
+    if sc.dh > DH_WARN_S:
+        out.append(f"dh: {sc.dh:g} s is a long step; above {DH_WARN_S:g} s seeds of the learner diverge "
+                   "(1 of 10 at 0.1 s, 8 of 10 at 0.15 s on the presets)")
+    if sc.v_r > V_R_WARN:
+        out.append(f"v_r: {sc.v_r:g} m/s is fast; above {V_R_WARN:g} m/s the learned detours collide on "
+                   "three-obstacles (7 of 10 seeds at 3 m/s)")
+    step = sc.v_r * sc.dh                  # [m] the leader's travel per step
+    rings = [sc.robot.radius + o.radius for o in sc.obstacles]
+    if rings and step > 0.5 * min(rings):
+        out.append(f"dh, v_r: a step covers {step:.3g} m at v_r, more than half the smallest r + r_o "
+                   f"({min(rings):.3g} m); collisions are checked at the steps, so one between two of "
+                   "them can go unseen")
     if sc.obstacles:
         s, _, dist = sc.path.closest(np.asarray(q))
+        ends, late = [], []
         for i, (si, di) in enumerate(zip(np.atleast_1d(s), np.atleast_1d(dist))):
-            if si >= sc.path.length - 1e-6 or si <= 1e-6:
-                out.append(f"obstacles[{i}]: lies beyond an end of the path")
+            end = "end" if si >= sc.path.length - 1e-6 else "start" if si <= 1e-6 else ""
+            if end and di < sc.params.r_d:
+                ends.append(f"obstacles[{i}]: beside or beyond the path's {end} ({di:.3g} m from it, within "
+                            f"r_d = {sc.params.r_d:g} m)" + (": passed by reaching the end" if end == "end" else ""))
             if sc.path.length - si < sc.params.r_d and di < sc.params.r_d:
-                out.append(f"obstacles[{i}]: less than r_d before the end of the path; the robot may not get back on the path")
+                late.append(f"obstacles[{i}]: less than r_d before the end of the path; the robot may not get "
+                            "back on the path")
+        out += _at_most(ends, "obstacles", "beside or beyond an end of the path")
+        out += _at_most(late, "obstacles", "less than r_d before the end of the path")
     return out
 
 

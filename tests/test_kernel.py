@@ -681,6 +681,11 @@ def test_the_phase2_schedule_is_checked():
                 dict(phase2_decay_from=-1), dict(phase2_decay_from=2.5), dict(phase2_decay_from=True)):
         with pytest.raises(ValueError, match=next(iter(bad))):
             Variant(**bad)
+    # a patience of 2.9 passes ran as 2 (int() in the stopping rule), recorded as 2.9
+    for bad in (0, 2.9, 1.5):
+        with pytest.raises(ValueError, match=r"Variant\.stop_patience must be a whole number >= 1"):
+            Variant(stop_patience=bad)
+    assert Variant(stop_patience=3.0).stop_patience == 3.0
 
 
 def test_phase1_gamma_is_phase_1s_discount_alone():

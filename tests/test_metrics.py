@@ -75,3 +75,30 @@ def test_failure_reasons_name_what_the_success_test_found():
     assert len(why) == 2
     assert failure_reasons({**m, "success": True}) == []
     assert failure_reasons({**m, "collided": True, "diverged": True})[:2] == ["diverged", "collided"]
+
+
+def _drive_to(x_end, obstacles):
+    """The robot of _straight_pass stopped at x_end on the 20 m line, with no error left."""
+    n = int(round(x_end / 0.05)) + 1
+    x = np.arange(n) * 0.05
+    p = np.zeros((n, 1, 5))
+    p[:, 0, 0] = x
+    sc = Scenario(path=LinePath(length_m=20.0), obstacles=obstacles)
+    return sc, Rollout(p=p, e=np.zeros((n, 1, 5)), u=np.zeros((n - 1, 1, 2)), step_time_s=np.zeros(n - 1),
+                       diverged=np.zeros(1, bool))
+
+
+def test_an_obstacle_beside_the_end_is_passed_by_reaching_the_end():
+    """Its closest path point is the end, which no robot on the path gets beyond: reaching the
+    end (within the success tolerance, 0.1 m) passes it. One beside the path before the end is
+    passed only beyond it, as before."""
+    beside_end = (Obstacle(22.0, 4.0, 0.5),)          # 4.5 m from the end (20, 0), outside the robot's way
+    for x_end, passed in ((20.0, True), (19.95, True), (19.85, False), (12.0, False)):
+        sc, ro = _drive_to(x_end, beside_end)
+        m = rollout_metrics(sc, ro)[0]
+        assert m["passed_all_obstacles"] is passed, (x_end, m)
+        assert m["success"] is passed, (x_end, m)
+    before_end = (Obstacle(19.9, 4.0, 0.5),)          # closest point x = 19.9, not the end
+    for x_end, passed in ((20.0, True), (19.85, False)):
+        sc, ro = _drive_to(x_end, before_end)
+        assert rollout_metrics(sc, ro)[0]["passed_all_obstacles"] is passed, x_end

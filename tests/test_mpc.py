@@ -311,3 +311,14 @@ def test_three_obstacles_at_table_ii_speeds(kind, v_r):
     sc, _cfg, _ro, m = mpc_closed_loop("three-obstacles", kind, v_r)
     assert sc.v_r == v_r
     assert m["min_clearance_m"] >= 0.0 and m["success"]
+
+
+def test_a_large_tracking_weight_cannot_buy_a_way_through_the_obstacle():
+    """The slacks' exact penalty is scaled with the largest weight of Q1 and R1 (when above 1):
+    with the fixed 1e4, Q1 = 1e4 I took MPC-lc through single-obstacle's obstacle (clearance
+    -1.69 m). At Q1 = I the scale is 1, the baseline as measured."""
+    sc = _short(((7.0, 0.3, 1.0),), length=14.0).with_params(Q1=(1e4,) * 5)
+    ctrl = MPCController(sc, "lc")
+    m = rollout_metrics(sc, simulate(sc, ctrl))[0]
+    assert not m["collided"] and m["min_clearance_m"] > 0.05, m
+    assert ctrl.failures == 0 and max(ctrl.slack_max) < 1e-4

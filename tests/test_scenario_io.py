@@ -434,8 +434,58 @@ def test_overlapping_influence_regions_warn():
 def test_a_start_far_from_the_path_warns_and_a_near_one_does_not():
     far = scenario_warnings(parse_scenario(_with(robot={"x": 500.0, "y": 500.0}), "w.yaml"))
     assert [w for w in far if w.startswith("robot: starts 707 m from the path's start (0, 0)")]
-    near = scenario_warnings(parse_scenario(_with(robot={"x": -3.0, "y": 4.0}), "w.yaml"))
+    near = scenario_warnings(parse_scenario(_with(robot={"x": -1.2, "y": 1.5}), "w.yaml"))      # 1.92 m
     assert not [w for w in near if w.startswith("robot:")]
+    # (from 2.5 m some seeds diverge on the presets: benchmarks/warn_limits.py)
+    off = scenario_warnings(parse_scenario(_with(robot={"x": 0.0, "y": -2.5}), "w.yaml"))
+    assert [w for w in off if w.startswith("robot: starts 2.5 m from the path's start (0, 0)")], off
+
+
+def test_a_long_step_and_a_fast_leader_warn_where_the_learner_was_measured_to_fail():
+    from pdhp_lab.scenario_io import DH_WARN_S, V_R_WARN
+
+    assert (DH_WARN_S, V_R_WARN) == (0.075, 2.5)
+    def kinds(**kw):
+        return [w.split(":")[0] for w in scenario_warnings(parse_scenario(_with(**kw), "w.yaml"))]
+    assert kinds() == []
+    assert kinds(dh=0.075, v_r=2.5) == []
+    assert kinds(dh=0.1) == ["dh"]
+    assert kinds(v_r=3.0) == ["v_r"]
+    # one step longer than half the smallest r + r_o: a collision between two steps can go unseen
+    assert kinds(dh=0.5, v_r=2.5, obstacles=[{"x": 20.0, "y": 3.0, "radius": 1.2}]) == ["dh", "dh, v_r"]
+    assert kinds(dh=0.4, v_r=2.5, obstacles=[{"x": 20.0, "y": 3.0, "radius": 1.2}]) == ["dh"]     # 1 m < 1.1 m
+
+
+def test_many_obstacles_give_a_few_warnings_of_each_kind():
+    """50 obstacles in a row make hundreds of overlapping pairs: the first three of a kind are
+    listed, and one line counts the rest."""
+    obs = [{"x": 1.0 + 0.9 * i, "y": 3.0, "radius": 0.2} for i in range(50)]
+    ws = scenario_warnings(parse_scenario(_with(obstacles=obs), "w.yaml"))
+    pairs = [w for w in ws if "overlap" in w]
+    assert len(pairs) == 4, pairs
+    n = sum(1 for i in range(50) for j in range(i + 1, 50) if 0.9 * (j - i) < 2 * 6.0)
+    assert pairs[3] == f"pairs of obstacles: {n - 3} more whose influence regions overlap ({n} in all)"
+    assert len(ws) <= 12, ws
+
+
+def test_an_obstacle_beside_an_end_of_the_path_warns_within_r_d():
+    ends = [{"x": -2.0, "y": 2.0, "radius": 0.5}, {"x": 53.0, "y": 3.0, "radius": 0.5},
+            {"x": 50.0, "y": 20.0, "radius": 0.5}]                   # the last: 20 m off, beyond r_d
+    ws = [w for w in scenario_warnings(parse_scenario(_with(obstacles=ends), "w.yaml")) if "beside" in w]
+    assert ws == ["obstacles[0]: beside or beyond the path's start (2.83 m from it, within r_d = 6 m)",
+                  "obstacles[1]: beside or beyond the path's end (4.24 m from it, within r_d = 6 m): passed "
+                  "by reaching the end"]
+
+
+def test_a_spline_that_doubles_back_warns_of_its_cusp():
+    """Where a drawn spline turns back on itself its speed vanishes, and the sampled curvature can
+    miss the cusp (0 on a back-and-forth line); the heading's turn between samples does not."""
+    for pts in ([[0, 0], [20, 0], [10, 0.0001]], [[0, 0], [50, 0], [0, 0], [50, 0]]):
+        d = _with(path={"type": "spline", "waypoints": pts})
+        ws = [w for w in scenario_warnings(parse_scenario(d, "w.yaml")) if w.startswith("path:")]
+        assert ws and "tighter than the robot's radius" in ws[0], (pts, ws)
+    smooth = _with(path={"type": "spline", "waypoints": [[0, 0], [20, 5], [40, 0]]})
+    assert not [w for w in scenario_warnings(parse_scenario(smooth, "w.yaml")) if w.startswith("path:")]
 
 
 @pytest.mark.parametrize("name", PRESETS)

@@ -77,6 +77,12 @@ def comparable(rows):
      "spec.deploy: only a trained policy can be deployed (pdhp, cs-rl), not mpc-lc"),
     ({"resize_gain": 1.0}, "spec.resize_gain: only with deploy: true"),
     ({"axes": [{"name": "seed", "values": [0, 10]}]}, "spec.axes[0].name: 'seed' cannot be an axis"),
+    # (the heatmap has one cell per value: a repeated value would be drawn once, the others blank)
+    ({"axes": [{"name": "mu", "values": [0.4, 1.0, 0.4]}]}, "spec.axes[0].values: 0.4 appears twice (items 0 and 2)"),
+    ({"axes": [{"name": "mu", "linspace": {"start": 1, "stop": 1, "num": 3}}]},
+     "spec.axes[0].linspace: start and stop are equal (1), so its 3 values are one value"),
+    ({"axes": [{"name": "mu", "logspace": {"start": 2, "stop": 2, "num": 2}}]},
+     "spec.axes[0].logspace: start and stop are equal (2)"),
     ({"deploy": True, "resize_gain": -1, "axes": [{"name": "v_r", "values": [1.0]}]},
      "spec.resize_gain: must be within 0..10, got -1.0"),
 ])
@@ -536,3 +542,31 @@ def test_a_spec_with_a_key_given_twice_is_refused(base, tmp_path):
     f.write_text(f"name: t\nbase: {base}\nseeds: 2\nseeds: 3\naxes: [{{name: mu, values: [1]}}]\n")
     with pytest.raises(SpecError, match=r"twice.yaml: invalid YAML at line 4, column 1: duplicate key 'seeds'"):
         load_spec(str(f))
+
+
+def test_the_summary_leaves_diverged_rollouts_out_of_the_rollout_medians_and_writes_no_nan(tmp_path):
+    """As metrics.json (runs.summarise): a diverged robot is frozen where it blew up, so its
+    clearance, J_e, path and final error say nothing of the method; its iteration counts are
+    kept. A field with no number is empty in summary.csv, as in results.csv."""
+    import csv
+
+    from pdhp_lab.sweep.report import _csv, summarise_cells
+
+    spec = parse_spec(spec_of("single-obstacle", axes=[{"name": "mu", "values": [1.0, 2.0]}]))
+    def row(cell, div, clear, it1):
+        return {"cell": cell, "method": "pdhp", "mu": 1.0 + cell, "seed": 0, "success": not div, "diverged": div,
+                "collided": False, "min_clearance_m": clear, "J_e": 1.0, "path_length_m": 50.0 if not div else 0.0,
+                "final_tracking_error_m": 0.0, "phase1_iterations": it1, "phase2_iterations": 3, "error": ""}
+    rows = [row(0, False, 0.2, 10), row(0, False, 0.4, 12), row(0, True, 23.0, 1),
+            row(1, True, 23.0, 1), row(1, True, 23.0, 3)]
+    s0, s1 = summarise_cells(spec, rows)
+    assert (s0["runs"], s0["diverged"]) == (3, 1)
+    assert s0["min_clearance_m_median"] == pytest.approx(0.3)           # 0.2 and 0.4, not 23
+    assert s0["path_length_m_median"] == 50.0
+    assert s0["phase1_iterations_median"] == 10.0                      # 1, 10, 12: every run
+    assert np.isnan(s1["min_clearance_m_median"]) and s1["phase1_iterations_median"] == 2.0
+    (tmp_path / "s.csv").write_bytes(_csv([s0, s1]))
+    text = (tmp_path / "s.csv").read_text()
+    assert "nan" not in text.lower()
+    back = list(csv.DictReader(open(tmp_path / "s.csv")))
+    assert back[1]["min_clearance_m_median"] == "" and back[1]["phase1_iterations_median"] == "2.0"

@@ -308,26 +308,33 @@ def test_train_and_eval_do_not_mix_or_lose_runs_in_their_output_folder(tmp_path,
 
 def test_train_and_eval_print_the_warnings_and_why_a_seed_failed(tmp_path, capsys):
     """What `pdhp-lab check` warns of is said before a run, and a failure says why (it was only
-    in metrics.json: "success 0/1" and nothing else)."""
-    o = small().obstacles[0]
-    beyond = replace(small(iters=2), obstacles=(replace(o, x=small().path.length + 8.0, y=0.0),))
-    f = tmp_path / "beyond.yaml"
-    save_scenario(beyond, f)
+    in metrics.json: "success 0/1" and nothing else); eval of a diverged training's weights says
+    that their training diverged."""
+    far = replace(small(iters=2), robot=replace(small().robot, x=-4.0))       # 4.03 m from the start
+    f = tmp_path / "far.yaml"
+    save_scenario(far, f)
     assert cli.main(["train", str(f), "--out", str(tmp_path / "t"), "--quiet"]) == 0
     got = capsys.readouterr()
-    assert "warning: obstacles[0]: lies beyond an end of the path" in got.err
-    assert "success 0/1 (0%)" in got.out and "  seed 0: did not pass every obstacle" in got.out
+    assert "warning: robot: starts 4.03 m from the path's start (0, 0)" in got.err
+    assert "success 0/1 (0%)" in got.out
+    assert "  seed 0: diverged; did not pass every obstacle; final position error 16 m" in got.out
     assert cli.main(["eval", str(f), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
                      "--out", str(tmp_path / "e")]) == 0
     got = capsys.readouterr()
-    assert "warning: obstacles[0]: lies beyond an end of the path" in got.err
-    assert "  seed 0: did not pass every obstacle" in got.out
+    assert "warning: robot: starts 4.03 m from the path's start (0, 0)" in got.err
+    assert "small: the training of these weights diverged in phase 1, pass 1 (its metrics say so)" in got.err
+    assert "  seed 0: did not pass every obstacle; final position error 16 m" in got.out
     assert "learner parameters it was trained with" not in got.err
     g = tmp_path / "other-params.yaml"                        # the scenario's parameters are not the policy's
-    save_scenario(beyond.with_params(kappa_bar_o=beyond.params.kappa_bar_o * 2), g)
+    save_scenario(far.with_params(kappa_bar_o=far.params.kappa_bar_o * 2), g)
     assert cli.main(["eval", str(g), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
                      "--out", str(tmp_path / "e"), "--force"]) == 0
     assert "the policy runs with the learner parameters it was trained with" in capsys.readouterr().err
+    h = tmp_path / "other-dh.yaml"                            # a policy's gains act per step of its dh
+    save_scenario(replace(far, dh=0.04), h)
+    assert cli.main(["eval", str(h), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
+                     "--out", str(tmp_path / "e"), "--force"]) == 0
+    assert "trained at Δh = 0.05 s, run at Δh = 0.04 s: the learned gains act per step" in capsys.readouterr().out
 
 
 def test_eval_cli_on_a_grown_obstacle_deploys_as_the_lab_does(tmp_path, capsys):

@@ -18,6 +18,11 @@ SWITCH_OFF = ("step", "latch", "none")
 U_MAX_MODES = ("total", "field")
 
 
+
+def _whole(x) -> bool:
+    """A whole number (2 or 2.0; not True, 2.5, inf or nan)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and float(x).is_integer()
+
 @dataclass(frozen=True)
 class Variant:
     """How the learner reads the paper where the printed text is ambiguous or does not work."""
@@ -259,11 +264,10 @@ class Variant:
             raise ValueError(f"Variant.phase2_gain must be > 0, got {self.phase2_gain!r}")
         if not 0.0 < self.phase2_decay <= 1.0:
             raise ValueError(f"Variant.phase2_decay must be in (0, 1], got {self.phase2_decay!r}")
-        if isinstance(self.phase2_decay_from, bool) or int(self.phase2_decay_from) != self.phase2_decay_from \
-                or self.phase2_decay_from < 0:
-            raise ValueError(f"Variant.phase2_decay_from must be a whole number >= 0, got {self.phase2_decay_from!r}")
-        if int(self.stop_patience) < 1:
-            raise ValueError(f"Variant.stop_patience must be >= 1, got {self.stop_patience!r}")
+        for name, least in (("phase2_decay_from", 0), ("stop_patience", 1)):
+            x = getattr(self, name)
+            if not (_whole(x) and x >= least):
+                raise ValueError(f"Variant.{name} must be a whole number >= {least}, got {x!r}")
 
     def phase2_rate(self, i: int) -> float:
         """The factor of P-DHP's phase-2 rates in pass i (1, 2, ...) (D21)."""

@@ -14,8 +14,8 @@ from ..atomic import save_figure, write_atomic
 
 __all__ = ["wilson", "summarise_cells", "write_summary_and_figures", "SUMMARY_METRICS", "FIGURE_METRICS"]
 
-SUMMARY_METRICS = ("min_clearance_m", "J_e", "path_length_m", "final_tracking_error_m", "phase1_iterations",
-                   "phase2_iterations")
+ITERATION_METRICS = ("phase1_iterations", "phase2_iterations")
+SUMMARY_METRICS = ("min_clearance_m", "J_e", "path_length_m", "final_tracking_error_m") + ITERATION_METRICS
 # (summary column, title, colour map, fixed range or None)
 FIGURE_METRICS = (("success_rate", "success rate", "viridis", (0.0, 1.0)),
                   ("min_clearance_m_median", "min clearance, median [m]", "magma", None),
@@ -52,8 +52,12 @@ def summarise_cells(spec, rows: list[dict]) -> list[dict]:
              "success_wilson_high": hi, "collisions": sum(1 for r in ok if r.get("collided")),
              "diverged": sum(1 for r in ok if r.get("diverged")),
              "errors": len(rs) - len(ok), "error": next((r["error"] for r in rs if r.get("error")), "")}
+        # a diverged run's rollout says nothing of the method (runs.summarise, metrics.json): its
+        # clearance, J_e, path and final error are left out; its iteration counts are kept
+        live = [r for r in ok if not r.get("diverged")]
         for m in SUMMARY_METRICS:
-            v = np.array([r[m] for r in ok if isinstance(r.get(m), (int, float)) and r[m] is not None
+            v = np.array([r[m] for r in (ok if m in ITERATION_METRICS else live)
+                          if isinstance(r.get(m), (int, float)) and r[m] is not None
                           and math.isfinite(float(r[m]))], dtype=float)
             q = np.percentile(v, [25, 50, 75]) if len(v) else [math.nan] * 3
             s[f"{m}_q1"], s[f"{m}_median"], s[f"{m}_q3"] = (float(x) for x in q)
@@ -68,7 +72,9 @@ def _csv(rows: list[dict]) -> bytes:
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+        # (empty where there is no number, as in results.csv: not "nan")
+        w.writerow({k: ("" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
+                        repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     return buf.getvalue().encode("utf-8")
 
 

@@ -211,6 +211,10 @@ def _axis(d, where: str, base: Scenario) -> Axis:
         if not isinstance(vals, list) or not vals:
             raise SpecError(f"{where}.values: must be a non-empty list of numbers")
         vs = tuple(_num(v, f"{where}.values[{i}]") for i, v in enumerate(vals))
+        for i, v in enumerate(vs):
+            if v in vs[:i]:
+                raise SpecError(f"{where}.values: {v:g} appears twice (items {vs.index(v)} and {i}); "
+                                "each value of an axis is one cell")
         return Axis(name=name, values=vs, kind="values", low=min(vs), high=max(vs))
     r = _keys(d[kind], f"{where}.{kind}", {"start", "stop", "num"}, {"start", "stop", "num"})
     lo, hi = _num(r["start"], f"{where}.{kind}.start"), _num(r["stop"], f"{where}.{kind}.stop")
@@ -224,6 +228,9 @@ def _axis(d, where: str, base: Scenario) -> Axis:
         vs = np.geomspace(lo, hi, num)
     else:
         vs = np.linspace(lo, hi, num)
+    if num > 1 and len(set(float(v) for v in vs)) < num:
+        raise SpecError(f"{where}.{kind}: start and stop are equal ({lo:g}), so its {num} values are one "
+                        "value: give num 1, or a range")
     return Axis(name=name, values=tuple(float(v) for v in vs), kind=kind, low=lo, high=hi)
 
 
@@ -418,6 +425,8 @@ def cell_variant(spec: SweepSpec, values) -> Variant:
         return V
     kinds = {f.name: f.type for f in fields(Variant)}
     try:
-        return replace(V, **{k: int(v) if kinds[k] == "int" else float(v) for k, v in edits.items()})
+        # (a whole-number field takes 3.0 as 3, and leaves 2.5 to Variant to refuse)
+        return replace(V, **{k: int(v) if kinds[k] == "int" and float(v).is_integer() else float(v)
+                             for k, v in edits.items()})
     except ValueError as exc:
         raise SpecError(f"variant: {exc}") from None
