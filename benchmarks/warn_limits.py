@@ -9,7 +9,7 @@ which both paths start within 15°; "beside": d m in -y): divergences, collision
 scenario_io.START_WARN_M, DH_WARN_S and V_R_WARN are set from it (docs/scenario.md, "Warnings").
 
 Measured 2026-12-24 (10 seeds; diverged / successes):
-  start behind  2.0 m: 0/10, 8-10/10   2.5 m: 2/10, 6-8/10   3.0 m: 4-5/10, 5-6/10
+  start behind  2.0 m: 0/10, 8-10/10 (2 collide on three-obstacles)   2.5 m: 2/10, 6-8/10   3.0 m: 4-5/10, 5-6/10
   start beside  2.0 m: 0/10, 10/10     2.5 m: 1/10, 7-9/10   3.0 m: 6/10, 0-4/10
   Δh 0.075 s: 0/10, 10/10   0.1 s: 1/10, 9/10   0.15 s: 8/10, 0-2/10   0.2 s: 10/10, 0/10
   v_r 2.5 m/s: 10/10 on both   3 m/s: three-obstacles 7/10 collide   4 m/s: 10/10 collide there

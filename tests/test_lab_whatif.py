@@ -775,3 +775,19 @@ def test_the_compare_note_says_when_no_seed_succeeded():
     assert "first successful" not in html
     html = RunPanel._compare_html({"pdhp": replace(k, any_success=True, seed=2)}, {"pdhp"}, sc)
     assert "P-DHP: seed 2, the first successful of its 3 seeds (the bundle shows all)" in html
+
+
+def test_a_heatmap_cell_whose_runs_all_diverged_says_so():
+    """Its rollout medians are empty (sweep.report leaves diverged runs out): the cell is grey, and
+    its tooltip says why, not only that there is no number."""
+    from pdhp_lab.app.panel.sweep import heatmap_html
+    from pdhp_lab.sweep import parse_spec, summarise_cells
+
+    spec = parse_spec({"name": "t", "base": "single-obstacle", "seeds": 2,
+                       "axes": [{"name": "mu", "values": [1.0, 2.0]}]})
+    rows = [{"cell": c, "method": "pdhp", "mu": 1.0 + c, "seed": s, "success": c == 0, "diverged": c == 1,
+             "collided": False, "min_clearance_m": 0.3 if c == 0 else 23.0, "J_e": 1.0, "path_length_m": 50.0,
+             "final_tracking_error_m": 0.0, "phase1_iterations": 5, "phase2_iterations": 5, "error": ""}
+            for c in (0, 1) for s in (0, 1)]
+    html = heatmap_html(spec, summarise_cells(spec, rows), "min clearance, median [m]", waiting=False)
+    assert html.count("every run diverged") == 1 and ">0.3<" in html

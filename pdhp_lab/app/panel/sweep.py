@@ -78,7 +78,8 @@ def heatmap_html(spec, summary: list, metric: str, waiting: bool = True) -> str:
                 continue
             v = s.get(key)
             if not (isinstance(v, float) and math.isfinite(v)):
-                why = s.get("error", "")[:120] or "no finite value"
+                why = (s.get("error", "")[:120] or ("every run diverged" if s.get("runs") and s.get("diverged") == s["runs"]
+                                                    else "no finite value"))
                 tds.append(f'<td style="background:#ddd;text-align:center" title="{escape(at + ": " + why)}">–</td>')
                 continue
             c = _colour((v - lo) / span, good_high)
