@@ -237,7 +237,7 @@ def train_command(args) -> int:
 
 
 def eval_command(args) -> int:
-    from .weights import WeightsError, deploy_weights, load_weights_file
+    from .weights import WeightsError, deploy_weights, diverged_note, load_weights_file
 
     sc = resolve_scenario(args.scenario)
     warn(sc)
@@ -261,11 +261,8 @@ def eval_command(args) -> int:
             print(f"{sc.name}: the policy runs with the learner parameters it was trained with (the weights "
                   "file's; docs/files.md), not the scenario's", file=sys.stderr)
         method, seed, train_m = w["method"], w["seed"], w.get("metrics") or {}
-        if train_m.get("diverged"):
-            at = train_m.get("diverged_at") or {}
-            where = f" in phase {at['phase']}, pass {at['iteration']}" if {"phase", "iteration"} <= set(at) else ""
-            print(f"{sc.name}: the training of these weights diverged{where} (its metrics say so); they are "
-                  "the weights it had then, and the rollout below is theirs", file=sys.stderr)
+        if dn := diverged_note(train_m):
+            print(f"{sc.name}: {dn}, and the rollout below is theirs", file=sys.stderr)
     else:
         from .mpc import MPCController
 

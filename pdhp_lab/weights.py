@@ -207,6 +207,17 @@ def load_weights_file(path: str | os.PathLike) -> dict:
     return load_weights(raw, str(Path(path)))
 
 
+def diverged_note(metrics) -> str:
+    """What a weights file's own metrics say of a training that diverged, or "" (it did not, or
+    the file has no metrics): its weights are those it had when it diverged."""
+    if not (isinstance(metrics, dict) and metrics.get("diverged") is True):
+        return ""
+    at = metrics.get("diverged_at")
+    at = at if isinstance(at, dict) else {}
+    where = f" in phase {at['phase']}, pass {at['iteration']}" if {"phase", "iteration"} <= set(at) else ""
+    return f"the training of these weights diverged{where} (its metrics say so); they are the weights it had then"
+
+
 def policy_from_weights(w: dict, sc: Scenario | None = None) -> PDHPPolicy:
     """The deployed policy of a loaded weights file, on its own scenario or on ``sc``, by the
     lab's rules (``deploy.deploy``): the trained parameters; the file's obstacles paired with the

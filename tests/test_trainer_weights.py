@@ -330,6 +330,14 @@ def test_train_and_eval_print_the_warnings_and_why_a_seed_failed(tmp_path, capsy
     assert cli.main(["eval", str(g), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),
                      "--out", str(tmp_path / "e"), "--force"]) == 0
     assert "the policy runs with the learner parameters it was trained with" in capsys.readouterr().err
+    # the lab says it too, when the file is loaded
+    from pdhp_lab.app.session import Session
+    lab = Session(scenario=far, pace="as fast as possible")
+    try:
+        msg = lab.load_file("seed-0.json", (tmp_path / "t" / "weights" / "seed-0.json").read_bytes())
+        assert "the training of these weights diverged in phase 1, pass 1 (its metrics say so)" in msg, msg
+    finally:
+        lab.close_session()
     h = tmp_path / "other-dh.yaml"                            # a policy's gains act per step of its dh
     save_scenario(replace(far, dh=0.04), h)
     assert cli.main(["eval", str(h), "--weights", str(tmp_path / "t" / "weights" / "seed-0.json"),

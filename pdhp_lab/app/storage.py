@@ -16,6 +16,7 @@ from ..deploy import Trained, paired, what_if
 from ..errors import LabBusy
 from ..methods import METHOD_LABELS
 from ..scenario_io import ScenarioError, dumps_scenario, loads_scenario
+from ..weights import diverged_note
 from . import files
 from .plots import history_from_metrics
 from .state import AUTOSAVE_DEBOUNCE_S, BUSY, Evaluation, Part, RestoreOffer, busy_reason
@@ -131,7 +132,8 @@ class StorageMixin:
             self._state = self._state if self._state in ("idle", "error") else "done"
             if self._state == "error":
                 self._state = "idle"
-            note = f" ({run.note})" if run.note else ""
+            note = "; ".join(x for x in (run.note, diverged_note(rec)) if x)
+            note = f" ({note})" if note else ""
             where = (f"as a what-if: trained on '{t.name}', deployed on this scene, which differs from it"
                      if other else f"on '{sc.name}', the scene it was trained on")
             self._message = (f"Evaluated {name} ({METHOD_LABELS.get(method, method)}) {where}: "
