@@ -33,6 +33,9 @@ def line(label: str, sc, n: int) -> str:
 def main(argv) -> int:
     if (rc := check(argv, __doc__)) is not None:
         return rc
+    if argv and not argv[0].isdigit():
+        print(f"N_SEEDS must be a whole number, got {argv[0]!r}\n(--help for more)", file=sys.stderr)
+        return 2
     n = int(argv[0]) if argv else 10
     for preset in ("single-obstacle", "three-obstacles"):
         sc = resolve_scenario(preset)

@@ -7,8 +7,8 @@ simulated state. Metrics follow Section 4.1.2 and issue #3:
 
   collided            some step has ||q - q_o|| < r + r_o
   min_clearance_m     min over steps and obstacles of ||q - q_o|| - r - r_o [m]
-  passed_all_obstacles final progress along the path beyond every obstacle (to within
-                      0.1 m of the end, for one whose closest path point is the end)
+  passed_all_obstacles final progress along the path beyond every obstacle (for one whose
+                      closest path point is the end: to within 0.1 m of the leader's end)
   final_tracking_error_m  ||(e_x, e_y)|| at the last step [m]
   path_length_m       length of the driven trajectory [m]
   J_e                 mean ||e(k)||_2 over the steps with an obstacle within r_d
@@ -31,7 +31,7 @@ import numpy as np
 from .config import Scenario
 from .fields import barrier_field
 from .model import global_step, tracking_error
-from .paths import Leader, leader
+from .paths import Leader, closed_path, leader
 
 __all__ = ["Controller", "Rollout", "simulate", "rollout_metrics", "leader_of",
            "obstacle_arrays", "cost_breakdown", "passing_sides", "j_e_by_reading", "J_E_READINGS",
@@ -161,10 +161,16 @@ def rollout_metrics(sc: Scenario, ro: Rollout, lead: Leader | None = None) -> li
     if len(q_o):
         s_obs = np.atleast_1d(sc.path.closest(q_o)[0])               # (n,)
         s_end = np.atleast_1d(sc.path.closest(q_end)[0])             # (N,)
-        # an obstacle whose closest path point is the end (beside it, or beyond it) is passed by
-        # reaching the end, within the success tolerance: no robot on the path gets beyond it
         L = sc.path.length
-        s_pass = np.minimum(s_obs + 1e-6, L - SUCCESS_TOL_M)
+        if closed_path(sc.path):
+            # (its end is its start: a robot back there after driving more than half of it is at
+            # the end, s = L, not at s = 0)
+            s_end = np.where((s_end < 0.5 * L) & (seg > 0.5 * L), s_end + L, s_end)
+        # an obstacle whose closest path point is the end (beside it, or beyond it) is passed by
+        # reaching the end, to within the success tolerance of where the leader stops (up to a
+        # step short of it): no robot on the path gets beyond it
+        s_lead = float((lead or leader_of(sc)).s[-1])
+        s_pass = np.where(s_obs >= L - 1e-6, max(s_lead - SUCCESS_TOL_M, 0.0), s_obs + 1e-6)
         passed = np.all(s_end[:, None] > s_pass[None, :], axis=1)
     else:
         passed = np.ones(N, dtype=bool)

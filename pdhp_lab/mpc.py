@@ -83,7 +83,8 @@ class MPCConfig:
     learner's gamma) is a diagnostic: the MPC then optimises the same discounted cost as P-DHP."""
     slack_weight: float | None = 1e4
     """rho of the L1 (exact) penalty on collision-constraint slacks [per metre], times the largest
-    weight of Q1 and R1 when that is above 1; None makes them hard."""
+    weight of Q1 (of terminal_weight Q1 when larger) and R1 when that is above 1; None makes them
+    hard."""
     box_rule: Literal["cover", "paper"] = "cover"
     """MPC-dc box half-side h: "cover" h = r + r_o (smallest square containing the collision
     disc); "paper" h = (r + r_o)/sqrt(2), the paper's numbers (square inscribed in the disc)."""
@@ -254,7 +255,8 @@ class MPCController:
         if M and self.cfg.slack_weight is not None:
             # (an exact penalty must outbid the cost it trades against: scaled with the largest
             # weight of Q1, R1 when above 1, so that a large Q1 cannot buy a way through an obstacle)
-            scale = max(1.0, float(np.max(np.diag(self._Q))), float(np.max(np.diag(self._R))))
+            scale = max(1.0, max(1.0, self.cfg.terminal_weight) * float(np.max(np.diag(self._Q))),
+                        float(np.max(np.diag(self._R))))
             J += self.cfg.slack_weight * scale * ca.sum1(ca.sum2(S))
         w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
         P = ca.vertcat(ca.vec(Pr), ca.vec(Ur), ca.vec(A), ca.vec(C))

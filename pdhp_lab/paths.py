@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = [
     "LinePath", "ArcPath", "SinePath", "SplinePath", "Path", "PATH_TYPES",
-    "Leader", "leader",
+    "Leader", "leader", "closed_path",
 ]
 
 _N_TABLE = 4001          # samples of the arc-length table (at least)
@@ -301,6 +301,12 @@ class Leader:
     @property
     def K(self) -> int:
         return len(self.s) - 1
+
+
+def closed_path(path: Path) -> bool:
+    """The path ends where it starts (a full circle, a drawn loop): 1 mm or closer."""
+    ends = path.sample(np.array([0.0, path.length]))[0]
+    return bool(np.hypot(*(ends[1] - ends[0])) < 1e-3)
 
 
 def leader(path: Path, v_r: float, dh: float) -> Leader:

@@ -20,7 +20,7 @@ import yaml
 from .atomic import write_atomic
 from .config import Obstacle, Params, Robot, Scenario
 from .fields import DELTA_FRACTION, overlapping_pairs
-from .paths import PATH_TYPES
+from .paths import PATH_TYPES, closed_path
 
 __all__ = [
     "ScenarioError", "read_bounded", "load_scenario", "loads_scenario", "parse_scenario",
@@ -269,7 +269,7 @@ WARN_REPEATS = 3        # warnings of one kind listed one by one; more are count
 def _at_most(lines: list[str], what: str, how: str) -> list[str]:
     """The first WARN_REPEATS of ``lines``, and one line that counts the rest (50 obstacles can
     make hundreds of pairs)."""
-    if len(lines) <= WARN_REPEATS:
+    if len(lines) <= WARN_REPEATS + 1:         # (a count line in place of one line saves nothing)
         return lines
     return lines[:WARN_REPEATS] + [f"{what}: {len(lines) - WARN_REPEATS} more {how} ({len(lines)} in all)"]
 
@@ -298,7 +298,11 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     turn = np.abs(np.angle(np.exp(1j * np.diff(heading)))) / np.maximum(np.diff(s_k), 1e-12)
     kappa = np.maximum(np.abs(kappa), np.concatenate([turn, [0.0]]))
     k = int(np.argmax(kappa))
-    if abs(kappa[k]) * sc.robot.radius > 1.0:
+    if k < len(turn) and turn[k] * (s_k[k + 1] - s_k[k]) > 0.9 * math.pi:     # turns back within a sample
+        out.append(f"path: doubles back at ({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) (s = {s_k[k]:.1f} m): a cusp, "
+                   "where the leader turns on the spot and the robot cannot follow (a drawn path that "
+                   "returns along itself has one)")
+    elif abs(kappa[k]) * sc.robot.radius > 1.0:
         out.append(f"path: turns with a radius of {1.0 / abs(kappa[k]):.2g} m at ({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) "
                    f"(s = {s_k[k]:.1f} m), tighter than the robot's radius r = {sc.robot.radius:g} m "
                    f"(a drawn path that doubles back has a cusp there); the leader turns at "
@@ -324,11 +328,12 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     if sc.obstacles:
         s, _, dist = sc.path.closest(np.asarray(q))
         ends, late = [], []
+        loop = closed_path(sc.path)              # (its start is its end: no end to be beside)
         for i, (si, di) in enumerate(zip(np.atleast_1d(s), np.atleast_1d(dist))):
-            end = "end" if si >= sc.path.length - 1e-6 else "start" if si <= 1e-6 else ""
+            end = "" if loop else "end" if si >= sc.path.length - 1e-6 else "start" if si <= 1e-6 else ""
             if end and di < sc.params.r_d:
                 ends.append(f"obstacles[{i}]: beside or beyond the path's {end} ({di:.3g} m from it, within "
-                            f"r_d = {sc.params.r_d:g} m)" + (": passed by reaching the end" if end == "end" else ""))
+                            f"r_d = {sc.params.r_d:g} m)" + (": passed by reaching the end clear of it" if end == "end" else ""))
             if sc.path.length - si < sc.params.r_d and di < sc.params.r_d:
                 late.append(f"obstacles[{i}]: less than r_d before the end of the path; the robot may not get "
                             "back on the path")

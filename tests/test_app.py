@@ -507,6 +507,7 @@ def test_snapshot_html_is_self_contained(lab):
             assert url.startswith("data:"), tag[:200]
     for style in re.findall(r"<style\b.*?</style>", html, re.I | re.S):
         assert not re.search(r"url\(\s*[\"']?(?:https?:)?//", style), style[:200]
+        assert not re.search(r"@import\s+(?:url\()?\s*[\"']?(?:https?:)?//", style), style[:200]
     assert len(html) > 100_000
     time.sleep(0.2)
     assert {t.name for t in threading.enumerate()} - ports_before == set()

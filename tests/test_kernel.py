@@ -686,6 +686,7 @@ def test_the_phase2_schedule_is_checked():
         with pytest.raises(ValueError, match=r"Variant\.stop_patience must be a whole number >= 1"):
             Variant(stop_patience=bad)
     assert Variant(stop_patience=3.0).stop_patience == 3.0
+    assert Variant(stop_patience=np.int64(3), phase2_decay_from=np.int64(2)).stop_patience == 3   # numpy's too
 
 
 def test_phase1_gamma_is_phase_1s_discount_alone():

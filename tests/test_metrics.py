@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from pdhp_lab.config import Obstacle, Scenario
 from pdhp_lab.evaluate import Rollout, j_e_by_reading, rollout_metrics
@@ -102,3 +103,50 @@ def test_an_obstacle_beside_the_end_is_passed_by_reaching_the_end():
     for x_end, passed in ((20.0, True), (19.85, False)):
         sc, ro = _drive_to(x_end, before_end)
         assert rollout_metrics(sc, ro)[0]["passed_all_obstacles"] is passed, x_end
+
+
+def test_beside_the_end_means_where_the_leader_stops_up_to_a_step_short_of_the_path_end():
+    """The leader stops at K v_r dh, up to one step short of L (here 20.24 m at 0.15 m a step: at
+    20.10 m). A robot that tracks it to its last point passes an obstacle beside the path end;
+    one short of it by more than the tolerance does not. (A review found the path end used
+    here, which no tracker reaches.)"""
+    from dataclasses import replace as dc_replace
+
+    from pdhp_lab.evaluate import leader_of
+
+    sc = Scenario(path=LinePath(length_m=20.24), obstacles=(Obstacle(22.24, 4.0, 0.5),), v_r=2.0, dh=0.075)
+    lead = leader_of(sc)
+    assert lead.s[-1] == pytest.approx(20.10)
+    for x_end, passed in ((20.10, True), (20.05, True), (19.95, False)):
+        p = np.zeros((2, 1, 5))
+        p[:, 0, 0] = (0.0, x_end)
+        ro = Rollout(p=p, e=np.zeros((2, 1, 5)), u=np.zeros((1, 1, 2)), step_time_s=np.zeros(1),
+                     diverged=np.zeros(1, bool))
+        assert rollout_metrics(sc, ro, lead)[0]["passed_all_obstacles"] is passed, x_end
+    # a path shorter than the tolerance: a robot that never moves has passed nothing
+    short = dc_replace(sc, path=LinePath(length_m=0.16), obstacles=(Obstacle(0.12, 3.0, 0.5),))
+    ro = Rollout(p=np.zeros((3, 1, 5)), e=np.zeros((3, 1, 5)), u=np.zeros((2, 1, 2)), step_time_s=np.zeros(2),
+                 diverged=np.zeros(1, bool))
+    assert rollout_metrics(short, ro)[0]["passed_all_obstacles"] is False
+
+
+def test_on_a_closed_path_a_robot_back_at_the_start_after_the_loop_is_at_its_end():
+    """A full circle ends where it starts: the closest path point of the robot that drove the loop
+    is s = 0 as much as s = L. After more than half the loop it is the end; an obstacle beside
+    the path halfway round has been passed, and a robot that never moved has passed nothing."""
+    from pdhp_lab.paths import ArcPath, closed_path
+
+    R = 10.0 / math.pi                                  # a 20 m circle around (0, R), from (0, 0)
+    path = ArcPath(radius=R, angle_deg=360.0)
+    assert closed_path(path) and not closed_path(LinePath(length_m=20.0))
+    sc = Scenario(path=path, obstacles=(Obstacle(0.0, 2 * R + 3.0, 0.5),))        # 3 m outside, halfway
+    t = np.linspace(0.0, 2 * math.pi + 0.03 / R, 401)           # 3 cm past the start: s = 0.03 there
+    p = np.zeros((401, 1, 5))
+    p[:, 0, 0], p[:, 0, 1] = R * np.sin(t), R - R * np.cos(t)
+    ro = Rollout(p=p, e=np.zeros((401, 1, 5)), u=np.zeros((400, 1, 2)), step_time_s=np.zeros(400),
+                 diverged=np.zeros(1, bool))
+    m = rollout_metrics(sc, ro)[0]
+    assert m["path_length_m"] == pytest.approx(20.03, rel=1e-3) and m["passed_all_obstacles"] is True, m
+    still = Rollout(p=np.zeros((401, 1, 5)), e=np.zeros((401, 1, 5)), u=np.zeros((400, 1, 2)),
+                    step_time_s=np.zeros(400), diverged=np.zeros(1, bool))
+    assert rollout_metrics(sc, still)[0]["passed_all_obstacles"] is False

@@ -466,6 +466,10 @@ def test_many_obstacles_give_a_few_warnings_of_each_kind():
     n = sum(1 for i in range(50) for j in range(i + 1, 50) if 0.9 * (j - i) < 2 * 6.0)
     assert pairs[3] == f"pairs of obstacles: {n - 3} more whose influence regions overlap ({n} in all)"
     assert len(ws) <= 12, ws
+    # four of a kind are all listed: a count line in place of the fourth would save nothing
+    four = scenario_warnings(parse_scenario(_with(obstacles=obs[:4]), "w.yaml"))
+    assert [w for w in four if "delta_o" in w or "more with" in w] == [w for w in four if "delta_o" in w]
+    assert len([w for w in four if "delta_o" in w]) == 4
 
 
 def test_an_obstacle_beside_an_end_of_the_path_warns_within_r_d():
@@ -474,7 +478,10 @@ def test_an_obstacle_beside_an_end_of_the_path_warns_within_r_d():
     ws = [w for w in scenario_warnings(parse_scenario(_with(obstacles=ends), "w.yaml")) if "beside" in w]
     assert ws == ["obstacles[0]: beside or beyond the path's start (2.83 m from it, within r_d = 6 m)",
                   "obstacles[1]: beside or beyond the path's end (4.24 m from it, within r_d = 6 m): passed "
-                  "by reaching the end"]
+                  "by reaching the end clear of it"]
+    # a closed path has no end to be beside: its start is its end
+    loop = _with(path={"type": "arc", "radius": 8.0, "angle_deg": 360.0}, obstacles=[{"x": -2.0, "y": 2.0, "radius": 0.5}])
+    assert not [w for w in scenario_warnings(parse_scenario(loop, "w.yaml")) if "beside" in w]
 
 
 def test_a_spline_that_doubles_back_warns_of_its_cusp():
@@ -483,7 +490,10 @@ def test_a_spline_that_doubles_back_warns_of_its_cusp():
     for pts in ([[0, 0], [20, 0], [10, 0.0001]], [[0, 0], [50, 0], [0, 0], [50, 0]]):
         d = _with(path={"type": "spline", "waypoints": pts})
         ws = [w for w in scenario_warnings(parse_scenario(d, "w.yaml")) if w.startswith("path:")]
-        assert ws and "tighter than the robot's radius" in ws[0], (pts, ws)
+        assert len(ws) == 1 and ws[0].startswith("path: doubles back at (") and "a cusp" in ws[0], (pts, ws)
+    tight = _with(path={"type": "arc", "radius": 0.8, "angle_deg": 90.0})      # r = 1 m: tighter, no cusp
+    ws = [w for w in scenario_warnings(parse_scenario(tight, "w.yaml")) if w.startswith("path:")]
+    assert len(ws) == 1 and ws[0].startswith("path: turns with a radius of 0.8 m"), ws
     smooth = _with(path={"type": "spline", "waypoints": [[0, 0], [20, 5], [40, 0]]})
     assert not [w for w in scenario_warnings(parse_scenario(smooth, "w.yaml")) if w.startswith("path:")]
 

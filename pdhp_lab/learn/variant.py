@@ -11,6 +11,8 @@ import numbers
 from dataclasses import dataclass, fields, replace
 from typing import Optional
 
+import numpy as np
+
 __all__ = ["Variant", "ACTIVATIONS", "SWITCH_OFF", "U_MAX_MODES"]
 
 ACTIVATIONS = ("tanh", "linear")
@@ -20,8 +22,8 @@ U_MAX_MODES = ("total", "field")
 
 
 def _whole(x) -> bool:
-    """A whole number (2 or 2.0; not True, 2.5, inf or nan)."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and float(x).is_integer()
+    """A whole number (2, 2.0, numpy's 2; not True, 2.5, inf or nan)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and float(x).is_integer()
 
 @dataclass(frozen=True)
 class Variant:
