@@ -282,13 +282,13 @@ def test_cs_rl_trains_both_of_its_phases_in_the_page(browser, mpc_lab):  # noqa:
     try:
         choose_method(page, "CS-based RL")
         wait_until(lambda: lab.method == "cs-rl", what="CS-based RL chosen in the page")
-        tab_y = page.get_by_role("tab", name="Run").bounding_box()["y"]
         page.get_by_role("button", name="Train").click()
         note = page.get_by_text(re.compile(r"Phase 1 trains from 1\.00 m behind the leader, 1\.50 m off the path"))
         note.first.wait_for(timeout=20_000)
-        # (in the Run tab, below its tab bar: on the message line above the tabs it moved them down)
-        assert page.get_by_role("tab", name="Run").bounding_box()["y"] == tab_y, lab.snapshot()["message"]
-        assert note.first.bounding_box()["y"] > tab_y
+        # once, in the Run tab below its tab bar (on the message line above the tabs it moved them
+        # down at every Train)
+        assert note.count() == 1
+        assert note.first.bounding_box()["y"] > page.get_by_role("tab", name="Run").bounding_box()["y"]
         wait_until(lambda: lab.state == "done", timeout=60, what="CS-based RL run done")
         wait_until(lambda: re.match(r"Done · Phase 2( · iteration | converged at )\d+/\d+", status_line(page)), timeout=10,
                    what="phase 2 in the status line")

@@ -20,10 +20,10 @@ SWITCH_OFF = ("step", "latch", "none")
 U_MAX_MODES = ("total", "field")
 
 
-
 def _whole(x) -> bool:
     """A whole number (2, 2.0, numpy's 2; not True, 2.5, inf or nan)."""
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and float(x).is_integer()
+
 
 @dataclass(frozen=True)
 class Variant:
