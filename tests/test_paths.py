@@ -96,7 +96,9 @@ def test_random_spline_through_waypoints(pts):
 def test_spline_is_c2_curvature_continuous():
     lead = paths.leader(SPLINE, 1.0, 0.05)
     kappa = lead.p_r[:, 4]
-    assert np.max(np.abs(np.diff(kappa))) < 5e-3
+    # (a 5 cm step changes kappa by at most 1.9e-4 here, against a peak of 0.042 1/m; a curve that
+    # is C1 only jumps at its knots by a good part of its curvature)
+    assert np.max(np.abs(np.diff(kappa))) < 1e-3 < 0.05 * np.max(np.abs(kappa))
 
 
 # ---------------------------------------------------------------------------
