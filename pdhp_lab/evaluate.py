@@ -266,7 +266,8 @@ def cost_breakdown(sc: Scenario, ro: Rollout, j: int = 0, lead: Leader | None = 
 
 def passing_sides(sc: Scenario, q: np.ndarray) -> np.ndarray:
     """The side a driven trajectory q (n, 2) [m] passes each obstacle on: +1 left, -1 right of
-    the path direction at the obstacle (the sign of t x (q - q_o) at the closest approach)."""
+    the path direction at the obstacle (the sign of t x (q - q_o) at the closest approach); 0 for
+    an obstacle whose centre it never came within r_d of (a run that stopped, or diverged)."""
     q_o, _ = obstacle_arrays(sc)
     q = np.asarray(q, dtype=float).reshape(-1, 2)
     if not len(q_o) or not len(q):
@@ -275,8 +276,12 @@ def passing_sides(sc: Scenario, q: np.ndarray) -> np.ndarray:
     _, heading, _ = sc.path.sample(s)
     out = np.empty(len(q_o))
     for i in range(len(q_o)):
-        k = int(np.argmin(np.linalg.norm(q - q_o[i], axis=1)))
+        dist = np.linalg.norm(q - q_o[i], axis=1)
+        k = int(np.nanargmin(dist)) if np.isfinite(dist).any() else 0
         d = q[k] - q_o[i]
+        if not dist[k] <= sc.params.r_d:
+            out[i] = 0.0
+            continue
         out[i] = 1.0 if np.cos(heading[i]) * d[1] - np.sin(heading[i]) * d[0] >= 0 else -1.0
     return out
 

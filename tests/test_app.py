@@ -807,3 +807,72 @@ def test_serve_starts_the_kernel_warm_up(monkeypatch):
     finally:
         stop.cancel()
     assert calls[:2] == ["warm", "lab"]
+
+
+def test_a_refusal_leaves_the_message_line_once_the_user_acts_on_it(lab):
+    """A refused command's message stayed up after the next command succeeded (a sweep refused for
+    a log axis from 0, then run from 0.1: "Sweep done" under the old refusal). A command that
+    succeeds now takes the refusal off; one that says something of its own keeps its message."""
+    from types import SimpleNamespace
+
+    from pdhp_lab.errors import LabBusy
+
+    ev = SimpleNamespace(client=None)
+    def refused():
+        raise LabBusy("not now")
+    lab.gui._call(ev, refused)
+    assert (lab.message, lab.snapshot()["message_level"]) == ("not now", "warning")
+    lab.gui._call(ev, refused)                    # refused again: still said
+    assert lab.message == "not now"
+    lab.gui._call(ev, lambda: None)
+    assert lab.message == ""
+    lab.gui._call(ev, refused)
+    lab.gui._call(ev, lambda: lab.show_message("Loaded something."))
+    assert lab.message == "Loaded something."
+    lab.gui._call(ev, lambda: None)               # (no refusal left to take off)
+    assert lab.message == "Loaded something."
+    # an input that applies takes it off too
+    lab.gui._call(ev, refused)
+    lab.gui._input(SimpleNamespace(client=None, target=None), lambda: None)
+    assert lab.message == ""
+
+
+def test_a_run_of_no_passes_says_so_above_the_charts():
+    """0 passes in both phases: the charts' line said they "appear with the first run" after that run."""
+    from pdhp_lab.app.plots import FIRST_RUN_NOTE, NO_PASSES_NOTE, RunHistory, _note_for
+
+    none = short_scenario(it1=0, it2=0)
+    assert _note_for(RunHistory.for_run("pdhp", none)) == NO_PASSES_NOTE
+    assert _note_for(RunHistory.for_run("pdhp", short_scenario(it1=0, it2=2))) == FIRST_RUN_NOTE
+    assert _note_for(RunHistory()) == FIRST_RUN_NOTE
+
+
+def test_a_diverged_trainings_weights_replay_without_overflow(tmp_path):
+    """Its W_a is ~1e288 and the replay's input arrows were ~1e279 m long: cast to float32 for the
+    page they overflowed to inf ("overflow encountered in cast"), and three.js failed on their
+    bounding sphere (NaN). The arrows keep their direction at ARROW_MAX_M."""
+    import warnings
+    from dataclasses import replace
+
+    from pdhp_lab import cli
+    from pdhp_lab.scenario_io import save_scenario
+
+    sc = short_scenario(it1=2, it2=2)
+    far = replace(sc, robot=replace(sc.robot, x=-6.0))          # diverges in phase 1 (warned of)
+    save_scenario(far, tmp_path / "far.yaml")
+    assert cli.main(["train", str(tmp_path / "far.yaml"), "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    doc = json.loads((tmp_path / "t" / "weights" / "seed-0.json").read_text())
+    assert doc["metrics"]["diverged"] and np.abs(np.array(doc["weights"]["W_a"])).max() > 1e100
+    lb = Lab(port=0, scenario=far, pace="as fast as possible")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            msg = lb.load_file("seed-0.json", (tmp_path / "t" / "weights" / "seed-0.json").read_bytes())
+            assert "the training of these weights diverged" in msg
+            lb.flush()
+            for t in (0.5, 1.0, 2.0):
+                lb.replay_seek(t)
+                lb.flush()
+        assert lb.snapshot()["message_level"] != "error", lb.message
+    finally:
+        lb.close()

@@ -197,6 +197,36 @@ def test_passing_sides_of_a_synthetic_trajectory():
     x = np.linspace(0, 16, 200)
     y = np.where(x < 10, 2.5 * np.exp(-((x - 8) / 2) ** 2), -2.5 * np.exp(-((x - 12) / 2) ** 2))
     assert list(passing_sides(sc, np.stack([x, y], 1))) == [1.0, -1.0]
+    # a run that never came within r_d of an obstacle (it stopped, or diverged) passed no side of it
+    assert sc.params.r_d == 6.0
+    assert list(passing_sides(sc, np.tile([[-20.0, 0.0]], (50, 1)))) == [0.0, 0.0]
+    assert list(passing_sides(sc, np.tile([[4.0, 0.0]], (50, 1)))) == [1.0, 0.0]      # 4 m and 8 m off
+
+
+def test_what_a_diverged_run_leaves_is_drawn_and_shown_as_nothing():
+    """A diverged run's robot is frozen where it blew up (W_a of 1e279, an input of 1e279 m/s^2):
+    the page draws in float32, so such points are left out of a polyline and an input arrow keeps
+    its direction at 8 m; the panel shows "–" for its rollout's metrics (not a clearance of where it
+    stopped, 0 m driven and a perfect J_e), and "–" for a J_e of no step near an obstacle."""
+    from pdhp_lab.app import scene as draw
+    from pdhp_lab.app.overlays import ARROW_MAX_M, input_arrows
+    from pdhp_lab.app.panel.run import rollout_text
+
+    q = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1e279], [3.0, 0.0]])
+    assert draw.polyline_segments(q).shape == (1, 2, 3)
+    assert draw.polyline_segments(np.array([[0.0, 0.0], [np.inf, 0.0]])).shape == (0, 2, 3)
+    huge = np.array([[1e279, 0.0]])
+    arrows = input_arrows((0.0, 0.0, 0.0), (huge, huge, huge), 0, radius=1.0)
+    for seg in arrows.values():
+        assert np.all(np.isfinite(seg.astype(np.float32)))
+        assert np.linalg.norm(seg[0, 1] - seg[0, 0]) == pytest.approx(ARROW_MAX_M)
+    m = {"diverged": True, "collided": False, "min_clearance_m": 237.0, "path_length_m": 0.0, "J_e": 0.0,
+         "final_tracking_error_m": 37.1}
+    assert [rollout_text(m, k) for k in ("collided", "min_clearance_m", "path_length_m", "J_e",
+                                         "final_tracking_error_m")] == ["–"] * 5
+    m = dict(m, diverged=False)
+    assert (rollout_text(m, "min_clearance_m", " m"), rollout_text(m, "J_e")) == ("237 m", "–")
+    assert rollout_text(dict(m, J_e=1.25), "J_e") == "1.25"
 
 
 # ----------------------------------------------------------------- the session, headless
@@ -397,6 +427,14 @@ def test_a_sweep_and_a_training_do_not_share_the_cores(session, gated_sweep):
     """Both ways: a sweep refuses to start while training runs (before), and Train, or an edit's
     retrain, waits while a sweep runs (it ran beside it, and the sweep's cells took 2.5 times as
     long). An edit's retrain is done once the sweep has ended; a cell the user loads trains at once."""
+    session.start_sweep([{"name": "mu", "values": [1.0]}], seeds=1)
+    # (Train is disabled while it runs, and Reset leaves it be: the status line says why)
+    assert session.status_text().endswith(" · a sweep runs (Sweep tab): Train waits")
+    session.reset()
+    assert session.sweep.running and session.status_text().endswith(" · a sweep runs (Sweep tab): Train waits")
+    gated_sweep.set()
+    assert session.wait_sweep(120) and "a sweep runs" not in session.status_text()
+    gated_sweep.clear()
     session.set_retrain_on_change(True)
     wait_for(lambda: session.retrain_runs == 1 and not session.snapshot()["live"]["running"], what="first retrain")
     session.start_sweep([{"name": "mu", "logspace": {"start": 0.01, "stop": 10, "num": 12}}], seeds=2)

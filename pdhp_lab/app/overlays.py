@@ -48,6 +48,8 @@ def draw_sides(scene, sc: Scenario, signs) -> None:
         return
     r = sc.robot.radius
     for i, (o, s) in enumerate(zip(sc.obstacles, signs)):
+        if s == 0:                       # (not passed: the run never came within r_d of it)
+            continue
         sp = np.atleast_1d(sc.path.closest(np.array([[o.x, o.y]]))[0])
         _, head, _ = sc.path.sample(sp)
         th = float(np.atleast_1d(head)[0])
@@ -69,6 +71,9 @@ def draw_sides(scene, sc: Scenario, signs) -> None:
         scene.add_line_segments(f"/sides/{i}", segs, COLORS["side"], thickness=3.0, thickness_units="screen")
 
 
+ARROW_MAX_M = 8.0       # the longest replay arrow [m] (13 m/s^2 at the default scale)
+
+
 def input_arrows(pose, parts, k: int, radius: float, scale: float = 0.6):
     """Segments of the three replay arrows at step k: (u_bar, field, u) each drawn from the
     robot's centre in its frame, forward = a_v, sideways (left) = a_omega * r, times ``scale``
@@ -83,6 +88,9 @@ def input_arrows(pose, parts, k: int, radius: float, scale: float = 0.6):
         if not (math.isfinite(fx) and math.isfinite(fy)) or math.hypot(fx, fy) < 1e-3:
             out[name] = None
             continue
+        if math.hypot(fx, fy) > ARROW_MAX_M:       # (a diverged policy's 1e279: its direction, capped)
+            f = ARROW_MAX_M / math.hypot(fx, fy)
+            fx, fy = fx * f, fy * f
         dx, dy = c * fx - s * fy, s * fx + c * fy
         z = 0.45
         tip = np.array([x + dx, y + dy, z])

@@ -45,8 +45,10 @@ class RunHistory:
         obstacles when it learns the path alone, so their clearance is not plotted."""
         from ..learn import Variant, phases
 
+        p = sc.params
         return cls(phase1_blind=phases(method, len(sc.obstacles), Variant()) == [1, 2], method=method,
-                   empty_note=MPC_NOTE if method.startswith("mpc") else "")
+                   empty_note=MPC_NOTE if method.startswith("mpc") else
+                   NO_PASSES_NOTE if p.max_iter_phase1 == 0 and p.max_iter_phase2 == 0 else "")
 
     def add(self, ev) -> None:
         """One pass; every curve is over the seeds that have not diverged."""
@@ -185,6 +187,8 @@ def _clean(y):
 
 FIRST_RUN_NOTE = "The charts (J_r1 and J_r2 of Fig. 4, η of Fig. 6, the clearance) appear with the first run."
 MPC_NOTE = "No learning curves to show (a run of an MPC has none)."
+NO_PASSES_NOTE = ("No learning curves to show: this run had 0 passes in both phases (Parameters tab), so "
+                  "its policy is the initial one.")
 NO_RECORD_NOTE = "No learning curves to show: the uploaded file holds no training record."
 J2_TITLE = "J_r2 per iteration (phase 2, Fig. 4)"
 CS_J2_TITLE = "J_r per iteration of CS-based RL's shaped phase (its cost includes μ B_o; phase 2)"

@@ -147,9 +147,15 @@ def drawable(q: np.ndarray, bound: float = DRAW_BOUND_M) -> np.ndarray:
     return q[:int(np.argmax(bad))] if bad.any() else q
 
 
+FLOAT32_SAFE_M = 1e20    # the page draws in float32: beyond this (a diverged policy's 1e279) is inf there
+
+
 def polyline_segments(q: np.ndarray, z: float = Z_LINE) -> np.ndarray:
-    """(n, 2) polyline -> (n-1, 2, 3) segments at height z."""
-    q = np.asarray(q, dtype=float)
+    """(n, 2) polyline -> (n-1, 2, 3) segments at height z, up to its first point that is not finite
+    or would overflow float32 (three.js then fails on the bounding sphere of the whole drawing)."""
+    q = drawable(q, FLOAT32_SAFE_M)
+    if len(q) < 2:
+        return np.zeros((0, 2, 3))
     p3 = np.column_stack([q[:, :2], np.full(len(q), z)])
     return np.stack([p3[:-1], p3[1:]], axis=1)
 

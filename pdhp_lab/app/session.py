@@ -222,6 +222,14 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
 
     _set_message = show_message       # (the name older tests use)
 
+    def clear_message(self, text: str) -> None:
+        """Clear the message line if it still says ``text`` (a refusal the user has since acted on)."""
+        with self._lock:
+            if self._message != text:
+                return
+            self._message, self._message_level = "", "info"
+        self.mark(Part.GUI)
+
     def _shows_mpc(self) -> bool:
         """The status line speaks of MPC steps (a run of an MPC, or one selected)."""
         if self._state == "idle" and self._result is None:
@@ -276,6 +284,9 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
                 s += " · stale"
             if live:
                 s += f" · {live}"
+            elif st not in BUSY and self._sweep is not None and self._sweep.running:
+                # (Train is disabled meanwhile, and Reset leaves the sweep alone: say why, and where)
+                s += " · a sweep runs (Sweep tab): Train waits"
             return s
 
     def _total_iterations(self) -> int:

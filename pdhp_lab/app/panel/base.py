@@ -272,6 +272,7 @@ class PanelBase:
 
     def refuse(self, client, text: str) -> None:
         """Show why something was refused (to the client that asked, and in the panel)."""
+        self._last_refusal = text
         self.lab.show_message(text, "warning")
         if client is not None:
             try:
@@ -280,11 +281,19 @@ class PanelBase:
                 pass
 
     def _call(self, ev, fn: Callable[[], Any]) -> None:
-        """A button: run one lab command; report refusals."""
+        """A button: run one lab command; report refusals. A command that succeeds takes the last
+        refusal off the message line (the user has acted on it), unless it said something since."""
         try:
             fn()
         except REFUSALS as exc:
             self.refuse(getattr(ev, "client", None), str(exc))
+            return
+        self._acted()
+
+    def _acted(self) -> None:
+        text, self._last_refusal = getattr(self, "_last_refusal", None), None
+        if text:
+            self.lab.clear_message(text)
 
     def _input(self, ev, fn: Callable[[], Any], revert: bool = False,
                put_back: Callable[[], Any] | None = None) -> None:
@@ -319,6 +328,8 @@ class PanelBase:
             self.refuse(getattr(ev, "client", None), str(exc))
             if revert:
                 back()
+            return
+        self._acted()
 
     def _cancel_pending(self, h) -> None:
         with self._pending_lock:

@@ -14,6 +14,20 @@ from ..plots import CHART_PADDING, Plots, nice_ceil
 from ..state import PACES
 from .base import fmt, fmt_us
 
+# the metrics of a run's rollout, which say nothing once the run diverged (its robot is frozen
+# where it blew up: 0 m driven, J_e 0, a clearance of wherever it stopped)
+ROLLOUT_KEYS = ("collided", "min_clearance_m", "path_length_m", "J_e", "final_tracking_error_m")
+
+
+def rollout_text(m: dict, key: str, unit: str = "", digits: int = 3) -> str:
+    """A rollout metric as the panel shows it: "–" for a diverged run, and for a J_e of no step
+    (no obstacle was ever within r_d: 0 by its definition, not a perfect score)."""
+    if key in ROLLOUT_KEYS and m.get("diverged"):
+        return "–"
+    if key == "J_e" and m.get(key) == 0.0:
+        return "–"
+    return fmt(m.get(key), unit, digits)
+
 __all__ = ["RunPanel"]
 
 _E0 = np.zeros(1)   # uPlot needs a placeholder point (a chart created empty never draws later data)
@@ -57,7 +71,8 @@ class RunPanel:
         self.gui_pause = gui.add_button("Pause", disabled=True, hint="Pause / resume the run")
         self.gui_stop = gui.add_button("Stop", color="red", disabled=True,
                                        hint="End the run; the deployed policy is then evaluated")
-        self.gui_reset = gui.add_button("Reset", hint="Stop and clear trajectories, plots and results")
+        self.gui_reset = gui.add_button("Reset", hint="Stop the run and clear trajectories, plots and results "
+                                                      "(a sweep goes on: stop it in the Sweep tab)")
         self.gui_retrain = gui.add_checkbox(
             "Retrain on change", initial_value=lab.retrain_on_change,
             hint="Train afresh (unpaced) after every edit or parameter change, and show the converged "
@@ -260,8 +275,8 @@ class RunPanel:
         badge = "✓ **success**" if m.get("success") else ("✗ **collision**" if m.get("collided") else
                                                           "⚠️ **no success** (" + "; ".join(failure_reasons(m)) + ")")
         head = (f"**What-if** · trained on **{w.trained_on}**, deployed on the edited scene: {badge} · "
-                f"clearance {fmt(m.get('min_clearance_m'), ' m')} · path {fmt(m.get('path_length_m'), ' m', 4)} · "
-                f"J_e {fmt(m.get('J_e'))} · final error {fmt(m.get('final_tracking_error_m'), ' m')} · "
+                f"clearance {rollout_text(m, 'min_clearance_m', ' m')} · path {rollout_text(m, 'path_length_m', ' m', 4)} · "
+                f"J_e {rollout_text(m, 'J_e')} · final error {rollout_text(m, 'final_tracking_error_m', ' m')} · "
                 f"{fmt(w.seconds * 1e3, ' ms', 2)} (what-if {w.number})")
         lines = [head]
         if not w.committed:
@@ -310,8 +325,8 @@ class RunPanel:
                          f"seed {k.seed}: none of its {k.seeds} seeds succeeded")
                 notes.append(f"{label}: {which} (the bundle shows all); its step is one step of all {k.seeds} "
                              "robots together.")
-            cells = [sw + name, "✔" if mt.get("success") else "✘", fmt(mt.get("min_clearance_m"), " m"),
-                     fmt(mt.get("path_length_m"), " m", 4), fmt(mt.get("J_e")), step]
+            cells = [sw + name, "✔" if mt.get("success") else "✘", rollout_text(mt, "min_clearance_m", " m"),
+                     rollout_text(mt, "path_length_m", " m", 4), rollout_text(mt, "J_e"), step]
             tds = "".join(f'<td style="padding:2px 4px;text-align:{a};white-space:{w}">{c}</td>'
                           for c, a, w in zip(cells, ("left", "center", "right", "right", "right", "right"),
                                              ("normal",) + ("nowrap",) * 5))
@@ -356,11 +371,11 @@ class RunPanel:
         rows = [
             ("success", lambda m: fmt(m.get("success")) if m.get("success") else
              "no: " + "; ".join(failure_reasons(m) or ["–"])),
-            ("collided", lambda m: fmt(m.get("collided"))),
-            ("min clearance", lambda m: fmt(m.get("min_clearance_m"), " m")),
-            ("path length", lambda m: fmt(m.get("path_length_m"), " m", 4)),
-            ("J_e", lambda m: fmt(m.get("J_e"))),
-            ("final tracking error", lambda m: fmt(m.get("final_tracking_error_m"), " m")),
+            ("collided", lambda m: rollout_text(m, "collided")),
+            ("min clearance", lambda m: rollout_text(m, "min_clearance_m", " m")),
+            ("path length", lambda m: rollout_text(m, "path_length_m", " m", 4)),
+            ("J_e", lambda m: rollout_text(m, "J_e")),
+            ("final tracking error", lambda m: rollout_text(m, "final_tracking_error_m", " m")),
             # several seeds are rolled out together: one step computes every robot's input
             ("compute / step" if len(ms) == 1 else f"compute / step (all {len(ms)} robots)",
              lambda m: fmt_us(m.get("step_time_us_median"))),
