@@ -261,6 +261,33 @@ def test_a_hostile_dropdown_value_is_refused(lab, client):
     assert_alive(lab)
 
 
+def test_a_pick_survives_a_refresh_that_comes_before_its_callback(lab, client, monkeypatch):
+    """viser sets a widget's value when the page's update arrives and runs the lab's callback
+    later, on a worker thread. A refresh of the view in between (a message, a training pass)
+    wrote the lab's value back, and the callback read that: the pick was lost without a word.
+    Here the callback is held until a refresh has run; the pick must still be read and refused."""
+    gui = lab.gui
+    started, go = threading.Event(), threading.Event()
+    real_input = gui._input
+
+    def held_input(ev, fn, *args, **kwargs):
+        if getattr(ev, "client", None) is not None:
+            started.set()
+            go.wait(10)
+        return real_input(ev, fn, *args, **kwargs)
+    monkeypatch.setattr(gui, "_input", held_input)
+    lab.flush()
+    client.set_value(gui.gui_pace, "warp speed")
+    assert started.wait(10), "the pick's callback did not start"
+    lab.mark("sync")
+    lab.flush()                                   # the view has refreshed, the callback waits
+    assert gui.gui_pace.value == "warp speed"     # (the refresh left the page's value alone)
+    go.set()
+    wait_until(lambda: "pace must be one of" in lab.message, what="the refusal of the pick")
+    wait_until(lambda: gui.gui_pace.value == lab.pace, what="the pace shown again")
+    assert lab.pace == "as fast as possible"
+
+
 # ----------------------------------------------------------------- the scene
 @pytest.mark.real_typing_pause        # (it checks that no refusal has come yet, inside the pause)
 def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):

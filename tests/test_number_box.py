@@ -39,6 +39,9 @@ class Panel:
     def _set(self, h, attr, value):
         setattr(h, attr, value)
 
+    def _on_input(self, h, fn):
+        h.on_update(fn)
+
 
 def box(value="1"):
     panel = Panel()

@@ -158,7 +158,7 @@ class NumberBox:
         self.typing = False
         self._shown: Any = None          # the lab value the box was last made to show ("" blank)
         self._force = False              # put the box back at the next show (a refusal)
-        handle.on_update(self._typed)
+        panel._on_input(handle, self._typed)
 
     def check(self, text) -> float:
         """The box's number, or ValueError naming the box: no number, outside its range, not whole."""
@@ -265,6 +265,60 @@ class PanelBase:
         self._pending_lock = threading.Lock()
         self._typed_at: dict[int, float] = {}               # id(handle) -> its last keystroke (monotonic)
         self._resync: threading.Timer | None = None
+        self._arrived: dict[int, int] = {}      # id(handle) -> a page's updates whose callback has not run
+        self._held: set[int] = set()            # id(handle): a refresh skipped while one had not
+
+    def _on_input(self, h, fn: Callable[[Any], Any]) -> None:
+        """``h.on_update(fn)``, with the page's value kept until ``fn`` has read it.
+
+        viser sets the widget's value when a page's update arrives, on its event loop, and runs
+        ``fn`` later on a worker thread. A refresh of the view thread in between (the lab's
+        message changed, a training pass was drawn) wrote the lab's value back into the widget,
+        and ``fn`` then read that value: the pick was lost without a word (a refused pick put back
+        while the next pick arrived; a dropdown changed during a training). So an update from a
+        page is counted on the event loop (an async callback, which viser awaits there before it
+        hands ``fn`` to a worker) and ``_set`` leaves the widget's value alone until ``fn`` has
+        run; the refresh it skipped follows then. Updates from Python (``h.value = ...``: the
+        lab's own refresh, a test) have no client and are not counted."""
+        key = id(h)
+
+        async def arrived(ev) -> None:
+            if ev.client is not None:
+                with self._pending_lock:
+                    self._arrived[key] = self._arrived.get(key, 0) + 1
+
+        def run(ev) -> None:
+            if ev.client is None:
+                fn(ev)
+                return
+            self._local.handling = key
+            try:
+                fn(ev)
+            finally:
+                self._local.handling = None
+                with self._pending_lock:
+                    left = self._arrived.get(key, 1) - 1
+                    if left > 0:
+                        self._arrived[key] = left
+                    else:
+                        self._arrived.pop(key, None)
+                    held = left <= 0 and key in self._held
+                    if held:
+                        self._held.discard(key)
+                if held:
+                    self.lab.mark("sync")
+        h.on_update(arrived)
+        h.on_update(run)
+
+    def _unread(self, h) -> bool:
+        """A page's update of ``h`` has arrived that its callback has not read yet (the callback's
+        own thread counts its own update as read: its put-back is written)."""
+        key = id(h)
+        with self._pending_lock:
+            n = self._arrived.get(key, 0) - (getattr(self._local, "handling", None) == key)
+            if n > 0:
+                self._held.add(key)
+            return n > 0
 
     @property
     def _syncing(self) -> bool:
@@ -378,6 +432,8 @@ class PanelBase:
         (which follows the browser), so unchanged values cost no traffic. Numbers
         are clamped to the widget's range (a YAML file may hold any value)."""
         if attr == "value" and id(h) in self._pending:      # the user is typing a refused value
+            return
+        if attr == "value" and self._unread(h):            # a page's value its callback has yet to read
             return
         if attr == "value" and time.monotonic() - self._typed_at.get(id(h), -math.inf) < TYPING_QUIET_S:
             # the user is typing in this box: writing it now (a clamped value, a refresh) would put

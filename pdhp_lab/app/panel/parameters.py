@@ -120,14 +120,14 @@ class ParametersPanel:
         if kind == "slider":
             h = gui.add_slider(label, lo, hi, step, float(min(max(v, lo), hi)), hint=hint)
             typed_decimals(h, digits=6)          # 0.125 typed stays 0.125 (the drag keeps the step)
-            h.on_update(lambda ev: self._input(
+            self._on_input(h, lambda ev: self._input(
                 ev, lambda: lab.set_params(**{name: self._in_range(h, f"params.{name}")}), revert=True))
             self._param_widgets[name] = h
             return
         if kind == "log":
             s = gui.add_slider(f"log₁₀ {label.split(' (')[0]}", math.log10(lo), math.log10(hi), 0.01,
                                log_position(v, lo, hi), marks=_marks(lo, hi), hint=f"{hint} (log scale)")
-            s.on_update(lambda ev: self._input(
+            self._on_input(s, lambda ev: self._input(
                 ev, lambda: lab.set_params(**{name: log_value(s.value)}), revert=True))
             self._log_sliders[name] = (s, lo, hi)
             h = gui.add_text(label, exact_text(v), hint=f"{hint}; typed exactly (e.g. 0.001 or 1e-3), "
@@ -151,7 +151,7 @@ class ParametersPanel:
             entries = tuple(gui.add_text(f"{label}[{names[k]}]", exact_text(vals[k]),
                                          hint="typed exactly (e.g. 0.001 or 1e-3)")
                             for k in range(n))
-        s.on_update(lambda ev: self._input(
+        self._on_input(s, lambda ev: self._input(
             ev, lambda: lab.set_params(**{name: (log_value(s.value),) * n}), revert=True))
         scal_box = NumberBox(self, scal, lambda x: lab.set_params(**{name: (x,) * n}), f"params.{name}")
         entry_boxes = tuple(

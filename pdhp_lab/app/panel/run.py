@@ -63,7 +63,7 @@ class RunPanel:
             "Method", tuple(METHOD_LABELS.values()), initial_value=METHOD_LABELS[lab.method],
             hint="P-DHP (two phases) or CS-based RL: Train learns. MPC-lc / MPC-dc: Train runs one "
                  "closed-loop evaluation (10-60 s). Applies to the next run.")
-        self.gui_method.on_update(lambda ev: self._input(
+        self._on_input(self.gui_method, lambda ev: self._input(
             ev, lambda: lab.set_run_options(method=self._method_of.get(self.gui_method.value, "")),
             revert=True))
         self.gui_train = gui.add_button("Train", color="green", icon=None,
@@ -77,7 +77,7 @@ class RunPanel:
             "Retrain on change", initial_value=lab.retrain_on_change,
             hint="Train afresh (unpaced) after every edit or parameter change, and show the converged "
                  "result. Turns itself off when a training takes more than 1 s.")
-        self.gui_retrain.on_update(lambda ev: self._input(
+        self._on_input(self.gui_retrain, lambda ev: self._input(
             ev, lambda: lab.set_retrain_on_change(self.gui_retrain.value), revert=True))
         self.gui_pace = gui.add_dropdown("Pace", tuple(PACES), initial_value=lab.pace,
                                          hint="How fast Train shows its iterations; applies at once")
@@ -86,13 +86,13 @@ class RunPanel:
         self.gui_pause.on_click(lambda ev: self._call(ev, lab.toggle_pause))
         self.gui_stop.on_click(lambda ev: self._call(ev, lab.stop))
         self.gui_reset.on_click(lambda ev: self._call(ev, lab.reset))
-        self.gui_pace.on_update(lambda ev: self._input(ev, lambda: lab.set_pace(self.gui_pace.value)))
+        self._on_input(self.gui_pace, lambda ev: self._input(ev, lambda: lab.set_pace(self.gui_pace.value)))
 
     def _build_run_tab(self) -> None:
         gui, lab = self.gui, self.lab
         self.gui_keep = gui.add_slider("Passes kept", 1, 30, 1, lab.keep,
                                        hint="How many of the latest trajectories stay drawn")
-        self.gui_keep.on_update(lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
+        self._on_input(self.gui_keep, lambda ev: self._input(ev, lambda: lab.set_keep(self.gui_keep.value)))
         self.gui_seeds_note = gui.add_markdown("", visible=False)
         self.gui_run_note = gui.add_markdown("", visible=False)      # where phase 1 started (run.phase1_note)
         self.plots = Plots(gui, gui.add_folder("Plots"))
@@ -102,7 +102,7 @@ class RunPanel:
                                            hint="Play / pause the deployed policy (35), seed shown first")
             self.gui_time = gui.add_slider("Replay time [s]", 0.0, 1.0, 0.05, 0.0, disabled=True)
             self.gui_play.on_click(lambda ev: self._call(ev, lab.replay_play))
-            self.gui_time.on_update(self._on_time)
+            self._on_input(self.gui_time, self._on_time)
             self.gui_replay_note = gui.add_markdown(REPLAY_NOTE_PARTS)
         self.gui_av = self.gui_aw = None      # the input charts: made with the first replay (page load)
         self._inputs_shown = None
@@ -117,7 +117,7 @@ class RunPanel:
             for m, label in METHOD_LABELS.items():
                 h = gui.add_checkbox(label, initial_value=m in lab.overlay, disabled=True,
                                      hint=f"Overlay the last {label} result in the scene")
-                h.on_update(lambda ev, m=m, h=h: self._input(ev, lambda: lab.set_overlay(m, h.value)))
+                self._on_input(h, lambda ev, m=m, h=h: self._input(ev, lambda: lab.set_overlay(m, h.value)))
                 self.gui_overlay[m] = h
             self.gui_compare = gui.add_html(self._compare_html({}, set(), lab.scenario))
             self.gui_clear_kept = gui.add_button("Clear kept results", disabled=True)

@@ -28,16 +28,16 @@ class ScenarioPanel:
         self.gui_preset = gui.add_dropdown("Preset", ("(custom)",) + tuple(names),
                                            initial_value=lab.preset if lab.preset in names else "(custom)",
                                            hint="Load one of the preset scenarios (the paper's Fig. 5 and Fig. 9 among them)")
-        self.gui_preset.on_update(self._on_preset)
+        self._on_input(self.gui_preset, self._on_preset)
         self.gui_mode = gui.add_dropdown("Mouse", tuple(str(m) for m in MODES), initial_value=str(lab.mode),
                                          hint="What a click on the ground does")
-        self.gui_mode.on_update(lambda ev: self._input(ev, lambda: lab.set_mode(self.gui_mode.value)))
+        self._on_input(self.gui_mode, lambda ev: self._input(ev, lambda: lab.set_mode(self.gui_mode.value)))
         self.gui_hint = gui.add_markdown(MODE_HINTS[Mode(lab.mode)])
         with gui.add_folder("Obstacles"):
             self.gui_new_radius = gui.add_slider("New obstacle r_o [m]", 0.3, 5.0, 0.1, 1.0)
-            self.gui_new_radius.on_update(self._on_new_radius)
+            self._on_input(self.gui_new_radius, self._on_new_radius)
             self.gui_sel = gui.add_dropdown("Selected", ("none",), initial_value="none")
-            self.gui_sel.on_update(self._on_select)
+            self._on_input(self.gui_sel, self._on_select)
             # the numbers typed here are text boxes read in Python (NumberBox: viser's number box
             # lost the sign of -0.5 and the e of 1e1, and appended keys to a value it put back)
             self.gui_ox = gui.add_text("x [m]", "0", disabled=True, hint=_TYPED)
@@ -45,7 +45,7 @@ class ScenarioPanel:
             self.gui_or = gui.add_slider("r_o [m]", 0.3, 5.0, 0.05, 1.0, disabled=True)
             self._boxes = {key: NumberBox(self, h, lambda v, key=key: self._move_selected(key, v), f"obstacle {key}",
                                           live=True) for h, key in ((self.gui_ox, "x"), (self.gui_oy, "y"))}
-            self.gui_or.on_update(self._on_obstacle_radius)
+            self._on_input(self.gui_or, self._on_obstacle_radius)
             self.gui_del = gui.add_button("Delete selected", disabled=True)
             self.gui_del_all = gui.add_button("Delete all obstacles")
             self.gui_del.on_click(lambda ev: self._call(ev, lab.delete_obstacle))
@@ -54,7 +54,7 @@ class ScenarioPanel:
         with gui.add_folder("Path"):
             self.gui_ptype = gui.add_dropdown("Type", ("line", "arc", "sine", "spline"),
                                               initial_value=sc.path.type)
-            self.gui_ptype.on_update(lambda ev: self._input(
+            self._on_input(self.gui_ptype, lambda ev: self._input(
                 ev, lambda: lab.set_path_type(self.gui_ptype.value), revert=True))
             self._path_fields = {}          # path field (start_x, start_y: the start's) -> its text box
             for key, label, v, lo, hi in (("start_x", "Path start x [m]", 0.0, None, None),
@@ -94,9 +94,9 @@ class ScenarioPanel:
             self.gui_rradius = gui.add_slider("Radius r [m]", 0.3, 3.0, 0.05, sc.robot.radius)
             self.gui_vr = gui.add_slider("Speed v_r [m/s]", 0.2, 3.0, 0.1, sc.v_r)
             self.gui_rstart = gui.add_button("Robot to path start")
-            self.gui_rradius.on_update(lambda ev: self._input(
+            self._on_input(self.gui_rradius, lambda ev: self._input(
                 ev, lambda: lab.set_robot(radius=self._in_range(self.gui_rradius, "robot radius r")), revert=True))
-            self.gui_vr.on_update(lambda ev: self._input(
+            self._on_input(self.gui_vr, lambda ev: self._input(
                 ev, lambda: lab.set_v_r(self.gui_vr.value), revert=True))
             self.gui_rstart.on_click(lambda ev: self._call(ev, lab.robot_to_path_start))
             self._scenario_widgets += [self.gui_rx, self.gui_ry, self.gui_rheading, self.gui_rradius,

@@ -163,7 +163,7 @@ class SweepPanel:
                 self._axis_widgets.append(w)
             self.gui_sw_seeds = gui.add_text("Seeds per cell", "20", hint=f"a whole number 1-{LAB_MAX_SEEDS}")
         self.gui_sw_metric = gui.add_dropdown("Show", tuple(SWEEP_METRICS), initial_value="success rate")
-        self.gui_sw_metric.on_update(lambda ev: self.lab.mark("sweep"))
+        self._on_input(self.gui_sw_metric, lambda ev: self.lab.mark("sweep"))
         self.gui_sw_run = gui.add_button("Run sweep", color="green")
         self.gui_sw_stop = gui.add_button("Stop sweep", color="red", disabled=True)
         self.gui_sw_table1 = gui.add_button("Table I (100 seeds)",
