@@ -312,6 +312,40 @@ def test_two_tabs_share_the_lab(browser, lab):
         ctx2.close()
 
 
+def test_obstacles_placed_in_a_row_take_every_click(browser, lab):
+    """Each obstacle placed is selected, and a selected obstacle's X arrow reaches 2 r_o + 2.5 m
+    along x: the next obstacle of a row along x was clicked onto that arrow, which took the click
+    (every other one was lost, without a word). The arrows show only in Orbit / select."""
+    from pdhp_lab.app.scene import gizmo_scale
+
+    ctx, page = open_lab(browser, lab)
+    try:
+        page.get_by_role("tab", name="Scenario").click()
+        choose(page, "Mouse", "Add obstacle")
+        wait_until(lambda: lab.mode == "Add obstacle", what="add-obstacle mode")
+        n0 = len(lab.scenario.obstacles)
+        step = 0.7 * gizmo_scale(lab.new_radius)        # each click on the last one's X arrow
+        row = [(6.0 + step * k, -6.0) for k in range(5)]
+        for k, (wx, wy) in enumerate(row):
+            page.mouse.click(*project(lab, page, (wx, wy, 0.0)))
+            wait_until(lambda: len(lab.scenario.obstacles) == n0 + k + 1, timeout=10,
+                       what=f"obstacle {k + 1} of the row placed (got {len(lab.scenario.obstacles) - n0})")
+            lab.flush()
+            time.sleep(0.4)          # (the page has drawn it, selected, before the next click)
+        assert lab.selected == n0 + 4
+        got = [(o.x, o.y) for o in lab.scenario.obstacles[n0:]]
+        assert all(math.hypot(a - c, b - d) < 0.5 for (a, b), (c, d) in zip(got, row)), got
+        # Draw path: a waypoint on the selected obstacle's arrow is a waypoint
+        choose(page, "Mouse", "Draw path")
+        wait_until(lambda: lab.mode == "Draw path", what="draw mode")
+        last = lab.scenario.obstacles[-1]
+        page.mouse.click(*project(lab, page, (last.x + step, last.y, 0.0)))
+        wait_until(lambda: len(lab.draft) == 1, timeout=10, what="the waypoint on the arrow")
+        assert abs(lab.draft[0][0] - (last.x + step)) < 0.5
+    finally:
+        ctx.close()
+
+
 def test_draw_path_by_clicks_and_panels(browser, lab):
     ctx, page = open_lab(browser, lab)
     try:

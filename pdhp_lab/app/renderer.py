@@ -181,7 +181,10 @@ class RendererMixin:
             dirty.add(Part.OBSTACLES)
         # (Train, Stop and Reset mark the obstacles dirty; locking only changes a selected one)
         if Part.OBSTACLES in dirty:
-            self._render_obstacles(scene, sc, selected, busy)
+            # the selected obstacle's arrows only where a click selects: in Add obstacle and Draw
+            # path they took the click meant for the ground (obstacles placed in a row along x
+            # lost every other click to the arrow of the one placed before)
+            self._render_obstacles(scene, sc, selected, busy or mode != Mode.ORBIT)
         if Part.FRAME in dirty:
             self._set_initial_camera(self.server, sc)
             for client in self.server.get_clients().values():
@@ -218,11 +221,12 @@ class RendererMixin:
             draw.draw_draft(scene, draft if mode == Mode.DRAW else [], preview)
         self.gui.refresh(dirty, part="rest")
 
-    def _render_obstacles(self, scene, sc, selected, busy) -> None:
+    def _render_obstacles(self, scene, sc, selected, locked) -> None:
         """Redraw the obstacles when they changed; when only their centres moved (a drag, a
-        typed position), move their gizmos instead (nothing else is re-sent)."""
+        typed position), move their gizmos instead (nothing else is re-sent). ``locked``: no
+        arrows on the selected one (a run, or a mouse mode in which a click places something)."""
         look = (tuple(o.radius for o in sc.obstacles), sc.robot.radius, sc.params.r_d, selected,
-                busy and selected is not None)
+                locked and selected is not None)
         where = tuple((o.x, o.y) for o in sc.obstacles)
         if self._already_drawn("obstacles", look + (where,)):
             return
@@ -234,7 +238,7 @@ class RendererMixin:
                     h.position = (x, y, 0.0)
             return
         self._obstacle_handles = draw.draw_obstacles(
-            scene, sc, selected, locked=busy, on_click=self._on_obstacle_click, on_drag=self._on_obstacle_drag)
+            scene, sc, selected, locked=locked, on_click=self._on_obstacle_click, on_drag=self._on_obstacle_drag)
 
     def _render_whatif(self, scene, sc, busy, whatif, replay_p, replay_sc, sides) -> None:
         """The deployed policy on the edited scene, and the passing sides of the replayed run

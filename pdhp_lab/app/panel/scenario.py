@@ -14,7 +14,8 @@ __all__ = ["ScenarioPanel", "MODE_HINTS"]
 MODE_HINTS = {
     Mode.ORBIT: "Drag to orbit. Click an obstacle to select it, then drag its arrows to move it "
                 "(after a training, the deployed policy follows the obstacle while you drag).",
-    Mode.ADD: "Click the ground to place an obstacle (radius below).",
+    Mode.ADD: "Click the ground to place an obstacle (radius below). To drag one by its arrows, "
+              "choose Orbit / select.",
     Mode.DRAW: "Click the ground to add waypoints; **Finish path** makes them a smooth path.",
 }
 
