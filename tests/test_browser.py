@@ -176,6 +176,11 @@ def test_train_pause_stop_export_upload_edit(browser, lab, tmp_path):
         assert not page.get_by_text("appear with the first run").is_visible()
         assert page.get_by_role("button", name="Train").is_disabled()
         shot(page, "02-training")
+        # the rest of the run at 1 iteration/s (the pace applies from the next pass): the 60
+        # passes at 4 it/s took 15 s, about what the steps below take on a loaded machine, and
+        # the run ended once before Pause could be pressed
+        choose(page, "Pace", "1 iteration/s")
+        wait_until(lambda: lab.pace == "1 iteration/s", what="pace set from the GUI")
 
         # --- edits are refused while training, also typed into a slider's number box
         page.get_by_role("tab", name="Scenario").click()

@@ -65,14 +65,19 @@ def test_mpc_train_runs_a_closed_loop_evaluation(lab):
 
 
 def test_mpc_dc_and_the_method_selector(lab):
+    lab.flush()
     lab.gui.gui_method.value = "MPC-dc"       # as the dropdown does
     assert lab.method == "mpc-dc"
     lab.train()
     assert lab.wait(timeout=60) == "done"
     assert lab.result.method == "mpc-dc" and "solve_time_ms_median" in lab.result.metrics[0]
     assert "MPC-dc" in lab.status_text()
-    # back to a learner: a normal run, with both kept
+    # back to a learner: a normal run, with both kept. (A page shows the lab's state before a
+    # pick; set from Python without the flush, the pick could meet a view refresh still drawing
+    # a snapshot from before the run, and once found the dropdown already reading "P-DHP".)
+    lab.flush()
     lab.gui.gui_method.value = "P-DHP"
+    assert lab.method == "pdhp"
     lab.train()
     assert lab.wait(timeout=60) == "done"
     assert set(lab.kept) == {"mpc-dc", "pdhp"}

@@ -62,7 +62,7 @@ class RunPanel:
         self.gui_method = gui.add_dropdown(
             "Method", tuple(METHOD_LABELS.values()), initial_value=METHOD_LABELS[lab.method],
             hint="P-DHP (two phases) or CS-based RL: Train learns. MPC-lc / MPC-dc: Train runs one "
-                 "closed-loop evaluation (10-60 s). Applies to the next run.")
+                 "closed-loop evaluation (an Ipopt solve per step; 5-10 s on the presets). Applies to the next run.")
         self._on_input(self.gui_method, lambda ev: self._input(
             ev, lambda: lab.set_run_options(method=self._method_of.get(self.gui_method.value, "")),
             revert=True))

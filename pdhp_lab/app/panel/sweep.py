@@ -143,7 +143,7 @@ class SweepPanel:
         gui, lab = self.gui, self.lab
         gui.add_markdown("Sweep one or two quantities over the **current scenario** (as edited), "
                          "with several seeds per cell, on this machine. Cells fill in as they finish; "
-                         "**Stop** keeps the finished ones. A cell's button loads it and trains its seeds.")
+                         "**Stop sweep** keeps the finished ones. A cell's button loads it and trains its seeds.")
         labels = tuple(SWEEP_AXES)
         with gui.add_folder("Set up the sweep"):
             self.gui_sw_method = gui.add_dropdown("Sweep method", tuple(METHOD_LABELS.values()),
