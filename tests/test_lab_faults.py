@@ -288,6 +288,62 @@ def test_a_pick_survives_a_refresh_that_comes_before_its_callback(lab, client, m
     assert lab.pace == "as fast as possible"
 
 
+@pytest.mark.real_typing_pause        # (the typed value must still be waiting when Train comes)
+def test_a_value_typed_just_before_train_is_the_runs(lab, client):
+    """A box applies a typed value half a second after the last key. Train clicked within that
+    half second trained with the old μ and one seed (and said the new μ was kept for the next
+    run); any other command now applies the waiting values first."""
+    mu0 = lab.scenario.params.mu
+    mu_box = lab.gui._param_widgets["mu"]
+    assert mu0 != 5.0 and NumberBox.pause >= 0.5
+    client.set_value(mu_box.h, "5")
+    client.set_value(lab.gui.gui_nseeds, "3")
+    client.click(lab.gui.gui_train)
+    assert lab.wait(timeout=60) == "done"
+    assert lab.result.scenario.params.mu == 5.0 and len(lab.result.metrics) == 3
+    assert lab.scenario.params.mu == 5.0 and lab.n_seeds == 3
+    assert "next run" not in lab.message
+
+
+@pytest.mark.real_typing_pause
+def test_a_value_typed_just_before_a_preset_is_picked_does_not_land_on_the_preset(lab, client):
+    lab.load_preset("single-obstacle")
+    mu_paper = lab.scenario.params.mu
+    lab.flush()
+    client.set_value(lab.gui._param_widgets["mu"].h, "5")
+    client.set_value(lab.gui.gui_preset, "three-obstacles")
+    wait_until(lambda: lab.scenario.name == "three-obstacles", what="the preset loaded")
+    time.sleep(NumberBox.pause + 0.3)              # (when the typed value would have landed)
+    lab.flush()
+    assert lab.scenario.params.mu == mu_paper
+    wait_until(lambda: lab.gui.gui_preset.value == "three-obstacles", what="the preset shown (unedited)")
+
+
+def test_a_double_click_on_train_is_one_train_and_no_refusal(lab, client):
+    lab.set_pace("1 iteration/s")                 # (a run that lasts)
+    lab.flush()
+    client.seen.discard("NotificationShowMessage")
+    client.click(lab.gui.gui_train)
+    client.click(lab.gui.gui_train)
+    wait_until(lambda: lab.state == "training", what="the run started")
+    time.sleep(0.8)
+    assert lab.message == "" and "NotificationShowMessage" not in client.seen
+    # a click that is not the second of a double click is refused as before
+    client.click(lab.gui.gui_train)
+    wait_until(lambda: "already training" in lab.message, what="the refusal of a later click")
+    lab.stop()
+    assert lab.wait(timeout=30) == "stopped"
+
+
+def test_picking_custom_for_an_unedited_preset_shows_the_preset_again(lab, client):
+    lab.load_preset("single-obstacle")
+    lab.flush()
+    before = lab.scenario
+    client.set_value(lab.gui.gui_preset, "(custom)")
+    wait_until(lambda: lab.gui.gui_preset.value == "single-obstacle", what="the preset shown again")
+    assert lab.scenario == before
+
+
 # ----------------------------------------------------------------- the scene
 @pytest.mark.real_typing_pause        # (it checks that no refusal has come yet, inside the pause)
 def test_obstacle_on_the_robots_start_by_click_and_by_fields(lab):

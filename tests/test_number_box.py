@@ -92,3 +92,16 @@ def test_a_text_that_is_no_number_is_refused_once_and_put_back():
     assert panel.applied == [] and panel.marks == 1
     nb.show(3.0)                     # the refresh that the refusal asked for puts the box back
     assert h.value == "3"
+
+
+def test_commit_applies_a_waiting_value_at_once_and_only_once():
+    """Another command comes before the box's pause is over (Train right after typing)."""
+    panel, h, nb = box("1")
+    key(h, nb, "5")
+    assert panel.applied == []                 # (waiting for its pause)
+    nb.commit()
+    assert panel.applied == [5.0]
+    settle(nb)
+    assert panel.applied == [5.0] and not nb.typing
+    nb.commit()                                # nothing waits any more
+    assert panel.applied == [5.0]

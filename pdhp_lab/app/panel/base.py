@@ -124,6 +124,7 @@ def exact_text(v: float) -> str:
 
 
 TYPING_QUIET_S = 1.5     # s without a keystroke before a typed value is refused or its box rewritten
+DOUBLE_CLICK_S = 0.6     # s: a button's second click this soon after its first is a double click
 
 
 class NumberBox:
@@ -141,6 +142,8 @@ class NumberBox:
     * A text that is no number, outside ``lo``..``hi``, not whole for an ``integer`` box, or
       that the lab refuses, is refused only once typing has paused for ``TYPING_QUIET_S``, and
       the box is put back then. Until then the box is the user's.
+    * Any other command of the panel (a button, a pick, a slider) first applies a value still
+      waiting for its ``pause`` (``commit``): μ typed and Train clicked at once trains with that μ.
     * The lab's refresh (``show``) rewrites the box only when the lab's value changed since it
       last did, or to put a refused text back; never while the user types."""
 
@@ -158,7 +161,11 @@ class NumberBox:
         self.typing = False
         self._shown: Any = None          # the lab value the box was last made to show ("" blank)
         self._force = False              # put the box back at the next show (a refusal)
+        self._due: tuple | None = None   # (ev, text, seq) waiting for its pause (not live)
         panel._on_input(handle, self._typed)
+        boxes = getattr(panel, "_number_boxes", None)
+        if boxes is not None:
+            boxes.append(self)
 
     def check(self, text) -> float:
         """The box's number, or ValueError naming the box: no number, outside its range, not whole."""
@@ -178,7 +185,8 @@ class NumberBox:
             t_quiet = threading.Timer(self.quiet, lambda: self._settle(ev, text, seq))
             timers = [t_quiet]
             if not self.live:
-                timers.append(threading.Timer(self.pause, lambda: self._try(ev, text, seq)))
+                self._due = (ev, text, seq)
+                timers.append(threading.Timer(self.pause, lambda: self._apply_due(seq)))
             for t in timers:
                 t.daemon = True
             self._timers = tuple(timers)
@@ -186,6 +194,19 @@ class NumberBox:
             self._try(ev, text, seq)
         for t in timers:
             t.start()
+
+    def _apply_due(self, seq: int | None = None) -> None:
+        """Apply the value waiting for its pause (``seq``: only if it is still that keystroke's)."""
+        with self._lock:
+            due = self._due
+            if due is None or (seq is not None and due[2] != seq):
+                return
+            self._due = None
+        self._try(*due)
+
+    def commit(self) -> None:
+        """Apply now a typed value still waiting for its pause (another command comes first)."""
+        self._apply_due()
 
     def _try(self, ev, text: str, seq: int) -> None:
         """Apply the text's value if it is one this box takes; a refusal waits for ``_settle``."""
@@ -265,6 +286,8 @@ class PanelBase:
         self._pending_lock = threading.Lock()
         self._typed_at: dict[int, float] = {}               # id(handle) -> its last keystroke (monotonic)
         self._resync: threading.Timer | None = None
+        self._number_boxes: list[NumberBox] = []       # every NumberBox of the panel (``commit`` before a command)
+        self._clicked_at: dict[int, float] = {}  # id(button) -> its last click (monotonic s)
         self._arrived: dict[int, int] = {}      # id(handle) -> a page's updates whose callback has not run
         self._held: set[int] = set()            # id(handle): a refresh skipped while one had not
 
@@ -334,12 +357,30 @@ class PanelBase:
             except Exception:
                 pass
 
+    def _commit_typed(self) -> None:
+        """Apply the typed values still waiting for their pause, before another command: μ typed
+        and Train clicked 0.2 s later trained with the old μ (and said the new one was saved for
+        the next run); a preset picked, Reset to paper values or a slider moved at once was undone
+        by the typed value landing after it."""
+        for box in tuple(getattr(self, "_number_boxes", ())):
+            box.commit()
+
     def _call(self, ev, fn: Callable[[], Any]) -> None:
         """A button: run one lab command; report refusals. A command that succeeds takes the last
-        refusal off the message line (the user has acted on it), unless it said something since."""
+        refusal off the message line (the user has acted on it), unless it said something since.
+        The second click of a double click, refused as busy by the run the first one started, is
+        not reported."""
+        self._commit_typed()
+        h = getattr(ev, "target", None)
+        now = time.monotonic()
+        last = self._clicked_at.get(id(h), -math.inf) if h is not None else -math.inf
+        if h is not None:
+            self._clicked_at[id(h)] = now        # (before fn: both clicks may run at once)
         try:
             fn()
         except REFUSALS as exc:
+            if isinstance(exc, LabBusy) and now - last < DOUBLE_CLICK_S:
+                return
             self.refuse(getattr(ev, "client", None), str(exc))
             return
         self._acted()
@@ -362,6 +403,7 @@ class PanelBase:
         refused and put back. While it waits, the lab's refresh leaves the box alone (``_set``)."""
         if self._syncing:
             return
+        self._commit_typed()
         h = getattr(ev, "target", None)
         typed = revert and h is not None and hasattr(h, "step")        # number, slider, vector boxes
         if typed:

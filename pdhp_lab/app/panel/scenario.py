@@ -106,7 +106,10 @@ class ScenarioPanel:
 
     # ------------------------------------------------------------ callbacks
     def _on_preset(self, ev) -> None:
-        if self._syncing or self.gui_preset.value == "(custom)":
+        if self._syncing:
+            return
+        if self.gui_preset.value == "(custom)":      # nothing to load: show what the scene is again
+            self.lab.mark("sync")
             return
         self._input(ev, lambda: self.lab.load_preset(self.gui_preset.value), revert=True)
 
