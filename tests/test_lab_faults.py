@@ -298,6 +298,7 @@ def test_a_value_typed_just_before_train_is_the_runs(lab, client):
     assert mu0 != 5.0 and NumberBox.pause >= 0.5
     client.set_value(mu_box.h, "5")
     client.set_value(lab.gui.gui_nseeds, "3")
+    time.sleep(0.1)                  # (a person's click, well inside the 0.5 s pause)
     client.click(lab.gui.gui_train)
     assert lab.wait(timeout=60) == "done"
     assert lab.result.scenario.params.mu == 5.0 and len(lab.result.metrics) == 3
@@ -306,11 +307,31 @@ def test_a_value_typed_just_before_train_is_the_runs(lab, client):
 
 
 @pytest.mark.real_typing_pause
+def test_a_click_in_another_tab_leaves_this_tabs_half_typed_value_alone(lab, client):
+    """Only the values typed on the page that clicks are applied first: another tab's text may be
+    half typed ("1" on the way to "10")."""
+    other = RawClient(lab.url.replace("http://", "ws://"))
+    try:
+        wait_until(lambda: len(lab.server.get_clients()) >= 2, what="the second tab connected")
+        mu0 = lab.scenario.params.mu
+        client.set_value(lab.gui._param_widgets["mu"].h, "5")
+        time.sleep(0.1)
+        other.click(lab.gui.gui_train)
+        wait_until(lambda: lab.state != "idle", what="the run started")
+        assert lab.wait(timeout=60) == "done"
+        assert lab.result.scenario.params.mu == mu0
+        wait_until(lambda: lab.scenario.params.mu == 5.0, what="the typed value applied after its pause")
+    finally:
+        other.close()
+
+
+@pytest.mark.real_typing_pause
 def test_a_value_typed_just_before_a_preset_is_picked_does_not_land_on_the_preset(lab, client):
     lab.load_preset("single-obstacle")
     mu_paper = lab.scenario.params.mu
     lab.flush()
     client.set_value(lab.gui._param_widgets["mu"].h, "5")
+    time.sleep(0.1)
     client.set_value(lab.gui.gui_preset, "three-obstacles")
     wait_until(lambda: lab.scenario.name == "three-obstacles", what="the preset loaded")
     time.sleep(NumberBox.pause + 0.3)              # (when the typed value would have landed)
@@ -319,7 +340,7 @@ def test_a_value_typed_just_before_a_preset_is_picked_does_not_land_on_the_prese
     wait_until(lambda: lab.gui.gui_preset.value == "three-obstacles", what="the preset shown (unedited)")
 
 
-def test_a_double_click_on_train_is_one_train_and_no_refusal(lab, client):
+def test_a_double_click_on_train_shows_no_refusal(lab, client):
     lab.set_pace("1 iteration/s")                 # (a run that lasts)
     lab.flush()
     client.seen.discard("NotificationShowMessage")
@@ -342,6 +363,38 @@ def test_picking_custom_for_an_unedited_preset_shows_the_preset_again(lab, clien
     client.set_value(lab.gui.gui_preset, "(custom)")
     wait_until(lambda: lab.gui.gui_preset.value == "single-obstacle", what="the preset shown again")
     assert lab.scenario == before
+
+
+def test_the_selected_obstacles_arrows_show_only_in_orbit_select(lab, monkeypatch):
+    """In Add obstacle and Draw path the arrows took the click meant for the ground; every way
+    back to Orbit / select shows them again, Finish path too (it changes the mode itself)."""
+    lab.load_preset("single-obstacle")
+    lab.select_obstacle(0)
+    arrows = lambda: not lab._obstacle_handles[0].disable_axes     # noqa: E731
+    for mode, shown in (("Orbit / select", True), ("Add obstacle", False), ("Orbit / select", True),
+                        ("Draw path", False)):
+        lab.set_mode(mode)
+        lab.flush()
+        assert arrows() is shown, mode
+    lab.draw_add(5.0, 1.0)
+    lab.draw_add(30.0, 1.0)
+    set_path = lab.set_path
+
+    def set_path_then_draw(path):       # the view draws the new path before the mode is back
+        set_path(path)
+        lab.flush()
+    monkeypatch.setattr(lab, "set_path", set_path_then_draw)
+    lab.draw_finish()
+    lab.flush()
+    assert lab.mode == "Orbit / select" and lab.selected == 0 and arrows()
+
+
+def test_a_put_back_after_close_writes_nothing(lab):
+    """A refusal's put-back timer may fire after close, when viser's loop is gone: the write is
+    skipped (it raised 'Event loop is closed' in the timer's thread)."""
+    lab.close()
+    lab.gui._set(lab.gui.gui_new_radius, "value", 2.5)
+    lab.gui._set(lab.gui.gui_pace, "value", "1 iteration/s")
 
 
 # ----------------------------------------------------------------- the scene

@@ -22,6 +22,7 @@ class Panel:
     def __init__(self):
         self.applied, self.refused, self.marks = [], [], 0
         self.lab = self
+        self._number_boxes = []
 
     def mark(self, *_):
         self.marks += 1
@@ -39,7 +40,7 @@ class Panel:
     def _set(self, h, attr, value):
         setattr(h, attr, value)
 
-    def _on_input(self, h, fn):
+    def _on_input(self, h, fn, commit=True):
         h.on_update(fn)
 
 

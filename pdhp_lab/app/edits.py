@@ -212,7 +212,7 @@ class EditsMixin:
             self._mode = mode
             if mode != Mode.DRAW:
                 self._draft = []
-        self.mark(Part.DRAFT, Part.GUI, Part.OBSTACLES)      # (the selected one's arrows: Orbit / select only)
+        self.mark(Part.DRAFT, Part.GUI)
 
     def draw_add(self, x: float, y: float) -> None:
         with self._lock:

@@ -180,10 +180,14 @@ class RendererMixin:
                 draw.draw_robot(scene, sc)
             dirty.add(Part.OBSTACLES)
         # (Train, Stop and Reset mark the obstacles dirty; locking only changes a selected one)
+        # the selected obstacle's arrows only in Orbit / select: in Add obstacle and Draw path
+        # they took the click meant for the ground (obstacles placed in a row along x lost every
+        # other click to the arrow of the one placed before). Any change of mode redraws them
+        # (set_mode, Finish path), whatever else was marked with it.
+        if self._drawn.get("mode") != mode:
+            self._drawn["mode"] = mode
+            dirty.add(Part.OBSTACLES)
         if Part.OBSTACLES in dirty:
-            # the selected obstacle's arrows only where a click selects: in Add obstacle and Draw
-            # path they took the click meant for the ground (obstacles placed in a row along x
-            # lost every other click to the arrow of the one placed before)
             self._render_obstacles(scene, sc, selected, busy or mode != Mode.ORBIT)
         if Part.FRAME in dirty:
             self._set_initial_camera(self.server, sc)

@@ -142,6 +142,11 @@ class Session(RunMixin, EditsMixin, StorageMixin, LiveMixin, SweepMixin):
         return self._mode
 
     @property
+    def closed(self) -> bool:
+        """``close`` has begun: the server and its widgets are going."""
+        return self._closed.is_set()
+
+    @property
     def selected(self) -> Optional[int]:
         return self._selected
 

@@ -72,6 +72,7 @@ class FilesPanel:
 
     # ------------------------------------------------------------ callbacks
     def _on_export(self, ev) -> None:
+        self._commit_typed(ev)
         try:
             name, text = self.lab.export_weights()
         except REFUSALS as exc:
@@ -81,11 +82,13 @@ class FilesPanel:
             self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
 
     def _on_save(self, ev) -> None:
+        self._commit_typed(ev)
         name, text = self.lab.scenario_yaml()
         if self._download(ev, name, text.encode("utf-8")):
             self._set(self.gui_files_msg, "content", f"Downloaded `{name}`.")
 
     def _on_snapshot(self, ev) -> None:
+        self._commit_typed(ev)
         try:
             html = self.lab.snapshot_html()
         except Exception as exc:  # must not kill the server
@@ -96,6 +99,7 @@ class FilesPanel:
             self._set(self.gui_files_msg, "content", f"Downloaded `{name}` ({len(html) // 1024} KiB, opens offline).")
 
     def _on_upload(self, ev) -> None:
+        self._commit_typed(ev)
         f = self.gui_upload.value
         name = display_name(f.name)
         try:
