@@ -137,9 +137,10 @@ class PanelBase:
         h.on_update(arrived)
         h.on_update(run)
 
-    def _unread(self, h) -> bool:
+    def _hold_if_unread(self, h) -> bool:
         """A page's update of ``h`` has arrived that its callback has not read yet (the callback's
-        own thread counts its own update as read: its put-back is written)."""
+        own thread counts its own update as read: its put-back is written). If so, the write
+        asked for is held: the callback's wrapper in ``_on_input`` asks for a refresh once it has run."""
         key = id(h)
         with self._pending_lock:
             n = self._arrived.get(key, 0) - (getattr(self._local, "handling", None) == key)
@@ -280,7 +281,7 @@ class PanelBase:
         are clamped to the widget's range (a YAML file may hold any value)."""
         if attr == "value" and id(h) in self._pending:      # the user is typing a refused value
             return
-        if attr == "value" and self._unread(h):            # a page's value its callback has yet to read
+        if attr == "value" and self._hold_if_unread(h):            # a page's value its callback has yet to read
             return
         if attr == "value" and self.lab.closed:            # (viser's loop is gone: no value to send)
             return
